@@ -1,4 +1,4 @@
-"""The Body interface: what the mapping task needs from a robot's hardware.
+"""The Body interface: what a task needs from a robot's hardware.
 
 A body has four sonars and four light sensors on its sides (``front``, ``right``,
 ``back``, ``left``), a compass, and three motions: forward one cell, a 90-degree turn,
@@ -10,6 +10,44 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from typing import Protocol
+
+
+class BodyError(RuntimeError):
+    """A body failed: its hardware (or the world behind a simulated one) did not answer,
+    answered nonsense, or could not move. Every body raises this or a subclass of it, so
+    the robot's control loop has one thing to count, log and recover from."""
+
+
+@dataclass(frozen=True, slots=True)
+class BodySpec:
+    """What a body is, as behaviors need to know it: cell size, sonar reach, light reach.
+
+    A simulated body's world says this (``collective world`` tells each robot); a real
+    one's comes from its robot TOML.
+    """
+
+    cell_inches: int = 16
+    sonar_range_inches: int = 240
+    #: Farthest a light target is seen, in cells (0: the sensor sees only ambient light).
+    light_range_cells: int = 6
+
+    def to_wire(self) -> dict[str, int]:
+        return {"cell_inches": self.cell_inches, "sonar_range_inches": self.sonar_range_inches,
+                "light_range_cells": self.light_range_cells}
+
+    @classmethod
+    def from_wire(cls, wire: object) -> BodySpec:
+        """Check a spec received from a world; raises :class:`BodyError` if it is unusable."""
+        if not isinstance(wire, dict):
+            raise BodyError(f"a body spec must be a map, got {wire!r}")
+        try:
+            spec = cls(**{k: int(wire[k]) for k in ("cell_inches", "sonar_range_inches", "light_range_cells")
+                          if k in wire})
+        except (TypeError, ValueError) as err:
+            raise BodyError(f"bad body spec {wire!r}: {err}") from None
+        if spec.cell_inches <= 0 or spec.sonar_range_inches <= 0 or spec.light_range_cells < 0:
+            raise BodyError(f"bad body spec {wire!r}: sizes must be positive")
+        return spec
 
 
 @dataclass(frozen=True, slots=True)

@@ -16,11 +16,43 @@ from collective.sim.models import NOISE
 from collective.sim.world import BUNDLED, WorldError, load_world
 from collective.sim.zenoh_team import FaultError
 from collective.recording import RecordingError
-from collective.teammap import MergeRule
+from collective.task import OptionError, Task
+from collective.tasks import DEFAULT_TASK, TaskError, load_task
 from collective.transport.config import ConfigError
 
 
-def _parser() -> argparse.ArgumentParser:
+def _task_arguments(p: argparse.ArgumentParser, task: Task) -> None:
+    """``--task`` and the chosen task's own options, as ``--<option>`` flags."""
+    p.add_argument("--task", default=DEFAULT_TASK, metavar="NAME",
+                   help=f"the team's task: a registered name or package.module:attr (default: {DEFAULT_TASK})")
+    group = p.add_argument_group(f"options of the {task.name} task")
+    for o in task.options:
+        flag, dest = f"--{o.name.replace('_', '-')}", f"task_{o.name}"
+        try:
+            if isinstance(o.default, bool):
+                group.add_argument(flag, dest=dest, action=argparse.BooleanOptionalAction, default=None,
+                                   help=f"{o.help} (default: {o.default})")
+            else:
+                group.add_argument(flag, dest=dest, default=None, choices=o.choices or None,
+                                   type=None if o.choices else type(o.default),
+                                   help=f"{o.help} (default: {o.default})")
+        except argparse.ArgumentError:
+            raise TaskError(f"task {task.name!r}: option {flag} clashes with one of the command's own") from None
+
+
+def task_options_given(args: argparse.Namespace, task: Task) -> dict[str, object]:
+    """The task options given on the command line (the rest keep the task's defaults)."""
+    return {o.name: v for o in task.options if (v := getattr(args, f"task_{o.name}", None)) is not None}
+
+
+def _chosen_task(argv: list[str]) -> Task:
+    pre = argparse.ArgumentParser(add_help=False)
+    pre.add_argument("--task", default=DEFAULT_TASK)
+    known, _ = pre.parse_known_args(argv)
+    return load_task(known.task)
+
+
+def _parser(task: Task) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="collective", description=__doc__)
     parser.add_argument("-v", "--verbose", action="store_true", help="log what the robots reject and why")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -35,8 +67,6 @@ def _parser() -> argparse.ArgumentParser:
                      help="sensor and motion noise (default: realistic)")
     sim.add_argument("--max-steps", type=int, default=20000,
                      help="give up once any robot has run this many cycles (over Zenoh, checked every 20 ms)")
-    sim.add_argument("--merge", choices=[r.value for r in MergeRule], default=MergeRule.MASTER_COPY.value,
-                     help="how robots compose each other's maps (default: master-copy, the thesis's)")
     sim.add_argument("--arbiter", choices=sorted(ARBITERS), default="winner-take-all",
                      help="arbitration strategy (default: winner-take-all, the thesis's)")
     sim.add_argument("--transport", choices=["zenoh", "local"], default=None,
@@ -54,6 +84,7 @@ def _parser() -> argparse.ArgumentParser:
                          help=f"{what} robot R's process at its step STEP (repeatable)")
     sim.add_argument("--json", action="store_true", help="print the report as JSON on the last line")
     sim.add_argument("--png", metavar="PATH", help="write a picture of the final map")
+    _task_arguments(sim, task)
 
     run = sub.add_parser("run", help="run one robot from its TOML config",
                          description="Run one robot: its behaviors, its board on Zenoh, the token ring.")
@@ -61,6 +92,7 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--port", metavar="PORT",
                      help="serial port of a BrainStem body (overrides the config's; a /dev/pts/N or "
                           "brainstem:// URL works too)")
+    _task_arguments(run, task)
 
     world = sub.add_parser("world", help="serve a simulated world's bodies to robot processes over Zenoh",
                            description="Serve the simulated bodies of a world to `collective run` robots "
@@ -71,6 +103,7 @@ def _parser() -> argparse.ArgumentParser:
     world.add_argument("--noise", choices=sorted(NOISE), default="realistic")
     world.add_argument("--team", default="sim")
     world.add_argument("--listen", default="tcp/127.0.0.1:7447", metavar="ENDPOINT")
+    _task_arguments(world, task)
 
     router = sub.add_parser("router", help="run a Zenoh router for teams that span networks",
                             description="Run a Zenoh router (mode \"router\") until interrupted.")
@@ -122,6 +155,7 @@ def _parser() -> argparse.ArgumentParser:
     bsim.add_argument("--world", default="office")
     bsim.add_argument("--robots", type=int, default=2)
     bsim.add_argument("--seconds", type=float, default=3.0, help="how long to run missions for")
+    _task_arguments(bsim, task)
     bring = bench_sub.add_parser("ring", help="token ring latency, rotation, recovery, bytes per hop, RSS")
     bring.add_argument("--robots", type=int, action="append",
                        help="team sizes to measure (repeatable; default 2, 4, 8, 16)")
@@ -135,7 +169,14 @@ def _interrupt(signum: int, frame: object) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit code (2 for bad input)."""
-    args = _parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else argv
+    try:
+        task = _chosen_task(argv)
+        args = _parser(task).parse_args(argv)
+    except TaskError as err:
+        print(f"collective: error: {err}", file=sys.stderr)
+        return 2
+    args.task_object = task
     # SIGTERM unwinds like Ctrl-C, so every command's clean-up (sessions, child robots) runs.
     signal.signal(signal.SIGTERM, _interrupt)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
@@ -160,7 +201,7 @@ def main(argv: list[str] | None = None) -> int:
                 config.body, config.port = "brainstem", args.port
             return run_robot(config)
         return _bench(args)
-    except (WorldError, ConfigError, FaultError, RecordingError) as err:
+    except (WorldError, ConfigError, FaultError, RecordingError, TaskError, OptionError) as err:
         print(f"collective: error: {err}", file=sys.stderr)
         return 2
     except BrainStemError as err:
@@ -183,8 +224,9 @@ def _sim(args: argparse.Namespace) -> int:
         print("collective: error: --robots and --max-steps must be at least 1", file=sys.stderr)
         return 2
     world = load_world(args.world)
-    options = SimOptions(world, args.robots, args.seed, args.noise, args.max_steps,
-                         MergeRule(args.merge), args.arbiter)
+    options = SimOptions(world, args.robots, args.seed, args.noise, args.max_steps, args.arbiter,
+                         args.task, task_options_given(args, args.task_object))
+    options.load()  # an option the task does not take is an error before anything starts
     transport = args.transport or ("local" if args.body == "brainstem" else "zenoh")
     if transport == "local" and (args.kill or args.stop or args.restart):
         print("collective: error: faults need --transport zenoh (processes to kill)", file=sys.stderr)

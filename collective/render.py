@@ -21,6 +21,9 @@ _TEXT = {UNKNOWN: " ", EMPTY: ".", FULL: "#"}
 _ARROWS = "^>v<"
 #: Cell colours: unknown, empty, full.
 COLOURS = {UNKNOWN: (150, 150, 150), EMPTY: (250, 250, 245), FULL: (40, 40, 48)}
+#: Marks: one text character and one colour per label, in the order a task lists them.
+MARK_TEXT = "*o+x%"
+MARK_COLOURS = [(255, 200, 0), (230, 60, 200), (0, 170, 170), (120, 60, 0), (90, 90, 255)]
 #: One colour per robot, cycled beyond eight.
 ROBOT_COLOURS = [(214, 39, 40), (31, 119, 180), (44, 160, 44), (255, 127, 14),
                  (148, 103, 189), (23, 190, 207), (227, 119, 194), (140, 86, 75)]
@@ -34,12 +37,18 @@ class MapPicture:
     poses: dict[str, tuple[int, int, Heading]] = field(default_factory=dict)
     tracks: dict[str, list[Cell]] = field(default_factory=dict)
     title: str = ""
+    #: A task's marks (legend label -> cells), e.g. targets and sightings.
+    marks: dict[str, list[Cell]] = field(default_factory=dict)
 
 
 def to_text(picture: MapPicture) -> str:
     """The map as lines of ``#`` (full), ``.`` (empty), space (unknown), robots as arrows."""
     rows = [[_TEXT[int(v)] for v in row] for row in picture.cells]
     h, w = picture.cells.shape
+    for i, cells in enumerate(picture.marks.values()):
+        for x, y in cells:
+            if 0 <= y < h and 0 <= x < w:
+                rows[y][x] = MARK_TEXT[i % len(MARK_TEXT)]
     for x, y, heading in picture.poses.values():
         if 0 <= y < h and 0 <= x < w:
             rows[y][x] = _ARROWS[heading]
@@ -63,6 +72,7 @@ def to_png(picture: MapPicture, path: str | Path, scale: int = 16) -> Path:
     font = ImageFont.load_default()
     names = sorted(picture.poses.keys() | picture.tracks.keys())
     legend = [("unknown", COLOURS[UNKNOWN]), ("empty", COLOURS[EMPTY]), ("full", COLOURS[FULL])]
+    legend += [(label, MARK_COLOURS[i % len(MARK_COLOURS)]) for i, label in enumerate(picture.marks)]
     legend += [(f"{n} track", ROBOT_COLOURS[i % len(ROBOT_COLOURS)]) for i, n in enumerate(names)]
     line_h = 14
     title_h = line_h + 4 if picture.title else 0
@@ -82,6 +92,12 @@ def to_png(picture: MapPicture, path: str | Path, scale: int = 16) -> Path:
     def centre(cell: Cell) -> tuple[float, float]:
         return cell[0] * scale + scale / 2, title_h + cell[1] * scale + scale / 2
 
+    for i, cells in enumerate(picture.marks.values()):
+        colour = MARK_COLOURS[i % len(MARK_COLOURS)]
+        r = scale * (0.45 - 0.1 * (i % 3))  # later marks smaller, so a sighting on a target shows both
+        for cell in cells:
+            cx, cy = centre(cell)
+            draw.ellipse([cx - r, cy - r, cx + r, cy + r], fill=colour, outline=(0, 0, 0))
     for i, name in enumerate(names):
         colour = ROBOT_COLOURS[i % len(ROBOT_COLOURS)]
         track = _axis_aligned(picture.tracks.get(name, []))

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from collections import deque
 from enum import Enum
+from typing import Sequence
 
 import numpy as np
 
@@ -41,6 +42,14 @@ class MergeRule(Enum):
 
     MASTER_COPY = "master-copy"
     LATEST_OBSERVATION = "latest"
+
+
+def compose(layers: Sequence[np.ndarray]) -> np.ndarray:
+    """Same-shaped layers composed, first known value wins (the master-copy order)."""
+    out = np.full(layers[0].shape, UNKNOWN, dtype=np.int8)
+    for layer in reversed(layers):
+        np.copyto(out, layer, where=layer != UNKNOWN)
+    return out
 
 
 def tile_path(tx: int, ty: int) -> str:

@@ -62,7 +62,7 @@ def test_same_seed_same_run_and_report_shape():
     timed = ("ring", "wall_s")  # measured durations: the only things allowed to differ
     assert {k: v for k, v in a.items() if k not in timed} == {k: v for k, v in b.items() if k not in timed}
     assert a["ring"]["rotations"] == b["ring"]["rotations"]
-    assert set(a) == {"world", "robots", "seed", "done", "steps", "robot_steps", "coverage", "accuracy",
+    assert set(a) == {"world", "task", "robots", "seed", "done", "steps", "robot_steps", "coverage", "accuracy",
                       "overlap", "ring", "wall_s", "transport", "faults", "survivors"}
     assert a["transport"] == "local" and a["faults"] == [] and a["survivors"] == ["r1", "r2"]
     assert a["steps"] == max(a["robot_steps"]) and len(a["robot_steps"]) == 2
@@ -76,7 +76,7 @@ def test_max_steps_stops_an_unfinished_mission():
 
 
 def test_the_second_merge_rule_and_arbiter_also_map_the_office():
-    r = mission("office", 2, "realistic", rule=MergeRule.LATEST_OBSERVATION)
+    r = mission("office", 2, "realistic", task_options={"merge": MergeRule.LATEST_OBSERVATION.value})
     assert r["coverage"] >= 0.97 and r["accuracy"] >= 0.95
     team = LocalTeam.build(SimOptions(world("tabletop"), 2, 1, "none", arbiter="proportional"))
     assert isinstance(team.robots[0].cycle.arbiter, Proportional)

@@ -8,22 +8,34 @@ fast: the composed team map (from ``map/<tx>/<ty>`` tiles), where teammates are
 
 from __future__ import annotations
 
-import logging
 import time
-from collections import deque
 from dataclasses import dataclass, field
 from typing import Callable, Iterable
 
-from collective.blackboard import Blackboard, Entry
+from collective.blackboard import Entry
+from collective.body import BodySpec
 from collective.grid import DEFAULT_BOUND, FULL, Tile, TileError
 from collective.heading import Heading, step
-from collective.teammap import MAP_SECTION, REJECTIONS_KEPT, MergeRule, TeamMap, parse_tile_path
+from collective.task import BoardPath, RobotSetup, Schema, is_pose, is_track
+from collective.taskboard import TaskBoard
+from collective.teammap import MAP_SECTION, MergeRule, TeamMap, parse_tile_path
 
-log = logging.getLogger(__name__)
-
-Cell = tuple[int, int]
-#: Cells per ``track/<k>`` entry: bounded, so one move re-publishes at most this much.
-TRACK_CHUNK = 32
+#: The mapping task's own board paths (the runtime's pose, track, done ... come on top).
+SCHEMA = Schema((
+    BoardPath("map/*/*", "this robot's observations: a map tile of int8 cells (checked by the board)"),
+    BoardPath("sonar/*", "the side's sonar in inches this cycle (None: no echo)"),
+    BoardPath("compass", "the compass bearing in degrees"),
+    BoardPath("heading", "the cardinal heading the compass says"),
+    BoardPath("mode", "perimeter, explore or done"),
+    BoardPath("met", "whether the robot met a teammate on the perimeter"),
+    BoardPath("hand", "which hand follows the wall on the perimeter pass"),
+    BoardPath("anchor", "the object that measures the robot's progress"),
+    BoardPath("motion", "the motion behaviors ask actuator management for"),
+    BoardPath("last_motion", "how the last motion went"),
+    BoardPath("target", "the cell exploration is heading for"),
+    BoardPath("status", "a few words on what the robot is doing"),
+    BoardPath("error", "the latest thing that went wrong"),
+))
 
 
 @dataclass
@@ -47,128 +59,73 @@ class MappingConfig:
         return self.sonar_range_inches // self.cell_inches
 
 
-class MappingBoard:
-    """A blackboard plus the team map and positions derived from it."""
+class MappingBoard(TaskBoard):
+    """A task board plus the team map derived from the teammates' tiles."""
 
     def __init__(self, config: MappingConfig, clock: Callable[[], float] = time.time,
-                 recovered: Iterable[Entry] = ()) -> None:
+                 recovered: Iterable[Entry] = (), options: dict[str, object] | None = None) -> None:
         self.config = config
-        self.robot = config.robot
-        self.clock = clock
-        self.blackboard = Blackboard(config.robot, clock, self._check)
         self.map = TeamMap(config.robot, config.team, config.rule, config.bound)
-        self.poses: dict[str, tuple[int, int, Heading]] = {}
-        self.team_walked: set[Cell] = set()
-        self.own_walked: set[Cell] = set()
-        self._track: list[int] = []
-        self._track_chunk = 0
-        # The latest reasons only: a rogue peer must not grow a robot's memory.
-        self.rejected: deque[str] = deque(maxlen=REJECTIONS_KEPT)
-        self._mates: dict[str, tuple[int, int, Heading]] | None = None  # teammates(), until a pose changes
         self._checked: tuple[Entry, Tile] | None = None
-        self.blackboard.subscribe(self._on_entry)
-        self._recover(recovered)
-        x, y, h = config.start
-        self.set_pose(x, y, h)
+        setup = RobotSetup(config.robot, list(config.team), config.start,
+                           BodySpec(config.cell_inches, config.sonar_range_inches),
+                           dict(options or {}), clock, list(recovered))
+        super().__init__(setup, SCHEMA)
 
-    def _recover(self, entries: Iterable[Entry]) -> None:
-        """Take back this robot's own entries (map layer, track) after a restart."""
-        for e in self.blackboard.restore_own(entries):
-            if e.deleted:
-                continue
-            where = parse_tile_path(e.path)
-            if where is not None:
-                try:
-                    tile = Tile.from_wire(e.value, self.config.bound)
-                except TileError as err:
-                    self._reject(f"own {e.path}: {err}")
-                    continue
-                self.map.own.load_tile(tile)
-                self.map.own.take_dirty()
-                self.map.recompose(*where)
-            elif e.path.startswith("track/"):
-                cells = _parse_track(e.value) or []
-                self.own_walked.update(cells)
-                chunk = int(e.path.split("/")[1]) if e.path.split("/")[1].isdigit() else 0
-                if chunk >= self._track_chunk:
-                    self._track_chunk = chunk
-                    self._track = [v for c in cells for v in c]
+    def recover(self, e: Entry) -> None:
+        """Take back this robot's own map layer and track after a restart."""
+        super().recover(e)
+        where = parse_tile_path(e.path)
+        if where is not None:
+            try:
+                tile = Tile.from_wire(e.value, self.config.bound)
+            except TileError as err:
+                self.reject(f"own {e.path}: {err}")
+                return
+            self.map.own.load_tile(tile)
+            self.map.own.take_dirty()
+            self.map.recompose(*where)
 
     # -- derived knowledge ----------------------------------------------------------------
-    def _check(self, e: Entry) -> str | None:
+    def check(self, e: Entry) -> str | None:
         """Why a teammate's entry is unusable (checked before the board stores it)."""
+        why = super().check(e)
+        if why is not None or e.deleted:
+            return why
         bound = self.config.bound
-        if e.path.startswith(MAP_SECTION + "/"):
-            where = parse_tile_path(e.path)
-            if where is None:
-                return f"{e.path} is not a map/<tx>/<ty> path"
+        where = parse_tile_path(e.path)
+        if where is not None:
             try:
                 tile = Tile.from_wire(e.value, bound)
             except TileError as err:
                 return f"{e.owner}/{e.path}: {err}"
             if (tile.tx, tile.ty) != where:
                 return f"{e.owner}/{e.path}: tile origin does not match its path"
-            self._checked = (e, tile)  # decoded once: _on_entry takes it from here
+            self._checked = (e, tile)  # decoded once: on_entry takes it from here
         elif e.path == "pose":
-            pose = _parse_pose(e.value)
-            if pose is None or max(abs(pose[0]), abs(pose[1])) > bound:
-                return f"{e.owner}/pose: {e.value!r} is not [x, y, heading] within ±{bound}"
-        elif e.path.startswith("track/"):
-            v = e.value
-            if _parse_track(v) is None or (v and (max(v) > bound or min(v) < -bound)):
-                return f"{e.owner}/{e.path}: not a flat list of at most {TRACK_CHUNK} cells within ±{bound}"
+            return None if is_pose(e.value, bound) is None else f"{e.owner}/pose: {is_pose(e.value, bound)}"
+        elif e.path.startswith("track/") and is_track(e.value, bound) is not None:
+            return f"{e.owner}/{e.path}: {is_track(e.value, bound)}"
         return None
 
-    def _on_entry(self, e: Entry) -> None:
-        if e.path in _MATE_PATHS and (e.owner != self.robot or e.path == "team/alive"):
-            self._mates = None
-        if e.owner == self.robot or e.deleted:
-            return
+    def on_entry(self, e: Entry) -> None:
         if e.path.startswith(MAP_SECTION + "/"):
             checked, self._checked = self._checked, None
             if checked is not None and checked[0] is e:
                 self.map.add_tile(e.owner, checked[1], e.time)
             else:
                 self.map.accept(e)
-        elif e.path == "pose":
-            self.poses[e.owner] = _parse_pose(e.value)  # type: ignore[assignment]
         elif e.path.startswith("track/"):
-            cells = _parse_track(e.value) or []
-            self.team_walked.update(cells)
-            for x, y in cells:
+            for x, y in zip(e.value[::2], e.value[1::2]):
                 # Somebody drove through it, so it is free, whatever an echo said (a
                 # teammate seen before its pose arrived looks like a wall).
                 if self.map.own.get(x, y) == FULL:
                     self.map.observe(x, y, 1, 0, 1, False, self.clock())
 
-    def _reject(self, why: str) -> None:
-        self.rejected.append(why)
-        log.warning("%s rejected %s", self.robot, why)
-
     # -- own state ------------------------------------------------------------------------
-    @property
-    def pose(self) -> tuple[int, int, Heading]:
-        return self.poses[self.robot]
-
-    @property
-    def cell(self) -> Cell:
-        x, y, _ = self.poses[self.robot]
-        return x, y
-
-    @property
-    def heading(self) -> Heading:
-        return self.poses[self.robot][2]
-
     def set_pose(self, x: int, y: int, heading: Heading, writer: str = "actuators") -> None:
-        """Record where this robot is; a new cell joins its track."""
-        self.poses[self.robot] = (x, y, heading)
-        self.blackboard.put("pose", [x, y, int(heading)], writer)
-        if (x, y) not in self.own_walked:
-            self.own_walked.add((x, y))
-            self._track += [x, y]
-            self.blackboard.put(f"track/{self._track_chunk}", list(self._track), writer)
-            if len(self._track) >= 2 * TRACK_CHUNK:
-                self._track, self._track_chunk = [], self._track_chunk + 1
+        """Record where this robot is; a new cell joins its track, and its own cell is free."""
+        super().set_pose(x, y, heading, writer)
         self.map.observe(x, y, 1, 0, 1, False, self.clock())
 
     def publish(self) -> int:
@@ -176,25 +133,6 @@ class MappingBoard:
         return self.map.publish(self.blackboard)
 
     # -- questions behaviors ask ----------------------------------------------------------
-    def teammates(self) -> dict[str, tuple[int, int, Heading]]:
-        """Where the live teammates are. A robot gone from ``team/alive`` (written by the
-        robot's process from liveliness; absent means everyone is alive) is left out: its
-        last published pose may be cells behind its body, which the sonars will find."""
-        if self._mates is None:
-            alive = self.blackboard.read("team/alive")
-            self._mates = {r: p for r, p in self.poses.items() if r != self.robot and (alive is None or r in alive)}
-        return self._mates
-
-    def stopped_teammates(self) -> set[str]:
-        """Live teammates that will not move again: they are done."""
-        return {r for r in self.teammates() if self.blackboard.read("mode", owner=r) == "done"}
-
-    def teammate_at(self, cell: Cell) -> str | None:
-        for r, (x, y, _) in self.teammates().items():
-            if (x, y) == cell:
-                return r
-        return None
-
     def reading(self, side: str) -> int | None:
         """The side's sonar in inches from this cycle's sensing; ``None`` = no echo."""
         return self.blackboard.read(_SONAR_PATH[side])
@@ -215,19 +153,4 @@ class MappingBoard:
         return self.side_state(side) == "free"
 
 
-_MATE_PATHS = frozenset({"pose", "team/alive"})
 _SONAR_PATH = {side: f"sonar/{side}" for side in ("front", "right", "back", "left")}
-
-
-def _parse_pose(value: object) -> tuple[int, int, Heading] | None:
-    if (isinstance(value, list) and len(value) == 3 and all(type(v) is int for v in value)
-            and 0 <= value[2] <= 3):
-        return value[0], value[1], Heading(value[2])
-    return None
-
-
-def _parse_track(value: object) -> list[Cell] | None:
-    if not isinstance(value, list) or len(value) % 2 or len(value) > 2 * TRACK_CHUNK \
-            or not all(type(v) is int for v in value):
-        return None
-    return list(zip(value[::2], value[1::2]))

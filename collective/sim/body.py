@@ -9,7 +9,7 @@ from __future__ import annotations
 import random
 from dataclasses import dataclass, field
 
-from collective.body import MoveResult
+from collective.body import BodySpec, MoveResult
 from collective.heading import Heading, step
 from collective.sim.models import NoiseModel
 from collective.sim.world import World
@@ -67,6 +67,10 @@ class SimBody:
         self.range_in = physics.world.sonar_range_inches
         self._reach: dict[str, int] = {}
         self._reach_version = -1
+
+    def spec(self) -> BodySpec:
+        """What this body is: its world's cell size and sonar reach."""
+        return BodySpec(self.cell_in, self.range_in)
 
     def _heading_of(self, side: str) -> Heading:
         return self.physics.headings[self.index].relative(side)
@@ -141,3 +145,16 @@ class SimBody:
 
     def stop(self) -> None:
         """The simulated treads stop the moment a motion ends."""
+
+
+def team_bodies(world: World, starts: list[tuple[int, int, Heading]], names: list[str], noise: NoiseModel,
+                seed: int) -> tuple[Physics, list[SimBody]]:
+    """The one way a simulated team's bodies are made: shared physics, one seeded stream per robot.
+
+    Every robot's randomness is its own stream ``"<seed>/<name>"``, so adding a robot or
+    running it in another process never changes what the others sense.
+    """
+    physics = Physics(world)
+    for x, y, h in starts:
+        physics.add(x, y, h)
+    return physics, [SimBody(physics, i, noise, random.Random(f"{seed}/{name}")) for i, name in enumerate(names)]

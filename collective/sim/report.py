@@ -14,6 +14,8 @@ from collective.grid import EMPTY, FULL, UNKNOWN, OccupancyGrid
 from collective.heading import Heading
 from collective.render import MapPicture
 from collective.sim.world import World
+from collective.task import Drawing
+from collective.teammap import compose
 
 Pose = tuple[int, int, Heading]
 
@@ -21,14 +23,6 @@ Pose = tuple[int, int, Heading]
 def window(grid: OccupancyGrid, world: World) -> np.ndarray:
     """A grid over the world's extent plus its one-cell border (so index = cell + 1)."""
     return grid.window(-1, -1, world.width + 2, world.height + 2)
-
-
-def compose(layers: Sequence[np.ndarray]) -> np.ndarray:
-    """Same-shaped layers composed, first known value wins (the master-copy order)."""
-    out = np.full(layers[0].shape, UNKNOWN, dtype=np.int8)
-    for layer in reversed(layers):
-        np.copyto(out, layer, where=layer != UNKNOWN)
-    return out
 
 
 def _padded(world: World, reachable: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -65,10 +59,8 @@ def percentiles_ms(seconds: list[float]) -> tuple[float, float]:
             round(1000 * ordered[min(len(ordered) - 1, int(len(ordered) * 0.99))], 4))
 
 
-def build_report(world: World, seed: int, starts: list[Pose], layers: Sequence[OccupancyGrid],
-                 robot_steps: list[int], done: str, rotations: int, hops: list[float],
-                 wall_s: float) -> dict[str, object]:
-    """The report object of DESIGN.md 7, from the robots' own layers (team order)."""
+def map_figures(world: World, starts: list[Pose], layers: Sequence[OccupancyGrid]) -> dict[str, float]:
+    """Coverage, accuracy and overlap of the robots' own map layers (team order)."""
     reachable = world.reachable(starts)
     own = [window(g, world) for g in layers]
     composed = compose(own)
@@ -76,27 +68,49 @@ def build_report(world: World, seed: int, starts: list[Pose], layers: Sequence[O
     _, reach = _padded(world, reachable)
     team_known = max(int(((composed != UNKNOWN) & reach).sum()), 1)
     overlap = sum(int(((g != UNKNOWN) & reach).sum()) for g in own) / team_known - 1.0
+    return {"coverage": round(coverage, 4), "accuracy": round(accuracy, 4), "overlap": round(overlap, 4)}
+
+
+def build_report(world: World, seed: int, starts: list[Pose], robot_steps: list[int], done: str,
+                 rotations: int, hops: list[float], wall_s: float, task: str,
+                 figures: dict[str, object]) -> dict[str, object]:
+    """The run report: what every run has, then the task's own figures."""
     p50, p99 = percentiles_ms(hops)
     return {
         "world": world.name,
+        "task": task,
         "robots": len(starts),
         "seed": seed,
         "done": done,
         "steps": max(robot_steps, default=0),
         "robot_steps": list(robot_steps),
-        "coverage": round(coverage, 4),
-        "accuracy": round(accuracy, 4),
-        "overlap": round(overlap, 4),
+        **figures,
         "ring": {"rotations": rotations, "hop_ms_p50": p50, "hop_ms_p99": p99},
         "wall_s": round(wall_s, 3),
     }
 
 
-def picture(world: World, layers: Sequence[OccupancyGrid], poses: dict[str, Pose],
+def picture(world: World, drawing: Drawing, poses: dict[str, Pose],
             paths: dict[str, list[tuple[int, int]]], title: str = "") -> MapPicture:
-    """The composed map over the world (with its border), robots and tracks on it."""
-    cells = compose([window(g, world) for g in layers]) if layers else \
-        np.full((world.height + 2, world.width + 2), UNKNOWN, dtype=np.int8)
-    shifted = {r: (x + 1, y + 1, h) for r, (x, y, h) in poses.items()}
+    """A task's drawing over the world (with its one-cell border), robots and tracks on it.
+
+    Cells the task does not draw show the world's walls, so a task that draws only marks
+    still shows where it happens.
+    """
+    h, w = world.height + 2, world.width + 2
+    if drawing.cells is None:
+        cells = np.full((h, w), EMPTY, dtype=np.int8)
+        cells[1:-1, 1:-1][world.blocked] = FULL
+        cells[0, :] = cells[-1, :] = cells[:, 0] = cells[:, -1] = FULL
+    else:
+        cells = np.full((h, w), UNKNOWN, dtype=np.int8)
+        ox, oy = drawing.origin
+        dh, dw = drawing.cells.shape
+        # The overlap of the drawing and the world window (index = cell + 1).
+        x0, y0, x1, y1 = max(ox, -1), max(oy, -1), min(ox + dw, w - 1), min(oy + dh, h - 1)
+        if x0 < x1 and y0 < y1:
+            cells[y0 + 1:y1 + 1, x0 + 1:x1 + 1] = drawing.cells[y0 - oy:y1 - oy, x0 - ox:x1 - ox]
+    shifted = {r: (x + 1, y + 1, hd) for r, (x, y, hd) in poses.items()}
     tracks = {r: [(x + 1, y + 1) for x, y in path] for r, path in paths.items()}
-    return MapPicture(cells, shifted, tracks, title)
+    marks = {label: [(x + 1, y + 1) for x, y in at] for label, at in drawing.marks.items()}
+    return MapPicture(cells, shifted, tracks, title, marks)

@@ -18,7 +18,13 @@ class SimTeam(Protocol):
 
     def run(self, progress: Callable[[SimTeam], None] | None = None, every: int = 25) -> str: ...
 
-    def coverage(self) -> float: ...
+    def team_steps(self) -> int:
+        """Cycles of the robot that has run the most."""
+        ...
+
+    def progress_line(self) -> str:
+        """The task's few words on how far the team is."""
+        ...
 
     def picture(self, title: str = "") -> MapPicture: ...
 
@@ -37,7 +43,7 @@ def run_sim(team: SimTeam, world_name: str, seed: int, max_steps: int, as_json: 
         if t.rotations == 0 or now - last[0] < (0.05 if live else 1.0):
             return
         last[0] = now
-        line = f"step {t.rotations:5d}  coverage {100 * t.coverage():5.1f}%"
+        line = f"step {t.team_steps():5d}  {t.progress_line()}".rstrip()
         if live:
             # Home the cursor and overwrite in place: no clear, so no flicker.
             drawing = to_text(t.picture()).replace("\n", "\x1b[K\n")
@@ -51,12 +57,12 @@ def run_sim(team: SimTeam, world_name: str, seed: int, max_steps: int, as_json: 
     start = time.perf_counter()
     done = team.run(progress, every)
     result = team.report(done, time.perf_counter() - start)
-    drawing = team.picture(f"{world_name}: {result['robots']} robots, seed {seed}, "
-                           f"coverage {result['coverage']:.1%}")
+    figures = ", ".join(f"{k} {_figure(v)}" for k, v in result.items()
+                        if k not in _RUN_KEYS and isinstance(v, (int, float)) and not isinstance(v, bool))
+    drawing = team.picture(f"{world_name}: {result['task']}, {result['robots']} robots, seed {seed}")
     out.write(to_text(drawing) + "\n")
     out.write(f"{result['world']}: {result['robots']} robots, {result['done']} after {result['steps']} steps, "
-              f"coverage {result['coverage']:.1%}, accuracy {result['accuracy']:.1%}, "
-              f"overlap {result['overlap']:.3f}, {result['wall_s']:.2f} s\n")
+              f"{figures + ', ' if figures else ''}{result['wall_s']:.2f} s\n")
     for fault in result.get("faults", []):  # type: ignore[union-attr]
         out.write(f"fault: {fault['fault']} {fault['robot']} at its step {fault['step']}\n")
     for fault in result.get("faults_not_done", []):  # type: ignore[union-attr]
@@ -66,3 +72,15 @@ def run_sim(team: SimTeam, world_name: str, seed: int, max_steps: int, as_json: 
     if as_json:
         out.write(json.dumps(result) + "\n")
     return result
+
+
+#: What every report has; the rest are the task's figures, shown on the summary line.
+_RUN_KEYS = {"world", "task", "robots", "seed", "done", "steps", "robot_steps", "ring", "wall_s", "transport",
+             "faults", "survivors", "faults_not_done", "lost_entries", "coverage_live"}
+
+
+def _figure(v: float) -> str:
+    """A report figure for people: shares in [0, 1] as percentages."""
+    if isinstance(v, float) and 0.0 <= v <= 1.0:
+        return f"{v:.1%}"
+    return f"{v:.3f}" if isinstance(v, float) else str(v)

@@ -2,25 +2,25 @@
 
 Robots take their cycles in ring order; after each robot's cycle its new entries are
 merged into every teammate's board, as the thesis's file transfer did once a cycle.
+The team knows no task: it builds each robot through the task it is given.
 """
 
 from __future__ import annotations
 
-import random
 import time
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Any, Callable
 
 from collective.arbiter import ARBITERS, Cycle
-from collective.grid import OccupancyGrid
+from collective.body import Body
 from collective.heading import Heading
-from collective.mapping import MappingBoard, MappingConfig, mapping_cycle
-from collective.sim.body import Physics, SimBody
 from collective.render import MapPicture
+from collective.sim.body import team_bodies
 from collective.sim.models import NOISE
-from collective.sim.report import build_report, coverage_of, picture
+from collective.sim.report import build_report, picture
 from collective.sim.world import World
-from collective.teammap import MergeRule
+from collective.task import RobotSetup, Task, TeamView
+from collective.tasks import DEFAULT_TASK, load_task
 
 
 @dataclass
@@ -28,14 +28,14 @@ class SimRobot:
     """One simulated robot: its board, its cycle and its body."""
 
     name: str
-    board: MappingBoard
-    cycle: Cycle[MappingBoard]
-    body: SimBody
+    board: Any
+    cycle: Cycle[Any]
+    body: Body
     steps: int = 0
 
     @property
     def done(self) -> bool:
-        return self.board.blackboard.read("mode") == "done"
+        return self.board.blackboard.read("done") is not None
 
 
 @dataclass
@@ -47,8 +47,25 @@ class SimOptions:
     seed: int = 1
     noise: str = "realistic"
     max_steps: int = 20000
-    rule: MergeRule = MergeRule.MASTER_COPY
     arbiter: str = "winner-take-all"
+    task: str = DEFAULT_TASK
+    #: The task's options as given (CLI or TOML); the task's defaults fill the rest.
+    task_options: dict[str, object] = field(default_factory=dict)
+
+    def load(self) -> tuple[Task, dict[str, object]]:
+        """The task and its resolved options (raises on an unknown task or option)."""
+        from collective.task import resolve_options
+
+        task = load_task(self.task)
+        return task, resolve_options(task.options, self.task_options, task.name)
+
+
+def build_robot(task: Task, options: dict[str, object], arbiter: str, name: str, members: list[str],
+                start: tuple[int, int, Heading], body: Any, clock: Callable[[], float] | None = None) -> SimRobot:
+    """One robot of ``task`` over ``body`` (anything with a Body's calls and a ``spec()``)."""
+    setup = RobotSetup(name, members, start, body.spec(), dict(options), clock)
+    built = task.build(setup, body, ARBITERS[arbiter]())
+    return SimRobot(name, built.board, built.cycle, body)
 
 
 @dataclass
@@ -56,6 +73,7 @@ class LocalTeam:
     """Every robot of a team stepping in one process."""
 
     options: SimOptions
+    task: Task
     robots: list[SimRobot] = field(default_factory=list)
     starts: list[tuple[int, int, Heading]] = field(default_factory=list)
     hop_seconds: list[float] = field(default_factory=list)
@@ -66,20 +84,19 @@ class LocalTeam:
     cycle_seconds: list[float] | None = None
 
     @classmethod
-    def build(cls, options: SimOptions, clock: Callable[[], float] = time.time) -> LocalTeam:
+    def build(cls, options: SimOptions, clock: Callable[[], float] = time.time,
+              bodies: list[Body] | None = None) -> LocalTeam:
+        """A team of ``options``; ``bodies`` replaces the simulated ones (e.g. emulated BrainStems)."""
+        task, values = options.load()
         world = options.world
         starts = world.with_robots(options.robots, options.seed)
         names = [f"r{i + 1}" for i in range(len(starts))]
-        physics = Physics(world)
-        team = cls(options, starts=starts)
-        noise = NOISE[options.noise]
-        for i, (x, y, h) in enumerate(starts):
-            physics.add(x, y, h)
-            config = MappingConfig(names[i], names, (x, y, h), world.cell_inches,
-                                   world.sonar_range_inches, rule=options.rule)
-            board = MappingBoard(config, clock)
-            body = SimBody(physics, i, noise, random.Random(f"{options.seed}/{names[i]}"))
-            team.robots.append(SimRobot(names[i], board, mapping_cycle(body, ARBITERS[options.arbiter]()), body))
+        if bodies is None:
+            _, sim = team_bodies(world, starts, names, NOISE[options.noise], options.seed)
+            bodies = list(sim)
+        team = cls(options, task, starts=starts)
+        for name, start, body in zip(names, starts, bodies):
+            team.robots.append(build_robot(task, values, options.arbiter, name, names, start, body, clock))
         for robot in team.robots:
             team.paths[robot.name] = [robot.board.cell]
             team._share(robot)
@@ -106,6 +123,9 @@ class LocalTeam:
             t0 = time.perf_counter()
             robot.cycle.run(robot.board)
             robot.board.publish()
+            reason = self.task.done(robot.board)
+            if reason is not None:
+                robot.board.blackboard.put("done", reason, "runtime")
             if self.cycle_seconds is not None:
                 self.cycle_seconds.append(time.perf_counter() - t0)
             robot.steps += 1
@@ -123,22 +143,28 @@ class LocalTeam:
                 progress(self)
         if not all(r.done for r in self.robots):
             return "max_steps"
-        return "met" if any(r.board.blackboard.read("met") for r in self.robots) else "explored"
+        return self.task.team_done([r.board.blackboard.read("done") for r in self.robots])
 
     # -- what a run shows ------------------------------------------------------------------
-    def layers(self) -> list[OccupancyGrid]:
-        """Each robot's own map layer, in team order."""
-        return [r.board.map.layers[r.name] for r in self.robots]
+    def view(self) -> TeamView:
+        """Every robot's own entries, as its own board holds them."""
+        names = [r.name for r in self.robots]
+        entries = {r.name: r.board.blackboard.delta({}, owners=[r.name]) for r in self.robots}
+        return TeamView(names, entries, self.options.world, self.starts)
 
-    def coverage(self) -> float:
-        return coverage_of(self.options.world, self.starts, self.layers())
+    def team_steps(self) -> int:
+        return max((r.steps for r in self.robots), default=0)
+
+    def progress_line(self) -> str:
+        return self.task.progress(self.view())
 
     def picture(self, title: str = "") -> MapPicture:
         poses = {r.name: r.board.pose for r in self.robots}
-        return picture(self.options.world, self.layers(), poses, self.paths, title)
+        return picture(self.options.world, self.task.draw(self.view()), poses, self.paths, title)
 
     def report(self, done: str, wall_s: float) -> dict[str, object]:
-        result = build_report(self.options.world, self.options.seed, self.starts, self.layers(),
-                              [r.steps for r in self.robots], done, self.rotations, self.hop_seconds, wall_s)
+        result = build_report(self.options.world, self.options.seed, self.starts, [r.steps for r in self.robots],
+                              done, self.rotations, self.hop_seconds, wall_s, self.task.name,
+                              self.task.figures(self.view()))
         result.update(transport="local", faults=[], survivors=[r.name for r in self.robots])
         return result

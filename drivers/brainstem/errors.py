@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+from collective.body import BodyError
 
-class BrainStemError(Exception):
+
+class BrainStemError(BodyError):
     """Anything that went wrong talking to a BrainStem network."""
 
 

@@ -1,0 +1,81 @@
+"""The mapping task as a :class:`~collective.task.Task`: the runtime's first task, not its only one.
+
+Options: ``merge`` (how a robot composes its teammates' layers: the thesis's
+``master-copy``, or ``latest``). Report figures: ``coverage`` and ``accuracy`` of the
+composed team map against the world's ground truth, and ``overlap`` (per-robot
+coverage summed, minus one). Pictures: the composed map.
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+from collective.arbiter import Arbiter
+from collective.body import Body
+from collective.grid import OccupancyGrid
+from collective.mapping import mapping_cycle
+from collective.mapping.board import SCHEMA, MappingBoard, MappingConfig
+from collective.task import BaseTask, Drawing, Option, RobotSetup, TaskRobot, TeamView
+from collective.teammap import MergeRule, TeamMap, compose
+
+
+class MappingTask(BaseTask):
+    """Map every reachable cell: perimeter first, then whatever the perimeter left (thesis ch. 5)."""
+
+    name = "mapping"
+    summary = "map the world: follow the outer wall, then explore what is left (the thesis's task)"
+    options = (Option("merge", MergeRule.MASTER_COPY.value,
+                      "how robots compose each other's maps (master-copy: the thesis's own-copy-wins)",
+                      tuple(r.value for r in MergeRule)),)
+    schema = SCHEMA
+
+    def build(self, setup: RobotSetup, body: Body, arbiter: Arbiter) -> TaskRobot:
+        config = MappingConfig(setup.robot, setup.members, setup.start, setup.body.cell_inches,
+                               setup.body.sonar_range_inches, rule=MergeRule(setup.options.get("merge", "master-copy")))
+        kwargs = {} if setup.clock is None else {"clock": setup.clock}
+        board = MappingBoard(config, recovered=setup.recovered, options=setup.options, **kwargs)
+        return TaskRobot(board, mapping_cycle(body, arbiter))
+
+    def done(self, board: MappingBoard) -> str | None:
+        if board.blackboard.read("mode") != "done":
+            return None
+        return "met" if board.blackboard.read("met") else "explored"
+
+    def team_done(self, reasons: Sequence[str]) -> str:
+        return "met" if "met" in reasons else "explored"
+
+    # -- what a run shows ----------------------------------------------------------------------
+    def layers(self, view: TeamView) -> list[OccupancyGrid]:
+        """Each robot's own map layer (team order), from its tiles."""
+        merged = TeamMap("view", view.members)
+        for robot in view.members:
+            for e in view.own(robot, "map/"):
+                merged.accept(e)
+        return [merged.layers.get(r, OccupancyGrid()) for r in view.members]
+
+    def figures(self, view: TeamView) -> dict[str, object]:
+        if view.world is None:
+            return {}
+        from collective.sim.report import map_figures
+
+        return map_figures(view.world, view.starts, self.layers(view))
+
+    def progress(self, view: TeamView) -> str:
+        if view.world is None:
+            return ""
+        from collective.sim.report import coverage_of
+
+        return f"coverage {100 * coverage_of(view.world, view.starts, self.layers(view)):5.1f}%"
+
+    def draw(self, view: TeamView) -> Drawing:
+        layers = [g for g in self.layers(view) if g.cells.size]
+        if not layers:
+            return Drawing()
+        x0 = min(g.origin[0] for g in layers)
+        y0 = min(g.origin[1] for g in layers)
+        x1 = max(g.origin[0] + g.cells.shape[1] for g in layers)
+        y1 = max(g.origin[1] + g.cells.shape[0] for g in layers)
+        return Drawing(compose([g.window(x0, y0, x1 - x0, y1 - y0) for g in layers]), (x0, y0))
+
+
+TASK = MappingTask()

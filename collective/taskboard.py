@@ -1,0 +1,152 @@
+"""The board every task builds on: a blackboard plus where the robots are.
+
+Behaviors stay independent: everything they share is on the blackboard. A
+:class:`TaskBoard` only derives, from its entries, what every task's behaviors look up
+fast: this robot's pose and track (``pose``, ``track/<k>``), where the live teammates
+are, and who has finished (``done``). A task's own board subclasses it and adds its
+knowledge (the mapping task adds the team map). Validation of teammates' entries goes
+through the task's :class:`~collective.task.Schema` plus the runtime's own paths.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections import deque
+from typing import Any
+
+from collective.blackboard import Blackboard, Entry
+from collective.heading import Heading
+from collective.task import CORE_SCHEMA, TRACK_CHUNK, Cell, Pose, RobotSetup, Schema
+
+log = logging.getLogger(__name__)
+#: How many rejection reasons a board keeps (each is logged as it happens).
+REJECTIONS_KEPT = 100
+
+
+class TaskBoard:
+    """A robot's blackboard, its pose and track, and its teammates' positions."""
+
+    def __init__(self, setup: RobotSetup, schema: Schema = Schema()) -> None:
+        self.setup = setup
+        self.robot = setup.robot
+        self.members = list(setup.members)
+        self.clock = setup.clock or time.time
+        self.schema = CORE_SCHEMA + schema
+        self.blackboard = Blackboard(setup.robot, self.clock, self.check)
+        self.poses: dict[str, Pose] = {}
+        #: Cells any teammate has stood on, and cells this robot has.
+        self.team_walked: set[Cell] = set()
+        self.own_walked: set[Cell] = set()
+        self._track: list[int] = []
+        self._track_chunk = 0
+        # The latest reasons only: a rogue peer must not grow a robot's memory.
+        self.rejected: deque[str] = deque(maxlen=REJECTIONS_KEPT)
+        self._mates: dict[str, Pose] | None = None  # teammates(), until a pose or liveliness changes
+        self.blackboard.subscribe(self._on_entry)
+        for e in self.blackboard.restore_own(setup.recovered):
+            if not e.deleted:
+                self.recover(e)
+        x, y, h = setup.start
+        self.set_pose(x, y, h)
+
+    # -- hooks for a task's board --------------------------------------------------------------
+    def check(self, e: Entry) -> str | None:
+        """Why a teammate's entry is unusable (asked before the board stores it)."""
+        return self.schema.check(e)
+
+    def on_entry(self, e: Entry) -> None:
+        """A teammate's entry was stored (own writes and tombstones never reach here)."""
+
+    def recover(self, e: Entry) -> None:
+        """Take back one of this robot's own entries after a restart."""
+        if e.path.startswith("track/"):
+            cells = _cells(e.value)
+            self.own_walked.update(cells)
+            chunk = e.path.split("/")[1]
+            if chunk.isdigit() and int(chunk) >= self._track_chunk:
+                self._track_chunk = int(chunk)
+                self._track = [v for c in cells for v in c]
+
+    def publish(self) -> int:
+        """Put what the cycle derived on the blackboard; returns how many entries (none here)."""
+        return 0
+
+    # -- derived knowledge ---------------------------------------------------------------------
+    def _on_entry(self, e: Entry) -> None:
+        if e.path in _MATE_PATHS and (e.owner != self.robot or e.path == "team/alive"):
+            self._mates = None
+        if e.owner == self.robot or e.deleted:
+            return
+        if e.path == "pose":
+            x, y, h = e.value
+            self.poses[e.owner] = (x, y, Heading(h))
+        elif e.path.startswith("track/"):
+            self.team_walked.update(_cells(e.value))
+        self.on_entry(e)
+
+    def reject(self, why: str) -> None:
+        """Note a rejection (kept bounded) and log it."""
+        self.rejected.append(why)
+        log.warning("%s rejected %s", self.robot, why)
+
+    # -- own state -----------------------------------------------------------------------------
+    @property
+    def pose(self) -> Pose:
+        return self.poses[self.robot]
+
+    @property
+    def cell(self) -> Cell:
+        x, y, _ = self.poses[self.robot]
+        return x, y
+
+    @property
+    def heading(self) -> Heading:
+        return self.poses[self.robot][2]
+
+    def set_pose(self, x: int, y: int, heading: Heading, writer: str = "actuators") -> None:
+        """Record where this robot is; a new cell joins its track."""
+        self.poses[self.robot] = (x, y, heading)
+        self.blackboard.put("pose", [x, y, int(heading)], writer)
+        if (x, y) not in self.own_walked:
+            self.own_walked.add((x, y))
+            self._track += [x, y]
+            self.blackboard.put(f"track/{self._track_chunk}", list(self._track), writer)
+            if len(self._track) >= 2 * TRACK_CHUNK:
+                self._track, self._track_chunk = [], self._track_chunk + 1
+
+    @property
+    def finished(self) -> bool:
+        """Whether the runtime has marked this robot done."""
+        return self.blackboard.read("done") is not None
+
+    def option(self, name: str) -> Any:
+        """A task option's value for this robot."""
+        return self.setup.options[name]
+
+    # -- questions behaviors ask ---------------------------------------------------------------
+    def teammates(self) -> dict[str, Pose]:
+        """Where the live teammates are. A robot gone from ``team/alive`` (written by the
+        robot's process from liveliness; absent means everyone is alive) is left out: its
+        last published pose may be cells behind its body."""
+        if self._mates is None:
+            alive = self.blackboard.read("team/alive")
+            self._mates = {r: p for r, p in self.poses.items() if r != self.robot and (alive is None or r in alive)}
+        return self._mates
+
+    def stopped_teammates(self) -> set[str]:
+        """Live teammates that will not move again: they are done."""
+        return {r for r in self.teammates() if self.blackboard.read("done", owner=r) is not None}
+
+    def teammate_at(self, cell: Cell) -> str | None:
+        for r, (x, y, _) in self.teammates().items():
+            if (x, y) == cell:
+                return r
+        return None
+
+
+_MATE_PATHS = frozenset({"pose", "team/alive"})
+
+
+def _cells(value: Any) -> list[Cell]:
+    return list(zip(value[::2], value[1::2])) if isinstance(value, list) else []

@@ -1,0 +1,58 @@
+"""Finding tasks by name: the ``collective.tasks`` entry points, or ``package.module:attr``.
+
+The bundled tasks are registered in the project's ``pyproject.toml`` like anybody
+else's; a task in another distribution registers itself the same way::
+
+    [project.entry-points."collective.tasks"]
+    rendezvous = "rendezvous_task:TASK"
+
+An entry point (or ``module:attr``) names a task object, or a class to instantiate.
+"""
+
+from __future__ import annotations
+
+import importlib
+from importlib.metadata import entry_points
+from typing import Any
+
+from collective.task import Task
+
+GROUP = "collective.tasks"
+DEFAULT_TASK = "mapping"
+
+
+class TaskError(ValueError):
+    """An unknown task name, or a ``module:attr`` that is not a task."""
+
+
+def known_tasks() -> list[str]:
+    """The names registered under the ``collective.tasks`` entry-point group."""
+    return sorted({ep.name for ep in entry_points(group=GROUP)})
+
+
+def _unknown(name: str, why: str) -> TaskError:
+    return TaskError(f"{why}; known tasks: {', '.join(known_tasks()) or 'none'} "
+                     f"(or name one as package.module:attr)")
+
+
+def load_task(name: str) -> Task:
+    """The task called ``name``; raises :class:`TaskError` (listing the known ones) if none is."""
+    if ":" in name:
+        module, _, attr = name.partition(":")
+        try:
+            found: Any = getattr(importlib.import_module(module), attr)
+        except ImportError as err:
+            raise _unknown(name, f"task {name!r}: cannot import {module!r} ({err})") from None
+        except AttributeError:
+            raise _unknown(name, f"task {name!r}: {module!r} has no {attr!r}") from None
+    else:
+        eps = [ep for ep in entry_points(group=GROUP) if ep.name == name]
+        if not eps:
+            raise _unknown(name, f"no task {name!r}")
+        found = eps[0].load()
+    task = found() if isinstance(found, type) else found
+    missing = [a for a in ("name", "options", "schema", "build", "done", "team_done", "figures", "progress", "draw")
+               if not hasattr(task, a)]
+    if missing:
+        raise TaskError(f"{name!r} is not a task: it lacks {', '.join(missing)} (subclass collective.task.BaseTask)")
+    return task
