@@ -45,6 +45,15 @@ def task_options_given(args: argparse.Namespace, task: Task) -> dict[str, object
     return {o.name: v for o in task.options if (v := getattr(args, f"task_{o.name}", None)) is not None}
 
 
+def briefed(task: Task, world: object, given: dict[str, object]) -> dict[str, object]:
+    """``given`` plus the mission briefing a simulated world gives a task that asks for it:
+    an ``expect`` option hears how many targets there are (never where), unless given."""
+    targets = getattr(world, "targets", [])
+    if targets and "expect" not in given and any(o.name == "expect" for o in task.options):
+        return {**given, "expect": len(targets)}
+    return given
+
+
 def _chosen_task(argv: list[str]) -> Task:
     pre = argparse.ArgumentParser(add_help=False)
     pre.add_argument("--task", default=DEFAULT_TASK)
@@ -82,6 +91,8 @@ def _parser(task: Task) -> argparse.ArgumentParser:
                          ("restart", "SIGKILL and start again")):
         sim.add_argument(f"--{action}", action="append", default=[], metavar="R@STEP",
                          help=f"{what} robot R's process at its step STEP (repeatable)")
+    sim.add_argument("--targets", type=int, default=0, metavar="K",
+                     help="place K light targets on reachable cells chosen by the seed, besides the world's own")
     sim.add_argument("--json", action="store_true", help="print the report as JSON on the last line")
     sim.add_argument("--png", metavar="PATH", help="write a picture of the final map")
     _task_arguments(sim, task)
@@ -103,6 +114,8 @@ def _parser(task: Task) -> argparse.ArgumentParser:
     world.add_argument("--noise", choices=sorted(NOISE), default="realistic")
     world.add_argument("--team", default="sim")
     world.add_argument("--listen", default="tcp/127.0.0.1:7447", metavar="ENDPOINT")
+    world.add_argument("--targets", type=int, default=0, metavar="K",
+                       help="place K light targets on reachable cells chosen by the seed, besides the world's own")
     _task_arguments(world, task)
 
     router = sub.add_parser("router", help="run a Zenoh router for teams that span networks",
@@ -155,6 +168,7 @@ def _parser(task: Task) -> argparse.ArgumentParser:
     bsim.add_argument("--world", default="office")
     bsim.add_argument("--robots", type=int, default=2)
     bsim.add_argument("--seconds", type=float, default=3.0, help="how long to run missions for")
+    bsim.add_argument("--targets", type=int, default=0, metavar="K", help="place K light targets (as sim does)")
     _task_arguments(bsim, task)
     bring = bench_sub.add_parser("ring", help="token ring latency, rotation, recovery, bytes per hop, RSS")
     bring.add_argument("--robots", type=int, action="append",
@@ -223,9 +237,9 @@ def _sim(args: argparse.Namespace) -> int:
     if args.robots < 1 or args.max_steps < 1:
         print("collective: error: --robots and --max-steps must be at least 1", file=sys.stderr)
         return 2
-    world = load_world(args.world)
+    world = load_world(args.world).with_targets(args.targets, args.seed)
     options = SimOptions(world, args.robots, args.seed, args.noise, args.max_steps, args.arbiter,
-                         args.task, task_options_given(args, args.task_object))
+                         args.task, briefed(args.task_object, world, task_options_given(args, args.task_object)))
     options.load()  # an option the task does not take is an error before anything starts
     transport = args.transport or ("local" if args.body == "brainstem" else "zenoh")
     if transport == "local" and (args.kill or args.stop or args.restart):
@@ -294,7 +308,7 @@ def _world(args: argparse.Namespace) -> int:
     from collective.transport.config import ZenohSettings
     from collective.transport.keys import TeamKeys
 
-    world = load_world(args.world)
+    world = load_world(args.world).with_targets(args.targets, args.seed)
     starts = world.with_robots(args.robots, args.seed)
     names = [f"r{i + 1}" for i in range(len(starts))]
     physics = Physics(world)
@@ -331,7 +345,9 @@ def _bench(args: argparse.Namespace) -> int:
     from collective.bench import bench_bytes_per_hop, bench_ring_size, bench_sim
 
     if args.what == "sim":
-        figures = bench_sim(load_world(args.world), args.robots, args.seconds)
+        world = load_world(args.world).with_targets(args.targets, 1)
+        figures = bench_sim(world, args.robots, args.seconds, task=args.task,
+                            task_options=briefed(args.task_object, world, task_options_given(args, args.task_object)))
         print("\n".join(figures.lines()))
         return 0
     print("token ring over Zenoh on loopback (idle robots, one process each):", flush=True)

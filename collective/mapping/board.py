@@ -24,6 +24,7 @@ from collective.teammap import MAP_SECTION, MergeRule, TeamMap, parse_tile_path
 SCHEMA = Schema((
     BoardPath("map/*/*", "this robot's observations: a map tile of int8 cells (checked by the board)"),
     BoardPath("sonar/*", "the side's sonar in inches this cycle (None: no echo)"),
+    BoardPath("light/*", "the side's raw light reading this cycle"),
     BoardPath("compass", "the compass bearing in degrees"),
     BoardPath("heading", "the cardinal heading the compass says"),
     BoardPath("mode", "perimeter, explore or done"),
@@ -63,14 +64,17 @@ class MappingBoard(TaskBoard):
     """A task board plus the team map derived from the teammates' tiles."""
 
     def __init__(self, config: MappingConfig, clock: Callable[[], float] = time.time,
-                 recovered: Iterable[Entry] = (), options: dict[str, object] | None = None) -> None:
+                 recovered: Iterable[Entry] = (), options: dict[str, object] | None = None,
+                 schema: Schema = Schema(), body: BodySpec | None = None) -> None:
+        """``schema``: a task's own paths on top of the mapping ones (a task built on the map);
+        ``body``: the body's spec, when it says more than the config's cell and sonar."""
         self.config = config
         self.map = TeamMap(config.robot, config.team, config.rule, config.bound)
         self._checked: tuple[Entry, Tile] | None = None
         setup = RobotSetup(config.robot, list(config.team), config.start,
-                           BodySpec(config.cell_inches, config.sonar_range_inches),
+                           body or BodySpec(config.cell_inches, config.sonar_range_inches),
                            dict(options or {}), clock, list(recovered))
-        super().__init__(setup, SCHEMA)
+        super().__init__(setup, SCHEMA + schema)
 
     def recover(self, e: Entry) -> None:
         """Take back this robot's own map layer and track after a restart."""

@@ -9,7 +9,7 @@ targets the robot keeps its heading and avoids going back the way it came.
 from __future__ import annotations
 
 from collections import deque
-from typing import Callable, Collection
+from typing import Callable, Collection, Iterator
 
 import numpy as np
 
@@ -43,23 +43,33 @@ def plan_to_frontier(view: OccupancyGrid, start: Cell, heading: Heading,
     """
     stands, ox, oy = frontier_mask(view)
     h, w = stands.shape
+    came: dict[Cell, Cell | None] = {}
+    for cx, cy in reach(view, start, heading, blocked, came):
+        j, i = cx - ox, cy - oy
+        if 0 <= i < h and 0 <= j < w and stands[i, j] and accept((cx, cy)):
+            return path_from(came, (cx, cy))
+    return None
+
+
+def reach(view: OccupancyGrid, start: Cell, heading: Heading, blocked: Collection[Cell],
+          came: dict[Cell, Cell | None]) -> Iterator[Cell]:
+    """Cells reachable from ``start`` over known-empty cells, nearest first, start excluded.
+
+    Among equally near cells, those ahead come first, then to the sides, then back. Each
+    cell's predecessor goes into ``came`` (for :func:`path_from`) before it is yielded. The
+    start is passable whatever the map says; ``blocked`` cells are not.
+    """
+    ox, oy = view.origin
     cells = view.cells
-    order = (heading, heading.left(), heading.right(), heading.back())
-    steps = [(d.dx, d.dy) for d in order]
-    came: dict[Cell, Cell | None] = {start: None}
+    h, w = cells.shape
+    steps = [(d.dx, d.dy) for d in (heading, heading.left(), heading.right(), heading.back())]
+    came[start] = None
     queue = deque([start])
     blocked = set(blocked)
     while queue:
-        cur = queue.popleft()
-        cx, cy = cur
-        j, i = cx - ox, cy - oy
-        if cur != start and 0 <= i < h and 0 <= j < w and stands[i, j] and accept(cur):
-            path = []
-            node: Cell | None = cur
-            while node is not None and node != start:
-                path.append(node)
-                node = came[node]
-            return path[::-1]
+        cx, cy = cur = queue.popleft()
+        if cur != start:
+            yield cur
         for dx, dy in steps:
             nxt = (cx + dx, cy + dy)
             if nxt in came or nxt in blocked:
@@ -68,7 +78,16 @@ def plan_to_frontier(view: OccupancyGrid, start: Cell, heading: Heading,
             if 0 <= ni < h and 0 <= nj < w and cells[ni, nj] == EMPTY:
                 came[nxt] = cur
                 queue.append(nxt)
-    return None
+
+
+def path_from(came: dict[Cell, Cell | None], cell: Cell) -> list[Cell]:
+    """The way from the search's start to ``cell`` (start excluded), from :func:`reach`'s ``came``."""
+    path = []
+    node: Cell | None = cell
+    while node is not None and came[node] is not None:
+        path.append(node)
+        node = came[node]
+    return path[::-1]
 
 
 def is_stand(view: OccupancyGrid, cell: Cell) -> bool:

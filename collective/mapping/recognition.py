@@ -72,10 +72,10 @@ class ObjectRecognition:
         action = self._action
         if action in ("left", "right"):
             self.turns_in_place += 1
-            bb.put("anchor", _choose_anchor(board, action), self.name)
+            bb.put("anchor", choose_anchor(board, action), self.name)
             bb.put("motion", action, self.name)
         elif action == "forward":
-            bb.put("anchor", _choose_anchor(board, "front"), self.name)
+            bb.put("anchor", choose_anchor(board, "front"), self.name)
         if self.turns_in_place > MAX_TURNS_IN_PLACE:
             self._set_mode(board, "done")
             bb.put("status", "stuck: boxed in", self.name)
@@ -168,7 +168,7 @@ class ObjectRecognition:
         if not self.path:
             return self._no_target(board)
         self.waits = 0
-        action = _turn_toward(board.heading, here, self.path[0])
+        action = turn_toward(board.heading, here, self.path[0])
         if action == "forward" and board.side_state("front") == "blocked":
             # The map says free, the sonar says not: something stands there that is not
             # on the map (a dead robot's body on its own track). Go round it.
@@ -176,7 +176,7 @@ class ObjectRecognition:
             self._replan(board)
             if not self.path:
                 return self._no_target(board)
-            action = _turn_toward(board.heading, here, self.path[0])
+            action = turn_toward(board.heading, here, self.path[0])
         return action
 
     def _replan(self, board: MappingBoard) -> None:
@@ -219,7 +219,7 @@ class ObjectRecognition:
     def _anchor_ok(self, board: MappingBoard) -> bool:
         anchor = board.blackboard.read("anchor")
         if anchor is None:
-            return _choose_anchor(board, "front") is None
+            return choose_anchor(board, "front") is None
         return _usable(board, anchor)
 
 
@@ -241,7 +241,8 @@ def _fresh_wall_side(board: MappingBoard) -> str | None:
     return None
 
 
-def _turn_toward(heading: Heading, here: Cell, nxt: Cell) -> str:
+def turn_toward(heading: Heading, here: Cell, nxt: Cell) -> str:
+    """The motion (``forward``, ``left`` or ``right``) that starts the robot toward the neighbour ``nxt``."""
     dx, dy = nxt[0] - here[0], nxt[1] - here[1]
     want = next(h for h in Heading if (h.dx, h.dy) == (dx, dy))
     if want is heading:
@@ -253,7 +254,7 @@ def _turn_toward(heading: Heading, here: Cell, nxt: Cell) -> str:
 _AXIS_AFTER = {"front": ("front", "back"), "right": ("right", "left"), "left": ("left", "right")}
 
 
-def _choose_anchor(board: MappingBoard, facing: str) -> str | None:
+def choose_anchor(board: MappingBoard, facing: str) -> str | None:
     """The nearer usable object ahead or behind once facing ``facing`` (a current side)."""
     ahead, behind = _AXIS_AFTER[facing]
     options = [(board.reading(s), new) for s, new in ((ahead, "front"), (behind, "back"))

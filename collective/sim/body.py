@@ -10,14 +10,15 @@ import random
 from dataclasses import dataclass, field
 
 from collective.body import BodySpec, MoveResult
-from collective.heading import Heading, step
+from collective.heading import SIDES, Heading, step
+from collective.light import PEAK, added_light, in_sight
 from collective.sim.models import NoiseModel
 from collective.sim.world import World
 
 #: Drive pulses a motion may take before the body gives up on it.
 MAX_PULSES = 12
-#: Raw reading of the light sensors in the simulated room.
-AMBIENT_LIGHT = 120
+#: Raw reading of the light sensors in the simulated room, away from every target.
+AMBIENT_LIGHT = 60
 
 
 @dataclass
@@ -67,10 +68,14 @@ class SimBody:
         self.range_in = physics.world.sonar_range_inches
         self._reach: dict[str, int] = {}
         self._reach_version = -1
+        # Each photocell's bias is the robot's, not the run's: its own stream, so the
+        # body's stream (and every run of the mapping task) stays what it was.
+        self._light_bias = {side: random.Random(f"photocell/{index}/{side}").gauss(0.0, noise.light_bias_sd)
+                            if noise.light_bias_sd else 0.0 for side in SIDES}
 
     def spec(self) -> BodySpec:
-        """What this body is: its world's cell size and sonar reach."""
-        return BodySpec(self.cell_in, self.range_in)
+        """What this body is: its world's cell size, sonar reach and light reach."""
+        return BodySpec(self.cell_in, self.range_in, self.world.light_range_cells)
 
     def _heading_of(self, side: str) -> Heading:
         return self.physics.headings[self.index].relative(side)
@@ -101,11 +106,23 @@ class SimBody:
         return max(reading, 1)
 
     def light(self, side: str) -> int:
-        # The simulated room is evenly lit; only the sensor's own noise varies.
-        value = AMBIENT_LIGHT
-        if self.noise.light_sd:
-            value += self.rng.gauss(0.0, self.noise.light_sd)
-        return max(0, min(255, int(value)))
+        """Ambient light plus what every target in sight adds (:mod:`collective.light`)."""
+        value = AMBIENT_LIGHT + self._light_bias[side]
+        world = self.world
+        if world.targets:
+            axis, reach = self._heading_of(side), world.light_range_cells
+            here = x, y = self.physics.cells[self.index]
+            for tx, ty in world.targets:
+                dx, dy = tx - x, ty - y
+                if dx * dx + dy * dy <= reach * reach and in_sight(world.is_blocked, here, (tx, ty)):
+                    value += added_light(dx, dy, axis, reach)
+        n = self.noise
+        if n.light_sd:
+            z = self.rng.gauss(0.0, 1.0)
+            value += n.light_sd * z
+            if n.light_glint_z and z > n.light_glint_z:
+                value += PEAK
+        return max(0, min(255, int(round(value))))
 
     def compass(self) -> float:
         degrees = self.physics.headings[self.index].degrees

@@ -2,18 +2,20 @@
 
 `.world`: lines starting ``;`` are comments, or ``; key: value`` settings for the keys
 in :data:`SETTINGS`; every other line is a row of cells, north up: ``#`` blocked,
-``.`` free, ``^ > v <`` a robot's start cell and heading. Rows may differ in length;
-beyond the grid everything is blocked. Robots are numbered in reading order.
+``.`` free, ``^ > v <`` a robot's start cell and heading, ``*`` a light target on a free
+cell. Rows may differ in length; beyond the grid everything is blocked. Robots are
+numbered in reading order.
 
 MovingAI `.map`: ``type``, ``height``, ``width``, ``map`` header lines, then the rows;
-``@ O T W`` blocked, ``. G S`` free. It has no start markers, so robots are placed.
+``@ O T W`` blocked, ``. G S`` free. It has no start markers, so robots are placed; it
+has no targets either, so they are placed too (:meth:`World.with_targets`).
 """
 
 from __future__ import annotations
 
 import random
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
 
@@ -22,8 +24,11 @@ import numpy as np
 from collective.heading import Heading, step
 
 Cell = tuple[int, int]
-#: ``; key: value`` settings a world file may carry, with their defaults.
-SETTINGS: dict[str, float] = {"cell_inches": 16, "sonar_range_ft": 20}
+#: ``; key: value`` settings a world file may carry, with their defaults. A light target
+#: farther than ``light_range_cells`` (centre to centre) adds nothing to a light reading.
+SETTINGS: dict[str, float] = {"cell_inches": 16, "sonar_range_ft": 20, "light_range_cells": 6}
+#: Settings that count something, so must be whole numbers.
+_WHOLE = {"cell_inches", "light_range_cells"}
 BUNDLED = ("tabletop", "office", "nested", "hall")
 _MOVINGAI_BLOCKED, _MOVINGAI_FREE = set("@OTW"), set(".GS")
 
@@ -47,6 +52,9 @@ class World:
     cell_inches: int = 16
     sonar_range_ft: float = 20.0
     source: str = ""
+    #: Light targets (free cells), in reading order then placement order.
+    targets: list[Cell] = field(default_factory=list)
+    light_range_cells: int = 6
     #: Cells-to-the-first-blocked-cell tables, one per heading, built on demand; nested
     #: lists, because every simulated sonar ping reads one cell of them.
     _reach: dict[Heading, list[list[int]]] = field(default_factory=dict, repr=False)
@@ -76,6 +84,38 @@ class World:
     def reachable(self, starts: list[tuple[int, int, Heading]] | None = None) -> np.ndarray:
         """Ground truth: the free cells a robot can drive to from the starts."""
         return _flood(~self.blocked, [(x, y) for x, y, _ in (starts or self.starts)])
+
+    def target_region(self) -> np.ndarray:
+        """Where targets may be: the cells reachable from the start markers, or, without
+        markers, the largest open region (where placed robots start)."""
+        return self.reachable() if self.starts else _largest_region(self)
+
+    def with_targets(self, k: int, seed: int) -> World:
+        """This world with ``k`` more targets on distinct cells of :meth:`target_region`, chosen
+        by the seed: never on a start marker or an existing target, and never side by side
+        (diagonals included) with another target, so that each is one light to locate."""
+        if k < 0:
+            raise WorldError(self.source or self.name, None, f"cannot place {k} targets")
+        if k == 0:
+            return self
+        rng = random.Random(f"{seed}/targets")
+        ys, xs = np.nonzero(self.target_region())
+        free = [(int(x), int(y)) for x, y in zip(xs, ys)]
+        rng.shuffle(free)
+        taken = {(x, y) for x, y, _ in self.starts}
+        placed: list[Cell] = []
+        for cell in free:
+            if len(placed) == k:
+                break
+            if cell in taken or any(max(abs(cell[0] - t[0]), abs(cell[1] - t[1])) <= 1
+                                    for t in (*self.targets, *placed)):
+                continue
+            placed.append(cell)
+        if len(placed) < k:
+            raise WorldError(self.source or self.name, None,
+                             f"has {len(free)} reachable cells, room for only {len(placed)} more targets "
+                             f"(two cells apart, off the starts), not {k}")
+        return replace(self, targets=[*self.targets, *placed])
 
     def with_robots(self, n: int, seed: int) -> list[tuple[int, int, Heading]]:
         """Start poses for ``n`` robots: the file's markers first, then placed ones.
@@ -250,25 +290,38 @@ def parse_world(text: str, name: str, source: str) -> World:
                     raise WorldError(source, lineno, f"setting {key} needs a number, got {value.strip()!r}") from None
                 if settings[key] <= 0:
                     raise WorldError(source, lineno, f"setting {key} must be positive")
+                if key in _WHOLE and not settings[key].is_integer():
+                    raise WorldError(source, lineno, f"setting {key} must be a whole number")
             continue
         if not line.strip():
             continue
-        bad = next((i for i, c in enumerate(line) if c not in "#.^>v<"), None)
+        bad = next((i for i, c in enumerate(line) if c not in "#.^>v<*"), None)
         if bad is not None:
             raise WorldError(source, lineno, f"unexpected character {line[bad]!r} in column {bad + 1} "
-                                             "(cells are # . ^ > v <)")
+                                             "(cells are # . ^ > v < *)")
         rows.append((lineno, line))
     if not rows:
         raise WorldError(source, None, "has no rows of cells")
     width = max(len(r) for _, r in rows)
     blocked = np.ones((len(rows), width), dtype=bool)
     starts = []
-    for y, (_, row) in enumerate(rows):
+    targets: list[tuple[int, Cell]] = []
+    for y, (lineno, row) in enumerate(rows):
         for x, c in enumerate(row):
             blocked[y, x] = c == "#"
             if c in "^>v<":
                 starts.append((x, y, Heading.from_char(c)))
-    return World(name, blocked, starts, int(settings["cell_inches"]), settings["sonar_range_ft"], source)
+            elif c == "*":
+                targets.append((lineno, (x, y)))
+    world = World(name, blocked, starts, int(settings["cell_inches"]), settings["sonar_range_ft"], source,
+                  [cell for _, cell in targets], int(settings["light_range_cells"]))
+    if targets:
+        region = world.target_region()
+        for lineno, (x, y) in targets:
+            if not region[y, x]:
+                raise WorldError(source, lineno, f"the target in column {x + 1} is walled in: "
+                                                 "no robot can reach it")
+    return world
 
 
 def parse_movingai(text: str, name: str, source: str) -> World:
