@@ -52,13 +52,16 @@ def plan_to_frontier(view: OccupancyGrid, start: Cell, heading: Heading,
 
 
 def reach(view: OccupancyGrid, start: Cell, heading: Heading, blocked: Collection[Cell],
-          came: dict[Cell, Cell | None]) -> Iterator[Cell]:
+          came: dict[Cell, Cell | None], through_unknown: bool = False) -> Iterator[Cell]:
     """Cells reachable from ``start`` over known-empty cells, nearest first, start excluded.
 
     Among equally near cells, those ahead come first, then to the sides, then back. Each
     cell's predecessor goes into ``came`` (for :func:`path_from`) before it is yielded. The
-    start is passable whatever the map says; ``blocked`` cells are not.
+    start is passable whatever the map says; ``blocked`` cells are not. With
+    ``through_unknown``, unknown cells within the map's extent are passable too (an
+    optimistic plan, for heading where the map does not reach yet).
     """
+    passable = (EMPTY, UNKNOWN) if through_unknown else (EMPTY,)
     ox, oy = view.origin
     cells = view.cells
     h, w = cells.shape
@@ -75,7 +78,7 @@ def reach(view: OccupancyGrid, start: Cell, heading: Heading, blocked: Collectio
             if nxt in came or nxt in blocked:
                 continue
             nj, ni = nxt[0] - ox, nxt[1] - oy
-            if 0 <= ni < h and 0 <= nj < w and cells[ni, nj] == EMPTY:
+            if 0 <= ni < h and 0 <= nj < w and cells[ni, nj] in passable:
                 came[nxt] = cur
                 queue.append(nxt)
 

@@ -1,11 +1,12 @@
 """The search task's rated behaviors: confirm, avoid, home in, explore (in tie-break order).
 
-* :class:`Confirm` settles the light being homed in on: a target, once two cycles running
-  give clean estimates (readings only one target explains, a cell or two away at most)
-  that agree within a cell (with ``--reach``: once the robot stands on it, lit from all
-  four sides two cycles running); a false light, once its cell has been in sight and dark
-  two cycles running, or after :data:`PURSUIT_LIMIT` cycles. A single misread, however
-  bright, can do neither, so it never counts as a target.
+* :class:`Confirm` settles the light being homed in on: a target, once clean estimates
+  (readings only one target explains, a cell or two away at most) taken from two cells a
+  few cycles apart agree within a cell, or the robot stands on it, lit from all four sides
+  twice (with ``--reach``, only the latter); a false light, once its cell has been in sight
+  and dark two cycles running, or after :data:`PURSUIT_LIMIT` cycles. A single misread,
+  however bright, can do neither, so it never counts as a target; nor can two targets in
+  a line, which look like one nearer target from one cell but not from the next.
 * :class:`Avoid` gets out of the way: of a teammate homing in on a light nearby (its
   claim), or of one that has stood in the robot's way for :data:`PATIENCE` cycles.
 * :class:`HomeIn` follows the light: to where this cycle's estimate (or, in the dark, the
@@ -24,11 +25,14 @@ from collective.heading import Heading, step
 from collective.mapping.frontier import is_stand, path_from, reach
 from collective.mapping.recognition import choose_anchor, turn_toward
 from collective.search.board import Cell, SearchBoard, Sighting, chebyshev
+from collective.search.sensing import SAME_LIGHT
 
 #: Cycles a robot waits for a teammate in its way before it steps aside.
 PATIENCE = 3
+#: Cycles apart two strong estimates may be and still confirm a target together.
+AGREE_WITHIN = 4
 #: Cycles a light may be homed in on before it is given up.
-PURSUIT_LIMIT = 60
+PURSUIT_LIMIT = 100
 #: Cells (Chebyshev) around a teammate's homing claim that others keep out of.
 HOMING_ROOM = 1
 #: Cells (Manhattan) around a teammate's exploring claim that count as its business.
@@ -64,9 +68,10 @@ def step_along(board: SearchBoard, path: list[Cell], writer: str) -> str:
 
 
 def plan(board: SearchBoard, goal: Cell, obstructed: set[Cell]) -> list[Cell]:
-    """The shortest way, round teammates and obstructions, to the reachable known-empty cell
-    nearest ``goal`` (``goal`` itself when the map shows a way there); ``[]`` when no cell
-    is nearer than this robot's own."""
+    """The shortest way to ``goal`` round teammates and obstructions, taking unknown cells
+    for free (driving there maps them; a wall found on the way changes the plan), or, to
+    a goal the map shows no way to, the way to the reachable cell nearest it; ``[]`` when
+    no cell is nearer than this robot's own."""
     blocked = {(x, y) for x, y, _ in board.teammates().values()} | obstructed
     here = board.cell
 
@@ -75,7 +80,7 @@ def plan(board: SearchBoard, goal: Cell, obstructed: set[Cell]) -> list[Cell]:
 
     came: dict[Cell, Cell | None] = {}
     best, best_off = here, off(here)
-    for cell in reach(board.map.view, here, board.heading, blocked, came):
+    for cell in reach(board.map.view, here, board.heading, blocked, came, through_unknown=True):
         if off(cell) < best_off:
             best, best_off = cell, off(cell)
             if best_off == 0:
@@ -96,18 +101,21 @@ class Confirm:
         return 0.0 if self._verdict is None else 0.9
 
     def _judge(self, board: SearchBoard) -> tuple[str, Cell | None] | None:
+        if board.strong and board.strong[-1][0] == board.steps:
+            _, here_b, b = board.strong[-1]
+            for at_a, here_a, a in board.strong[:-1]:
+                if board.steps - at_a > AGREE_WITHIN or chebyshev(a.cell, b.cell) > 1:
+                    continue
+                if board.option("reach"):
+                    if a.on_cell and b.on_cell and here_a == here_b:
+                        return "confirmed", here_b
+                elif here_a != here_b or (a.on_cell and b.on_cell):
+                    return "confirmed", b.cell
         pursued = board.sightings.get(board.pursuit or "")
         if pursued is None:
             return None
         if any(chebyshev(pursued.cell, t) <= 1 for t in board.target_cells()):
             return "dismissed", None  # somebody located it meanwhile
-        if len(board.strong) == 2:
-            (at_a, here_a, a), (at_b, here_b, b) = board.strong
-            if at_b == board.steps and at_a == at_b - 1 and chebyshev(a.cell, b.cell) <= 1:
-                if not board.option("reach"):
-                    return "confirmed", b.cell
-                if a.on_cell and b.on_cell:
-                    return "confirmed", board.cell
         if board.dark >= 2 or board.pursuit_steps > PURSUIT_LIMIT:
             return "dismissed", None
         return None
@@ -118,7 +126,12 @@ class Confirm:
         status, cell = self._verdict
         if cell is not None:
             board.confirm(cell, self.name)
-        board.end_pursuit(status, self.name)
+            board.strong = []
+            pursued = board.sightings.get(board.pursuit or "")
+            if pursued is not None and chebyshev(pursued.cell, cell) <= SAME_LIGHT:
+                board.end_pursuit(status, self.name)
+        else:
+            board.end_pursuit(status, self.name)
         board.blackboard.put("status", f"{status} a light" + (f" at {cell}" if cell else ""), self.name)
 
 

@@ -199,8 +199,8 @@ class SearchBoard(MappingBoard):
         #: out), and where it puts a target (``None``: nothing unexplained in sight).
         self.excess: dict[str, float] = {}
         self.estimate: Estimate | None = None
-        #: The own sighting this robot is homing in on, and its last two strong estimates
-        #: since: (this robot's step, its cell, the estimate).
+        #: The own sighting this robot is homing in on; the last few strong estimates:
+        #: (this robot's step, its cell, the estimate).
         self.pursuit: str | None = None
         self.strong: list[tuple[int, Cell, Estimate]] = []
         #: Own sightings dismissed, and at which step (recent ones are not sighted again at once).
@@ -353,4 +353,4 @@ class SearchBoard(MappingBoard):
     def search_radius(self) -> int:
         """How far (cells) a dark reading rules out a target, whatever the angle
         (:mod:`collective.search.sensing`)."""
-        return max(1, (2 * self.light_range) // 3)
+        return max(1, self.light_range - 1)

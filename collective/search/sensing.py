@@ -19,8 +19,9 @@ no command. In order:
    whose sides (the sensors that would see a target there) are all quiet, is searched:
    at that range any target at any bearing would have lit them past :data:`QUIET`.
 5. **Sightings.** An estimate nobody has a sighting for (within two cells) becomes an
-   own sighting; while homing in, estimates update the pursued sighting and the strong
-   ones (clean, within :data:`STRONG` cells; see :func:`locate`) are kept for confirmation.
+   own sighting; while homing in, estimates update the pursued sighting. The strong ones
+   (clean, within :data:`STRONG` cells; see :func:`locate`) are kept for confirmation,
+   homing in or not: a robot passing by a light a teammate is homing in on settles it.
 """
 
 from __future__ import annotations
@@ -164,12 +165,12 @@ class LightSensing:
 
     def _note(self, board: SearchBoard, estimate: Estimate) -> None:
         """A light nobody has a sighting for becomes one; a pursued light keeps its sighting current."""
+        if estimate.clean and estimate.distance <= STRONG:
+            board.strong.append((board.steps, board.cell, estimate))
+            del board.strong[:-4]
         pursued = board.sightings.get(board.pursuit or "")
         if pursued is not None:
             board.update_sighting(pursued, self.name, estimate.cell, estimate.confidence)
-            if estimate.clean and estimate.distance <= STRONG:
-                board.strong.append((board.steps, board.cell, estimate))
-                del board.strong[:-2]
             return
         recent = [s.cell for s, at in board.dismissed if board.steps - at <= DISMISSED_MEMORY]
         if all(chebyshev(c, estimate.cell) > SAME_LIGHT for c in [*(s.cell for s in board.open_sightings()), *recent]):
@@ -177,15 +178,15 @@ class LightSensing:
 
     @staticmethod
     def _follow_pursuit(board: SearchBoard, estimate: Estimate | None) -> None:
-        """Count the cycles the pursued light's cell has been in sight and dark."""
+        """Count the cycles the pursued light's cell has been in sight (or is a wall) and dark."""
         pursued = board.sightings.get(board.pursuit or "")
         if pursued is None:
             return
         board.pursuit_steps += 1
         cell, here = pursued.cell, board.cell
         near = (cell[0] - here[0]) ** 2 + (cell[1] - here[1]) ** 2 <= board.search_radius ** 2
-        if estimate is None and near and not board.light_blocked(*cell) \
-                and in_sight(board.light_blocked, here, cell):
+        # A light put inside a wall is a misread: no target stands in one.
+        if estimate is None and near and (board.light_blocked(*cell) or in_sight(board.light_blocked, here, cell)):
             board.dark += 1
         else:
             board.dark = 0
