@@ -11,8 +11,9 @@ import statistics
 import time
 from dataclasses import dataclass
 
+from typing import Any
+
 from collective.arbiter import Cycle
-from collective.mapping.board import MappingBoard
 from collective.sim.team import LocalTeam, SimOptions
 from collective.sim.world import World
 
@@ -28,7 +29,7 @@ class TimedManager:
     def name(self) -> str:
         return self.inner.name  # type: ignore[attr-defined]
 
-    def run(self, board: MappingBoard) -> None:
+    def run(self, board: Any) -> None:
         t0 = time.perf_counter()
         self.inner.run(board)  # type: ignore[attr-defined]
         self.seconds.append(time.perf_counter() - t0)
@@ -39,6 +40,7 @@ class SimFigures:
     """What ``bench sim`` measured."""
 
     world: str
+    task: str
     robots: int
     runs: int
     robot_cycles: int
@@ -47,15 +49,16 @@ class SimFigures:
     control_cycle_us_p90: float
 
     def lines(self) -> list[str]:
-        return [f"world {self.world}, {self.robots} robots, noise none, {self.runs} runs",
+        return [f"world {self.world}, task {self.task}, {self.robots} robots, noise none, {self.runs} runs",
                 f"simulator: {self.cycles_per_second:,.0f} robot-cycles/s ({self.robot_cycles} cycles)",
                 f"control cycle (board + arbitration + behaviors, sensing excluded): "
                 f"median {self.control_cycle_us_median:.1f} us, p90 {self.control_cycle_us_p90:.1f} us"]
 
 
-def bench_sim(world: World, robots: int = 2, seconds: float = 3.0, seed: int = 1) -> SimFigures:
+def bench_sim(world: World, robots: int = 2, seconds: float = 3.0, seed: int = 1, task: str = "mapping",
+              task_options: dict[str, object] | None = None) -> SimFigures:
     """Run whole simulated missions for about ``seconds``, then time the control cycle apart."""
-    options = SimOptions(world, robots, seed, "none", max_steps=20000)
+    options = SimOptions(world, robots, seed, "none", max_steps=20000, task=task, task_options=dict(task_options or {}))
     cycles, runs, elapsed = 0, 0, 0.0
     while elapsed < seconds or runs == 0:
         team = LocalTeam.build(options)
@@ -75,7 +78,7 @@ def bench_sim(world: World, robots: int = 2, seconds: float = 3.0, seed: int = 1
     team.cycle_seconds = []
     team.run()
     control = sorted(t - s for t, s in zip(team.cycle_seconds, sensing))
-    return SimFigures(world.name, robots, runs, cycles, cycles / elapsed,
+    return SimFigures(world.name, team.task.name, robots, runs, cycles, cycles / elapsed,
                       1e6 * statistics.median(control), 1e6 * control[int(0.9 * (len(control) - 1))])
 
 

@@ -161,6 +161,21 @@ class Blackboard:
             return default
         return entry.value
 
+    def forged(self, e: Entry) -> bool:
+        """Whether ``e``, heard under our own name, is newer than anything we wrote at its
+        path (tombstones included): then we did not write it, and it would shadow us."""
+        mine = self._entries.get(self.owner, {}).get(e.path)
+        return mine is None or e.seq > mine.seq
+
+    def reassert(self, path: str, above: int) -> Entry:
+        """Rewrite our own entry at ``path`` (a tombstone if we have none) with a sequence
+        number above ``above``: somebody put an entry under our name, and ours must win."""
+        self._seq = max(self._seq, above)
+        mine = self._entries.get(self.owner, {}).get(path)
+        if mine is None or mine.deleted:
+            return self._write(path, None, "reassert", deleted=True)
+        return self._write(path, mine.value, mine.writer, deleted=False)
+
     def entry(self, path: str, owner: str | None = None) -> Entry | None:
         """The live entry itself, with its metadata, or ``None``."""
         entry = self._entries.get(owner or self.owner, {}).get(path)

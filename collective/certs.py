@@ -49,6 +49,7 @@ from typing import Iterable, Sequence
 
 from collective.blackboard import ID_PATTERN
 from collective.transport.config import ConfigError
+from collective.transport.keys import TeamKeys
 
 #: Team services that get a certificate besides the robots.
 SERVICES = ("router", "world", "monitor")
@@ -216,19 +217,19 @@ def team_acl(team: str, robots: Sequence[str], services: Sequence[str] = SERVICE
     """
     _check_team(team)
     robots = list(robots)
-    p = f"collective/{team}"
+    keys = TeamKeys(team)
     readers = robots + [s for s in ("world", "monitor") if s in services]
     everyone = robots + list(services)
     rules = [
         {"id": "team-read", "permission": "allow", "flows": ["ingress"],
          "messages": ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"],
-         "key_exprs": [f"{p}/**"]},
+         "key_exprs": [keys.everything()]},
         {"id": "team-query-boards", "permission": "allow", "flows": ["ingress"],
-         "messages": ["query"], "key_exprs": [f"{p}/*/bb/**"]},
+         "messages": ["query"], "key_exprs": [keys.board("*")]},
         {"id": "team-answer-boards", "permission": "allow", "flows": ["ingress"],
-         "messages": ["declare_queryable", "reply"], "key_exprs": [f"{p}/*/bb/**"]},
+         "messages": ["declare_queryable", "reply"], "key_exprs": [keys.board("*")]},
         {"id": "team-egress", "permission": "allow", "flows": ["egress"],
-         "messages": list(ALL_MESSAGES), "key_exprs": [f"{p}/**"]},
+         "messages": list(ALL_MESSAGES), "key_exprs": [keys.everything()]},
     ]
     subjects = [{"id": f"cn-{n}", "cert_common_names": [n]} for n in everyone]
     policies = [
@@ -238,17 +239,17 @@ def team_acl(team: str, robots: Sequence[str], services: Sequence[str] = SERVICE
     ]
     for r in robots:
         rules.append({"id": f"own-{r}", "permission": "allow", "flows": ["ingress"],
-                      "messages": ["put", "delete", "liveliness_token"], "key_exprs": [f"{p}/{r}/**"]})
+                      "messages": ["put", "delete", "liveliness_token"], "key_exprs": [keys.robot(r)]})
         rules.append({"id": f"own-body-{r}", "permission": "allow", "flows": ["ingress"],
-                      "messages": ["query"], "key_exprs": [f"{p}/{r}/body/**"]})
+                      "messages": ["query"], "key_exprs": [keys.body(r)]})
         policies.append({"id": f"robot-{r}", "rules": [f"own-{r}", f"own-body-{r}"], "subjects": [f"cn-{r}"]})
     if "world" in services:
         rules.append({"id": "world-bodies", "permission": "allow", "flows": ["ingress"],
-                      "messages": ["declare_queryable", "reply"], "key_exprs": [f"{p}/*/body/**"]})
+                      "messages": ["declare_queryable", "reply"], "key_exprs": [keys.body("*")]})
         policies.append({"id": "world", "rules": ["world-bodies"], "subjects": ["cn-world"]})
     if "router" in services:
         rules.append({"id": "relay", "permission": "allow", "flows": ["ingress"],
-                      "messages": list(ALL_MESSAGES), "key_exprs": [f"{p}/**"]})
+                      "messages": list(ALL_MESSAGES), "key_exprs": [keys.everything()]})
         policies.append({"id": "router", "rules": ["relay"], "subjects": ["cn-router"]})
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
             "policies": policies}

@@ -8,8 +8,6 @@ import signal
 import sys
 from pathlib import Path
 
-import zenoh
-
 from collective.arbiter import ARBITERS
 from collective.drivers.brainstem.errors import BrainStemError
 from collective.sim.models import NOISE
@@ -19,6 +17,7 @@ from collective.recording import RecordingError
 from collective.task import OptionError, Task
 from collective.tasks import DEFAULT_TASK, TaskError, load_task
 from collective.transport.config import ConfigError
+from collective.transport.link import TransportError
 
 
 def _task_arguments(p: argparse.ArgumentParser, task: Task) -> None:
@@ -92,7 +91,7 @@ def _parser(task: Task) -> argparse.ArgumentParser:
     run.add_argument("--port", metavar="PORT",
                      help="serial port of a BrainStem body (overrides the config's; a /dev/pts/N or "
                           "brainstem:// URL works too)")
-    _task_arguments(run, task)
+    run.add_argument("--task", metavar="NAME", help="the task, over the config's [task] name")
 
     world = sub.add_parser("world", help="serve a simulated world's bodies to robot processes over Zenoh",
                            description="Serve the simulated bodies of a world to `collective run` robots "
@@ -199,6 +198,8 @@ def main(argv: list[str] | None = None) -> int:
             config = load_robot_config(args.config)
             if args.port:
                 config.body, config.port = "brainstem", args.port
+            if args.task:
+                config.task = args.task
             return run_robot(config)
         return _bench(args)
     except (WorldError, ConfigError, FaultError, RecordingError, TaskError, OptionError) as err:
@@ -207,10 +208,8 @@ def main(argv: list[str] | None = None) -> int:
     except BrainStemError as err:
         print(f"collective: brainstem: {err}", file=sys.stderr)
         return 1
-    except zenoh.ZError as err:  # e.g. the listen endpoint is taken
-        first = str(err).split(" at /")[0].split(": [")[0]  # zenoh appends Rust source paths
-        print(f"collective: error: zenoh could not start (check --listen/--connect and the config): {first}",
-              file=sys.stderr)
+    except TransportError as err:  # e.g. the listen endpoint is taken
+        print(f"collective: error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130
@@ -235,7 +234,7 @@ def _sim(args: argparse.Namespace) -> int:
         if transport != "local":
             print("collective: error: --body brainstem runs with --transport local for now", file=sys.stderr)
             return 2
-        from collective.drivers.cli import brainstem_team
+        from collective.drivers.brainstem.bodies import brainstem_team
 
         with brainstem_team(options) as team:
             run_sim(team, world.name, args.seed, args.max_steps, args.json, args.png)  # type: ignore[arg-type]
@@ -287,51 +286,39 @@ def _serve_until_interrupted(what: str) -> int:
 
 
 def _world(args: argparse.Namespace) -> int:
-    import zenoh
-
-    from collective.sim.body import Physics
-    from collective.sim.remote import WorldServer
+    from collective.sim.service import WorldService
+    from collective.transport.bodies import BodyServer
     from collective.transport.config import ZenohSettings
     from collective.transport.keys import TeamKeys
+    from collective.transport.link import open_session
 
     world = load_world(args.world)
     starts = world.with_robots(args.robots, args.seed)
     names = [f"r{i + 1}" for i in range(len(starts))]
-    physics = Physics(world)
-    for x, y, h in starts:
-        physics.add(x, y, h)
-    session = zenoh.open(ZenohSettings(listen=[args.listen]).to_config())
-    try:
-        server = WorldServer(session, TeamKeys(args.team), physics, names, NOISE[args.noise], args.seed)
-        try:
-            return _serve_until_interrupted(
-                f"world {world.name} serving {', '.join(names)} of team {args.team} on {args.listen}")
-        finally:
-            server.close()
-    finally:
-        session.close()
+    service = WorldService(world, starts, names, NOISE[args.noise], args.seed)
+    with open_session(ZenohSettings(listen=[args.listen])) as session, \
+            BodyServer(session, TeamKeys(args.team), service.handle):
+        return _serve_until_interrupted(
+            f"world {world.name} serving {', '.join(names)} of team {args.team} on {args.listen}")
 
 
 def _router(args: argparse.Namespace) -> int:
-    import zenoh
-
     from collective.transport.config import ZenohSettings
+    from collective.transport.link import open_session
 
     listen = args.listen or ["tcp/0.0.0.0:7447"]
     settings = ZenohSettings(mode="router", listen=listen, config_file=args.config)
-    session = zenoh.open(settings.to_config())
-    try:
+    with open_session(settings) as session:
         where = args.config or ", ".join(listen)
         return _serve_until_interrupted(f"zenoh router {session.zid()} on {where}")
-    finally:
-        session.close()
 
 
 def _bench(args: argparse.Namespace) -> int:
     from collective.bench import bench_bytes_per_hop, bench_ring_size, bench_sim
 
     if args.what == "sim":
-        figures = bench_sim(load_world(args.world), args.robots, args.seconds)
+        figures = bench_sim(load_world(args.world), args.robots, args.seconds, task=args.task,
+                            task_options=task_options_given(args, args.task_object))
         print("\n".join(figures.lines()))
         return 0
     print("token ring over Zenoh on loopback (idle robots, one process each):", flush=True)

@@ -153,12 +153,13 @@ def view_text(observer: TeamObserver) -> str:
     """One frame of the live view: the map, then a line per robot."""
     lines = [to_text(observer.picture()), ""]
     lines.append(f"token: {observer.holder or '-'}    samples: {observer.samples}    rejected: {observer.rejected}")
-    lines.append(f"{'robot':6} {'alive':5} {'pose':14} {'mode':10} {'winner':12} attention")
+    lines.append(f"{'robot':6} {'alive':5} {'pose':14} {'state':10} {'winner':12} attention")
     for name in sorted(observer.robots):
         v = observer.robots[name]
         pose = f"{v.pose[0]},{v.pose[1]} {v.pose[2].name[0]}" if v.pose else "-"
         ratings = " ".join(f"{b}={r:g}" for b, r in sorted(v.ratings.items()))
-        lines.append(f"{name:6} {'yes' if v.alive else 'no':5} {pose:14} {v.mode or '-':10} "
+        state = "faulted" if v.fault else v.done or "working"
+        lines.append(f"{name:6} {'yes' if v.alive else 'no':5} {pose:14} {state:10} "
                      f"{v.winner or '-':12} {ratings}")
     return "\n".join(lines)
 

@@ -1,9 +1,12 @@
-"""What a bystander can know of a team from its key space: the map, poses, the token.
+"""What a bystander can know of a team from its key space: its board, poses, the token.
 
 A :class:`TeamObserver` is fed raw samples (key, payload, kind) from a live
-subscription or a recording, and keeps the team's composed map, each robot's pose and
-track, who holds the token, each robot's last arbitration and who is alive. It never
-writes to the team. Pure: no Zenoh here, so live views and recordings share it.
+subscription or a recording. Samples go through the same :class:`~collective.member.Intake`
+a robot uses, entries are validated by the team's task schema and merged into one
+board, and per robot it keeps the pose, track, last arbitration, whether it is done and
+whether it is alive, plus who holds the token. What the map or marks look like is the
+task's business (:meth:`collective.task.Task.draw`). It never writes to the team. Pure:
+no Zenoh here, so live views and recordings share it.
 """
 
 from __future__ import annotations
@@ -12,15 +15,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from collective.blackboard import Entry
-from collective.grid import UNKNOWN, OccupancyGrid
+from collective.blackboard import Blackboard, Entry
+from collective.grid import UNKNOWN
 from collective.heading import Heading
+from collective.member import Heard, HeardAlive, HeardEntry, HeardRing, Intake
 from collective.render import MapPicture
-from collective.ring import RingError, Taken, Token, message_from_wire
-from collective.sim.report import compose
-from collective.teammap import TeamMap
-from collective.transport.codec import CodecError, decode, decode_entry
-from collective.transport.keys import KeySpaceError, TeamKeys
+from collective.ring import Taken
+from collective.task import CORE_SCHEMA, Drawing, Task, TeamView
+from collective.transport.keys import TeamKeys
 
 Pose = tuple[int, int, Heading]
 
@@ -34,9 +36,9 @@ class RobotView:
     track: dict[int, list[tuple[int, int]]] = field(default_factory=dict)  # first visits, by chunk
     winner: str | None = None
     ratings: dict[str, float] = field(default_factory=dict)
-    mode: str = ""
-    status: str = ""
-    met: bool = False
+    #: Why the robot finished its task (``None`` while it works).
+    done: str | None = None
+    fault: str | None = None
     alive: bool = False
 
     def route(self) -> list[tuple[int, int]]:
@@ -49,16 +51,28 @@ class RobotView:
 
 
 class TeamObserver:
-    """A team's state, from its samples."""
+    """A team's state, from its samples, as its task sees it."""
 
-    def __init__(self, team: str, members: list[str] | None = None) -> None:
+    def __init__(self, team: str, members: list[str] | None = None, task: Task | None = None) -> None:
+        if task is None:
+            from collective.tasks import DEFAULT_TASK, load_task
+
+            task = load_task(DEFAULT_TASK)
+        self.task = task
         self.keys = TeamKeys(team)
-        self.map = TeamMap("observer", list(members or []))
-        self.robots: dict[str, RobotView] = {m: RobotView() for m in members or []}
+        self.members = list(members or [])
+        self.intake = Intake(self.keys, members)
+        schema = CORE_SCHEMA + task.schema
+        self.board = Blackboard("observer", validator=schema.check)
+        self.robots: dict[str, RobotView] = {m: RobotView() for m in self.members}
         self.holder: str | None = None
         self.epoch = 0
         self.samples = 0
-        self.rejected = 0
+
+    @property
+    def rejected(self) -> int:
+        """Samples that could not be used: malformed, not the team's, or refused by the schema."""
+        return self.intake.rejected
 
     def robot(self, name: str) -> RobotView:
         view = self.robots.get(name)
@@ -66,76 +80,72 @@ class TeamObserver:
             view = self.robots[name] = RobotView()
         return view
 
-    def take(self, key: str, payload: bytes, kind: str = "put") -> None:
-        """One sample: ``kind`` is ``put``, ``delete``, ``alive`` or ``gone``."""
+    def take(self, key: str, payload: bytes, kind: str = "put") -> Heard | None:
+        """One sample (``kind``: ``put``, ``delete``, ``alive`` or ``gone``); returns what it
+        was, ``None`` when rejected."""
         self.samples += 1
-        try:
-            robot, what, rest = self.keys.parse(key)
-        except KeySpaceError:
-            self.rejected += 1
-            return
-        if what == "alive":
-            self.robot(robot).alive = kind == "alive"
-            return
-        if kind != "put":
-            return
-        try:
-            if what == "bb":
-                self._entry(decode_entry(robot, rest, payload))
-            elif what == "ring":
-                self._ring(message_from_wire(decode(payload)))
-        except (CodecError, RingError):
-            self.rejected += 1
+        heard = self.intake.take(key, payload, kind)
+        if isinstance(heard, HeardAlive):
+            self.robot(heard.robot).alive = heard.alive
+        elif isinstance(heard, HeardEntry):
+            self.merge([heard.entry])
+        elif isinstance(heard, HeardRing):
+            message = heard.message
+            if message.epoch >= self.epoch:
+                self.epoch = message.epoch
+                if isinstance(message, Taken):
+                    self.holder = message.by
+        return heard
 
-    def _entry(self, e: Entry) -> None:
+    def merge(self, entries: list[Entry]) -> None:
+        """Entries from anywhere (samples, or the team's queryables): keep the newest of each."""
+        result = self.board.merge(entries)
+        for e, why in result.rejected:
+            self.intake.reject(f"{e.owner}/{e.path}: {why}")
+        for e in result.accepted:
+            self._note(e)
+
+    def _note(self, e: Entry) -> None:
         view = self.robot(e.owner)
         if e.deleted:
             return
-        if e.path.startswith("map/"):
-            if not self.map.accept(e):
-                self.rejected += 1
-        elif e.path == "pose":
-            v = e.value
-            if isinstance(v, list) and len(v) == 3 and all(type(i) is int for i in v):
-                view.pose = (v[0], v[1], Heading(v[2] % 4))
-                if not view.path or view.path[-1] != (v[0], v[1]):
-                    view.path.append((v[0], v[1]))
-        elif e.path.startswith("track/") and e.path[6:].isdigit() and isinstance(e.value, list) \
-                and len(e.value) % 2 == 0 and all(type(v) is int for v in e.value):
-            view.track[int(e.path[6:])] = list(zip(e.value[::2], e.value[1::2]))
+        v = e.value
+        if e.path == "pose":
+            view.pose = (v[0], v[1], Heading(v[2]))
+            if not view.path or view.path[-1] != (v[0], v[1]):
+                view.path.append((v[0], v[1]))
+        elif e.path.startswith("track/") and e.path[6:].isdigit():
+            view.track[int(e.path[6:])] = list(zip(v[::2], v[1::2]))
         elif e.path == "winner":
-            view.winner = e.value if isinstance(e.value, str) else None
-        elif e.path.startswith("attention/") and isinstance(e.value, (int, float)):
-            view.ratings[e.path.split("/", 1)[1]] = float(e.value)
-        elif e.path == "mode" and isinstance(e.value, str):
-            view.mode = e.value
-        elif e.path == "met":
-            view.met = bool(e.value)
-        elif e.path == "status" and isinstance(e.value, str):
-            view.status = e.value
+            view.winner = v
+        elif e.path.startswith("attention/"):
+            view.ratings[e.path.split("/", 1)[1]] = float(v)
+        elif e.path == "done":
+            view.done = v
+        elif e.path == "fault":
+            view.fault = v
 
-    def _ring(self, message: Token | Taken) -> None:
-        if message.epoch < self.epoch:
-            return
-        self.epoch = message.epoch
-        self.holder = message.by if isinstance(message, Taken) else self.holder
+    # -- the team as its task sees it -------------------------------------------------------------
+    def view(self, world: object = None, starts: list[Pose] | None = None) -> TeamView:
+        members = self.members or sorted(self.robots)
+        return TeamView.of(members, self.board.snapshot(), world, starts or [])
 
-    # -- pictures -------------------------------------------------------------------------
-    def layers(self) -> list[OccupancyGrid]:
-        return [self.map.layers[r] for r in self.map.order if r in self.map.layers]
+    def drawing(self) -> Drawing:
+        return self.task.draw(self.view())
 
-    def extent(self) -> tuple[int, int, int, int]:
+    def extent(self, drawing: Drawing) -> tuple[int, int, int, int]:
         """(x0, y0, width, height) of everything known, with a one-cell margin."""
         boxes = []
-        for layer in self.layers():
-            known = np.argwhere(layer.cells != UNKNOWN)
+        if drawing.cells is not None:
+            known = np.argwhere(drawing.cells != UNKNOWN)
             if len(known):
                 (i0, j0), (i1, j1) = known.min(axis=0), known.max(axis=0)
-                ox, oy = layer.origin
+                ox, oy = drawing.origin
                 boxes.append((ox + j0, oy + i0, ox + j1, oy + i1))
+        for cells in drawing.marks.values():
+            boxes += [(x, y, x, y) for x, y in cells]
         for view in self.robots.values():
-            if view.pose is not None:
-                boxes.append((view.pose[0], view.pose[1], view.pose[0], view.pose[1]))
+            boxes += [(x, y, x, y) for x, y in view.route()]
         if not boxes:
             return 0, 0, 1, 1
         x0, y0 = min(b[0] for b in boxes) - 1, min(b[1] for b in boxes) - 1
@@ -143,14 +153,17 @@ class TeamObserver:
         return x0, y0, x1 - x0 + 1, y1 - y0 + 1
 
     def grid(self) -> tuple[np.ndarray, int, int]:
-        """The composed map over :meth:`extent`, and the team-frame cell of its [0, 0]."""
-        x0, y0, w, h = self.extent()
-        layers = [g.window(x0, y0, w, h) for g in self.layers()]
-        cells = compose(layers) if layers else np.full((h, w), UNKNOWN, dtype=np.int8)
-        return cells, x0, y0
+        """The task's cells over :meth:`extent`, and the team-frame cell of its [0, 0]."""
+        drawing = self.drawing()
+        x0, y0, w, h = self.extent(drawing)
+        return drawing.window(x0, y0, w, h), x0, y0
 
     def picture(self, title: str = "") -> MapPicture:
-        cells, x0, y0 = self.grid()
+        drawing = self.drawing()
+        x0, y0, w, h = self.extent(drawing)
+        cells = drawing.window(x0, y0, w, h)
         poses = {r: (v.pose[0] - x0, v.pose[1] - y0, v.pose[2]) for r, v in self.robots.items() if v.pose}
         tracks = {r: [(x - x0, y - y0) for x, y in v.route()] for r, v in self.robots.items()}
-        return MapPicture(cells, poses, tracks, title)
+        marks = {label: [(x - x0, y - y0) for x, y in at] for label, at in drawing.marks.items()}
+        return MapPicture(cells, poses, tracks, title, marks)
+

@@ -297,6 +297,17 @@ class Ring:
             return self._finish_turn(now, have, own_seq)
         return []
 
+    def next_deadline(self, now: float, own_seq: int) -> float:
+        """The earliest time :meth:`tick` may act (``now`` when it would act at once), so a
+        driver can sleep until then instead of polling."""
+        if self.holding is not None:
+            if self.fetching:
+                return now + self.hop_timeout  # the fetch's own answer wakes us first
+            return now if own_seq > self.published else self.held_since + self.idle_hold
+        if self.passing is not None:
+            return self.passing[2]
+        return self.last_activity + (self._live_position(now) + 1) * self.loss_timeout
+
     # -- internals ---------------------------------------------------------------------------
     def _issue(self, now: float, have: VersionVector, own_seq: int, why: str) -> list[Effect]:
         """Issue a new token, of a new epoch, to ourselves."""

@@ -1,321 +1,333 @@
-"""One robot's process: its control cycle, the token ring and its blackboard on Zenoh.
+"""One robot's process: its task's control cycle, and a thin Zenoh driver around its member.
 
-Two threads share the board under one lock. The control thread runs the behaviors'
-cycle as fast as the body answers (the sim prefetches each cycle's readings before
-taking the lock, so a cycle holds it only for the thinking and one motion). The asyncio
-loop thread takes what Zenoh delivers (entries to merge, ring messages, liveliness),
-feeds the ring state machine, and carries out its effects: publish our changes, pass
-the token, fetch what we missed.
+Two threads share the board under one lock. The control thread runs the task's cycle
+as fast as the body answers (a simulated body prefetches each cycle's readings before
+the lock is taken, so a cycle holds it only for the thinking and one motion). The
+asyncio loop thread carries the network: it feeds what Zenoh delivers and the clock to
+the :class:`~collective.member.Member` (pure: intake, ring, publishing, answers) and
+carries out what the member says (puts, fetches, log lines), sleeping until the ring's
+next deadline or the next sample, whichever comes first.
+
+The process is composed by the command line (:func:`run_robot`): the task, the body and
+the Zenoh session are handed in, so the same node runs a simulated body, a BrainStem on
+a serial port, or any task.
 """
 
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import logging
 import os
 import threading
 import time
-from collections import deque
-from dataclasses import dataclass, field
-
-import zenoh
+from dataclasses import dataclass
+from typing import Any
 
 from collective.blackboard import Entry
+from collective.body import Body, BodyError, BodySpec
 from collective.heading import Heading
-from collective.mapping import MappingBoard, MappingConfig, mapping_cycle
-from collective.ring import Announce, Effect, Fetch, Log, PublishOwn, Ring, RingError, SendToken, Token, \
-    message_from_wire
+from collective.member import Ask, Intake, Member, Output, Put, Say
+from collective.ring import Ring
 from collective.robot_config import RobotConfig
-from collective.sim.remote import BodyTimeout, RemoteBody
-from collective.teammap import REJECTIONS_KEPT
+from collective.task import RobotSetup, Task
 from collective.transport.bridge import Inbox
-from collective.transport.codec import CodecError, decode, decode_entry, encode
-from collective.transport.keys import KeySpaceError, TeamKeys
+from collective.transport.codec import encode_entry
+from collective.transport.keys import TeamKeys
 from collective.transport.link import Sample, TeamLink
 
 log = logging.getLogger(__name__)
-#: How often the loop looks at the ring's timers when nothing arrives.
-TICK = 0.002
 #: How long a starting robot waits to hear from a teammate before it goes on alone.
 PEER_WAIT = 3.0
 #: Set by a parent (``collective sim``) to its pid: the robot stops when that parent is gone,
 #: so a killed sim leaves no robots behind.
 PARENT_ENV = "COLLECTIVE_PARENT_PID"
+#: Failed cycles in a row before a robot gives its body up as faulted.
+BODY_RETRIES = 2
+#: How long stopping waits for the control thread (a body call is interrupted, not awaited).
+STOP_WAIT = 1.0
+#: A sample that only wakes the loop (the control thread wrote something worth a turn).
+_WAKE = Sample("", b"", "wake")
 
 
 @dataclass
 class Counters:
-    """What a robot rejected and sent, for its log and the benchmarks."""
+    """What a robot did, for its log and the benchmarks."""
 
-    rejected: int = 0
-    published_bytes: int = 0
-    ring_bytes: int = 0
-    hops: int = 0
     cycles: int = 0
-    body_errors: int = 0
-    #: The latest rejection reasons (bounded: a rogue peer must not grow our memory).
-    reasons: deque[str] = field(default_factory=lambda: deque(maxlen=REJECTIONS_KEPT))
+    failures: int = 0  # cycles that failed: a body error, or a bug in the task
 
 
 class RobotNode:
-    """A robot on the team's Zenoh network."""
+    """A robot on the team's Zenoh network: task, body and session handed in."""
 
-    def __init__(self, config: RobotConfig) -> None:
-        self.config = config
+    def __init__(self, config: RobotConfig, task: Task, options: dict[str, Any], body: Body, spec: BodySpec,
+                 session: Any) -> None:
+        self.config, self.task, self.options, self.body, self.spec = config, task, options, body, spec
+        self.session = session
         self.keys = TeamKeys(config.team)
         self.lock = threading.Lock()
         self.counters = Counters()
         self.started = time.monotonic()
         self._stop = threading.Event()
-        self.board: MappingBoard | None = None
+        self.member: Member | None = None
+        self.faulted: str | None = None
 
-    # -- wiring ---------------------------------------------------------------------------
-    def _answer(self, selector: str) -> list[tuple[str, bytes]]:
-        """The board queryable: every entry we hold that matches (own and teammates')."""
-        if self.board is None:
-            return []  # still recovering: nothing of ours is worth handing out yet
-        ke = zenoh.KeyExpr(selector)
-        with self.lock:
-            entries = self.board.blackboard.snapshot()
-        out = []
-        for e in entries:
-            key = self.keys.entry(e.owner, e.path)
-            if ke.intersects(zenoh.KeyExpr(key)):
-                out.append((key, encode(e.to_wire())))
-        return out
-
-    def _recover(self, link: TeamLink) -> tuple[list[Entry], list[Entry]]:
-        """Ask the team for everything it holds: our own entries back, and theirs."""
-        own, others = [], []
-        for key, payload in link.fetch(self.keys.board("*"), timeout=1.0):
-            try:
-                robot, _, path = self.keys.parse(key)
-                entry = decode_entry(robot, path, payload)
-            except (KeySpaceError, CodecError) as err:
-                self._reject(link, f"recovery: {err}")
-                continue
-            (own if entry.owner == self.config.robot else others).append(entry)
-        return own, others
-
-    def _reject(self, link: TeamLink, reason: str) -> None:
-        self.counters.rejected += 1
-        self.counters.reasons.append(reason)
-        link.log(f"rejected {reason}", kind="rejected")
-
-    # -- the run --------------------------------------------------------------------------
+    # -- bringing a robot up ------------------------------------------------------------------------
     async def run(self, stop: asyncio.Event) -> int:
-        """Run until ``stop`` is set; the Zenoh session is closed on every way out."""
+        """Run until ``stop`` is set; every declaration is undone on every way out."""
         c = self.config
         loop = asyncio.get_running_loop()
         inbox: Inbox[Sample] = Inbox(loop)
-        session = zenoh.open(c.zenoh.to_config())
-        link: TeamLink | None = None
+        self._inbox = inbox
         control: threading.Thread | None = None
-        bodies = contextlib.ExitStack()
-        try:
-            link = TeamLink(session, self.keys, inbox, c.robot, provider=self._answer)
-            if c.body == "brainstem":
-                from collective.drivers.cli import brainstem_body
+        with TeamLink(self.session, self.keys, inbox.push, c.robot, provider=self._answer) as link:
+            try:
+                alive, early = await self._wait_for_peers(inbox)
+                own, others = await asyncio.to_thread(self._recover, link)
+                start = await asyncio.to_thread(self._where_am_i, own)
+                if own:
+                    log.info("%s recovered %d own entries; resuming at %s", c.robot, len(own), start)
+                setup = RobotSetup(c.robot, list(c.members), start, self.spec, dict(self.options), None, own)
+                built = self.task.build(setup, self.body, _arbiter(c.arbiter))
+                self.board, self.cycle = built.board, built.cycle
+                options = ", ".join(f"{k}={v}" for k, v in self.options.items())
+                print(f"{c.robot}: task {self.task.name}{f' ({options})' if options else ''}, arbiter "
+                      f"{built.cycle.arbiter.name}, {c.body} body {self.spec}, team {c.team} {c.members}",
+                      flush=True)
+                bb = self.board.blackboard
+                bb.merge(others)
+                # A fresh team starts its ring at once; a restarted robot joins the running one.
+                ring = Ring(c.team, c.robot, c.members, c.hop_timeout, c.loss_timeout, now=time.time(),
+                            idle_hold=c.idle_hold, eager=not own, digests=bb.digests)
+                with self.lock:
+                    self.member = Member(self.keys, c.robot, self.board, ring)
+                    for robot in alive:  # heard while waiting: the ring and the board learn it now
+                        self.member.heard(self.keys.alive(robot), b"", "alive", time.time())
+                control = threading.Thread(target=self._control, args=(link, loop), name=f"{c.robot}-control",
+                                           daemon=True)
+                control.start()
+                await self._serve(link, inbox, stop, early)
+                return 0
+            finally:
+                self._stop.set()
+                if control is not None:
+                    self._halt(control)
+                self._summary()
 
-                self.body = bodies.enter_context(brainstem_body(c.port, c.calibration, c.cell_inches,
-                                                                c.sonar_range_inches))
-            else:
-                self.body = RemoteBody(session, self.keys, c.robot)
-            await self._wait_for_peers(inbox)
-            own, others = await asyncio.to_thread(self._recover, link)
-            start = await asyncio.to_thread(self._where_am_i, own)
-            if own:
-                log.info("%s recovered %d own entries; resuming at %s", c.robot, len(own), start)
-            with self.lock:
-                self.board = MappingBoard(MappingConfig(c.robot, c.members, start, c.cell_inches,
-                                                        c.sonar_range_inches, rule=c.merge), recovered=own)
-                self.board.blackboard.merge(others)
-            # A fresh team starts its ring at once; a restarted robot joins the running one.
-            self.ring = Ring(c.team, c.robot, c.members, c.hop_timeout, c.loss_timeout, now=time.time(),
-                             idle_hold=c.idle_hold, eager=not own, digests=self.board.blackboard.digests)
-            for robot in self._alive_at_start:
-                self.ring.membership(robot, True, time.time(), {}, 0)
-            self.cycle = mapping_cycle(self.body)
-            control = threading.Thread(target=self._control, args=(link,), name=f"{c.robot}-control", daemon=True)
-            control.start()
-            await self._serve(link, inbox, stop)
-            return 0
-        finally:
-            self._stop.set()
-            if control is not None:
-                control.join(timeout=5.0)
-            if hasattr(self, "ring"):
-                st = self.ring.stats
-                log.info("%s: %d cycles in %.1f s, %d turns, %d hops sent, %d skipped, %d tokens issued, %d dropped, "
-                         "%d rejected, %d bytes published", c.robot, self.counters.cycles,
-                         time.monotonic() - self.started, st.turns,
-                         self.counters.hops, st.skipped, st.regenerated, st.dropped, self.counters.rejected,
-                         self.counters.published_bytes)
-            if link is not None:
-                link.close()
-            bodies.close()
-            session.close()
+    def _halt(self, control: threading.Thread) -> None:
+        """Stop the control thread without waiting on the body: interrupt what it is doing,
+        then stop the drives (the interrupt does both for a body that can be interrupted)."""
+        interrupt = getattr(self.body, "interrupt", None)
+        if interrupt is not None:
+            interrupt()
+        control.join(timeout=STOP_WAIT)
+        if interrupt is None and not control.is_alive():
+            try:
+                self.body.stop()
+            except BodyError as err:
+                log.warning("%s: could not stop the drives: %s", self.config.robot, err)
+
+    def _summary(self) -> None:
+        m = self.member
+        if m is None:
+            return
+        st = m.ring.stats
+        log.info("%s: %d cycles in %.1f s, %d turns, %d hops sent, %d skipped, %d tokens issued, %d dropped, "
+                 "%d rejected, %d forged, %d samples dropped, %d bytes published", self.config.robot,
+                 self.counters.cycles, time.monotonic() - self.started, st.turns, m.stats.hops, st.skipped,
+                 st.regenerated, st.dropped, m.intake.rejected, m.stats.forged, self._inbox.dropped,
+                 m.stats.published_bytes)
+
+    def _answer(self, selector: str) -> list[tuple[str, bytes]]:
+        """The board queryable (on Zenoh's thread): nothing until the robot is up."""
+        if self.member is None:
+            return []  # still recovering: nothing of ours is worth handing out yet
+        with self.lock:
+            return self.member.answer(selector)
+
+    def _recover(self, link: TeamLink) -> tuple[list[Entry], list[Entry]]:
+        """Ask the team for everything it holds: our own entries back, and theirs."""
+        intake = Intake(self.keys, self.config.members)
+        entries = intake.entries(link.fetch(self.keys.board("*"), timeout=1.0), "recovery")
+        for why in intake.reasons:
+            link.log(f"rejected recovery: {why}", kind="rejected")
+        own = [e for e in entries if e.owner == self.config.robot]
+        return own, [e for e in entries if e.owner != self.config.robot]
 
     def _where_am_i(self, own: list[Entry]) -> tuple[int, int, Heading]:
-        """Where to start: a simulated body asks the world; a real robot restarting trusts its
-        last published pose, and starting afresh, its config."""
-        if isinstance(self.body, RemoteBody):
-            return self.body.pose()
+        """Where to start: a simulated body knows its true pose; a real robot restarting
+        trusts its last published pose, and starting afresh, its config."""
+        true_pose = getattr(self.body, "pose", None)
+        if callable(true_pose):
+            return true_pose()
         last = max((e for e in own if e.path == "pose" and not e.deleted), key=lambda e: e.seq, default=None)
         if last is not None and isinstance(last.value, list) and len(last.value) == 3:
             x, y, h = last.value
             return int(x), int(y), Heading(int(h) % 4)
         return self.config.start
 
-    async def _wait_for_peers(self, inbox: Inbox[Sample]) -> None:
-        """Declarations travel asynchronously: hear a teammate's liveliness before putting."""
-        self._alive_at_start: set[str] = set()
-        self._early: list[Sample] = []
+    async def _wait_for_peers(self, inbox: Inbox[Sample]) -> tuple[set[str], list[Sample]]:
+        """Declarations travel asynchronously: hear a teammate's liveliness before putting.
+        Returns who is alive and what else arrived meanwhile (kept for the member)."""
+        alive: set[str] = set()
+        early: list[Sample] = []
         deadline = time.monotonic() + PEER_WAIT
         others = set(self.config.members) - {self.config.robot}
-        while others and time.monotonic() < deadline and not (self._alive_at_start & others):
+        while others and time.monotonic() < deadline and not (alive & others):
             for s in await inbox.batch(timeout=0.05):
                 if s.kind == "alive":
-                    try:
-                        self._alive_at_start.add(self.keys.parse(s.key)[0])
-                    except KeySpaceError:
-                        pass
-                elif s.kind == "gone":
-                    continue
-                else:
-                    self._early.append(s)
+                    robot = s.key.split("/")[2] if s.key.count("/") >= 3 else ""
+                    if robot in others:
+                        alive.add(robot)
+                elif s.kind != "gone":
+                    early.append(s)
+        return alive, early
 
-    def _control(self, link: TeamLink) -> None:
-        """The control thread: one cycle after another until stopped or done."""
+    # -- the control thread -------------------------------------------------------------------------
+    def _control(self, link: TeamLink, loop: asyncio.AbstractEventLoop) -> None:
+        """One cycle after another until stopped, done or faulted."""
+        failures = 0
         while not self._stop.is_set():
-            if self.board.blackboard.read("mode") == "done":
-                self._stop.wait(0.05)
-                continue
+            if self.board.finished:
+                # A task may take its word back (a teammate died, the goal moved): then
+                # the robot works again.
+                with self.lock:
+                    resumed = self.task.done(self.board) is None and self.board.blackboard.take("done", "runtime")
+                if not resumed:
+                    self._stop.wait(0.05)
+                    continue
             try:
-                if isinstance(self.body, RemoteBody):
-                    self.body.begin_cycle()  # this cycle's readings, fetched before taking the lock
+                begin = getattr(self.body, "begin_cycle", None)
+                if begin is not None:
+                    begin()  # this cycle's readings, fetched before taking the lock
                 with self.lock:
                     self.cycle.run(self.board)
                     self.board.publish()
+                    reason = self.task.done(self.board)
+                    if reason is not None:
+                        self.board.blackboard.put("done", reason, "runtime")
                 self.counters.cycles += 1
-            except BodyTimeout as err:
-                self.counters.body_errors += 1
-                log.warning("%s: %s", self.config.robot, err)
-                self._stop.wait(0.1)
+                if self.faulted:
+                    loop.call_soon_threadsafe(self._rejoin, link)
+                failures = 0
+            except Exception as err:  # a body failure, or a bug in the task: never a silent end
+                if self._stop.is_set():
+                    return  # interrupted on the way out: not a fault
+                if not isinstance(err, BodyError):
+                    log.exception("%s: the task's cycle failed", self.config.robot)
+                self.counters.failures += 1
+                failures += 1
+                if failures <= BODY_RETRIES + 1:
+                    log.warning("%s: body failure %d in a row: %s", self.config.robot, failures, err)
+                if failures == BODY_RETRIES + 1:
+                    loop.call_soon_threadsafe(self._fault, link, f"{type(err).__name__}: {err}")
+                # Keep trying, slowly once faulted: a body behind a network (a simulated one,
+                # across a PAN dropout) or a stem power-cycled may come back.
+                self._stop.wait(0.1 if failures <= BODY_RETRIES else 0.5)
+                continue
+            self._inbox.push(_WAKE)  # something to publish: the ring may pass the token now
 
-    async def _serve(self, link: TeamLink, inbox: Inbox[Sample], stop: asyncio.Event) -> None:
-        pending = self._early
+    def _fault(self, link: TeamLink, why: str) -> None:
+        """The body is gone: say so on the board and the log, publish it, leave the ring.
+
+        The process stays up and keeps answering queries, so nothing it knew is lost; its
+        liveliness goes, so teammates skip it at once instead of after a hop timeout.
+        """
+        self.faulted = why
+        with self.lock:
+            e = self.board.blackboard.put("fault", why, "runtime")
+            link.put(self.keys.entry(self.config.robot, e.path), encode_entry(e))
+        link.log(f"body faulted, leaving the ring: {why}", kind="fault")
+        link.leave()
+
+    def _rejoin(self, link: TeamLink) -> None:
+        """The body answers again: clear the fault and take our place in the ring back."""
+        if not self.faulted:
+            return
+        link.log(f"body answers again after: {self.faulted}; rejoining the ring", kind="fault")
+        self.faulted = None
+        with self.lock:
+            self.board.blackboard.take("fault", "runtime")
+        link.join()
+
+    # -- the network loop ---------------------------------------------------------------------------
+    async def _serve(self, link: TeamLink, inbox: Inbox[Sample], stop: asyncio.Event, early: list[Sample]) -> None:
+        member = self.member
+        assert member is not None
+        pending = early
         parent = int(os.environ.get(PARENT_ENV, "0") or 0)
         checked = time.monotonic()
-        while not stop.is_set():
-            if parent and time.monotonic() - checked > 0.5:
-                checked = time.monotonic()
-                if os.getppid() != parent:
-                    log.warning("%s: the process that started it (%d) is gone; stopping", self.config.robot, parent)
-                    return
-            samples = pending + await inbox.batch(timeout=TICK)
-            pending = []
-            now = time.time()
-            with self.lock:
-                effects: list[Effect] = []
-                for s in samples:
-                    effects += self._take_in(link, s, now)
-                bb = self.board.blackboard
-                effects += self.ring.tick(now, bb.version_vector(), bb.seq)
-            await self._carry_out(link, effects)
+        async def wake_on_stop() -> None:
+            await stop.wait()
+            inbox.push(_WAKE)
 
-    def _take_in(self, link: TeamLink, s: Sample, now: float) -> list[Effect]:
-        """One sample from the network: merge it, feed it to the ring, or reject it."""
-        bb = self.board.blackboard
+        stopping = asyncio.ensure_future(wake_on_stop())
         try:
-            robot, kind, rest = self.keys.parse(s.key)
-        except KeySpaceError as err:
-            self._reject(link, str(err))
-            return []
-        if robot not in self.ring.order:
-            self._reject(link, f"{s.key}: {robot!r} is not a member of team {self.config.team!r}")
-            return []
-        if kind == "alive":
-            effects = self.ring.membership(robot, s.kind == "alive", now, bb.version_vector(), bb.seq)
-            # Behaviors learn who is gone through the board, like everything else.
-            bb.update("team/alive", sorted(self.ring.alive), "membership")
-            return effects
-        if robot == self.config.robot and kind == "bb":
-            return []  # our own publication coming back
-        if s.kind == "delete":
-            self._reject(link, f"a delete on {s.key}: entries are removed by tombstones")
-            return []
-        try:
-            if kind == "bb":
-                entry = decode_entry(robot, rest, s.payload)
-                for _, why in bb.merge([entry]).rejected:
-                    self._reject(link, f"{s.key}: {why}")
-                return []
-            if kind == "ring":
-                message = message_from_wire(decode(s.payload))
-                author = message.sender if isinstance(message, Token) else message.by
-                if author != robot:
-                    raise RingError(f"a ring message from {author!r} on {robot!r}'s key")
-                return self.ring.receive(message, now, bb.version_vector(), bb.seq)
-        except (CodecError, RingError) as err:
-            self._reject(link, f"{s.key}: {err}")
-        return []
-
-    async def _carry_out(self, link: TeamLink, effects: list[Effect]) -> None:
-        for e in effects:
-            if isinstance(e, PublishOwn):
+            while not stop.is_set():
+                if parent and time.monotonic() - checked > 0.5:
+                    checked = time.monotonic()
+                    if os.getppid() != parent:
+                        log.warning("%s: the process that started it (%d) is gone; stopping", self.config.robot,
+                                    parent)
+                        return
+                now = time.time()
                 with self.lock:
-                    entries = self.board.blackboard.delta({self.config.robot: e.since}, owners=[self.config.robot])
-                self.counters.published_bytes += link.publish(entries)
-            elif isinstance(e, SendToken):
-                payload = encode(e.token.to_wire())
-                self.counters.ring_bytes += len(payload)
-                self.counters.hops += 1
-                link.put(self.keys.ring(self.config.robot), payload)
-            elif isinstance(e, Announce):
-                link.put(self.keys.ring(self.config.robot), encode(e.taken.to_wire()))
-            elif isinstance(e, Fetch):
-                await self._fetch(link, e)
-            elif isinstance(e, Log):
-                link.log(e.message, kind="ring")
+                    wait = min(member.next_deadline(now) - now, 0.5)
+                samples = pending + (await inbox.batch(timeout=max(wait, 0.0)) if wait > 0 else inbox.drain())
+                pending = []
+                now = time.time()
+                with self.lock:
+                    outputs: list[Output] = []
+                    for s in samples:
+                        if s.kind != "wake":
+                            outputs += member.heard(s.key, s.payload, s.kind, now)
+                    outputs += member.tick(now)
+                await self._carry_out(link, outputs)
+        finally:
+            stopping.cancel()
 
-    async def _fetch(self, link: TeamLink, fetch: Fetch) -> None:
-        """Ask the owners' (or anyone's) queryables for entries the token says we lack."""
-        got: list[Entry] = []
-        for owner in fetch.missing:
-            for key, payload in await asyncio.to_thread(link.fetch, self.keys.board(owner), 0.5):
-                try:
-                    got.append(decode_entry(owner, self.keys.parse(key)[2], payload))
-                except (KeySpaceError, CodecError) as err:
-                    self._reject(link, f"fetch: {err}")
-        now = time.time()
-        with self.lock:
-            self.board.blackboard.merge(got)
-            bb = self.board.blackboard
-            effects = self.ring.fetched(now, bb.version_vector(), bb.seq)
-        await self._carry_out(link, effects)
+    async def _carry_out(self, link: TeamLink, outputs: list[Output]) -> None:
+        asks: list[Ask] = []
+        for o in outputs:
+            if isinstance(o, Put):
+                link.put(o.key, o.payload)
+            elif isinstance(o, Say):
+                link.log(o.message, kind=o.kind)
+            else:
+                asks.append(o)
+        if asks:
+            replies: list[tuple[str, bytes]] = []
+            for ask in asks:
+                replies += await asyncio.to_thread(link.fetch, ask.selector, 0.5)
+            with self.lock:
+                more = self.member.fetched(replies, time.time())  # type: ignore[union-attr]
+            await self._carry_out(link, more)
+
+
+def _arbiter(name: str) -> Any:
+    from collective.arbiter import ARBITERS
+
+    return ARBITERS[name]()
 
 
 def run_robot(config: RobotConfig) -> int:
-    """``collective run``: bring the robot up and run until SIGTERM or Ctrl-C."""
+    """``collective run``: compose the robot (task, session, body) and run until SIGTERM or Ctrl-C."""
     import signal
-    import sys
 
-    async def main() -> int:
+    from collective.bodies import body_spec, open_body
+    from collective.task import resolve_options
+    from collective.tasks import load_task
+    from collective.transport.link import open_session
+
+    task = load_task(config.task)
+    options = resolve_options(task.options, config.task_options, task.name)
+
+    async def main(body: Body, spec: BodySpec, session: Any) -> int:
         stop = asyncio.Event()
         loop = asyncio.get_running_loop()
         for sig in (signal.SIGTERM, signal.SIGINT):
             loop.add_signal_handler(sig, stop.set)
-        return await RobotNode(config).run(stop)
+        return await RobotNode(config, task, options, body, spec, session).run(stop)
 
-    try:
-        return asyncio.run(main())
-    except BodyTimeout as err:
-        print(f"collective: error: {config.robot}'s body does not answer ({err}); for a simulated body, "
-              f"is `collective world` running and reachable at {', '.join(config.zenoh.connect) or 'its endpoints'}?",
-              file=sys.stderr)
-        return 2
-
-
-
+    with open_session(config.zenoh) as session, open_body(config, session) as body:
+        return asyncio.run(main(body, body_spec(config, body), session))

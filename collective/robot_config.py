@@ -1,4 +1,4 @@
-"""A robot's TOML config: who it is, its team and ring, Zenoh, body and calibration."""
+"""A robot's TOML config: who it is, its team and ring, its task, Zenoh, body and calibration."""
 
 from __future__ import annotations
 
@@ -7,10 +7,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from collective.arbiter import ARBITERS
 from collective.blackboard import ID_PATTERN
+from collective.body import BodySpec
 from collective.heading import Heading
 from collective.ring import HOP_TIMEOUT, IDLE_HOLD
-from collective.teammap import MergeRule
+from collective.tasks import DEFAULT_TASK
 from collective.transport.config import ConfigError, ZenohSettings
 
 BODIES = ("sim", "brainstem")
@@ -28,9 +30,12 @@ class RobotConfig:
     body: str = "sim"
     port: str | None = None
     calibration: dict[str, Any] = field(default_factory=dict)
-    cell_inches: int = 16
-    sonar_range_inches: int = 240
-    merge: MergeRule = MergeRule.MASTER_COPY
+    #: What the body is. A simulated body's world says it; ``None`` here means "ask".
+    spec: BodySpec | None = None
+    arbiter: str = "winner-take-all"
+    task: str = DEFAULT_TASK
+    #: The ``[task]`` table's options (checked against the task when it is loaded).
+    task_options: dict[str, Any] = field(default_factory=dict)
     hop_timeout: float = HOP_TIMEOUT
     loss_timeout: float | None = None
     idle_hold: float = IDLE_HOLD
@@ -47,6 +52,8 @@ class RobotConfig:
             raise ConfigError(f"body {self.body!r} is not one of {', '.join(BODIES)}")
         if self.body == "brainstem" and not self.port:
             raise ConfigError("a brainstem body needs a serial port (body.port)")
+        if self.arbiter not in ARBITERS:
+            raise ConfigError(f"arbiter {self.arbiter!r} is not one of {', '.join(ARBITERS)}")
 
 
 def load_robot_config(path: str | Path) -> RobotConfig:
@@ -69,9 +76,9 @@ def load_robot_config(path: str | Path) -> RobotConfig:
 
 
 #: The keys each table may hold (calibration is the body driver's to check).
-_KNOWN = {"": {"robot", "team", "start", "zenoh", "body", "calibration", "mapping", "ring"},
+_KNOWN = {"": {"robot", "arbiter", "team", "start", "zenoh", "body", "calibration", "task", "ring"},
           "team": {"name", "members", "order"}, "start": {"x", "y", "heading"},
-          "body": {"kind", "port"}, "mapping": {"cell_inches", "sonar_range_ft", "merge"},
+          "body": {"kind", "port", "cell_inches", "sonar_range_ft", "light_range_cells"},
           "ring": {"hop_timeout_ms", "loss_timeout_ms", "idle_hold_ms"}}
 
 
@@ -79,6 +86,8 @@ def _table(t: dict[str, Any], name: str) -> dict[str, Any]:
     value = t.get(name, {})
     if not isinstance(value, dict):
         raise ConfigError(f"[{name}] must be a table")
+    if name == "task":
+        return value  # the task's options: the task checks them when it is loaded
     unknown = set(value) - _KNOWN[name]
     if unknown:
         raise ConfigError(f"unknown [{name}] settings: {', '.join(sorted(unknown))}")
@@ -102,25 +111,28 @@ def _from_table(t: dict[str, Any]) -> RobotConfig:
     if "robot" not in t:
         raise ConfigError("robot = \"<id>\" is missing")
     team, start, body = _table(t, "team"), _table(t, "start"), _table(t, "body")
-    mapping, ring = _table(t, "mapping"), _table(t, "ring")
+    task, ring = dict(_table(t, "task")), _table(t, "ring")
+    task_name = task.pop("name", DEFAULT_TASK)
+    if not isinstance(task_name, str):
+        raise ConfigError(f"[task].name must be a task's name, got {task_name!r}")
     members = team.get("members")
     if "name" not in team or not isinstance(members, list):
         raise ConfigError("[team] needs name and members = [...]")
     heading = str(start.get("heading", "north")).upper()
     if heading not in Heading.__members__:
         raise ConfigError(f"[start].heading {start.get('heading')!r} is not north, east, south or west")
-    merges = [r.value for r in MergeRule]
-    if mapping.get("merge", MergeRule.MASTER_COPY.value) not in merges:
-        raise ConfigError(f"[mapping].merge must be one of {', '.join(merges)}")
+    spec = None
+    if {"cell_inches", "sonar_range_ft", "light_range_cells"} & set(body):
+        spec = BodySpec(int(_number(body, "[body]", "cell_inches", 16)),
+                        int(_number(body, "[body]", "sonar_range_ft", 20) * 12),
+                        int(_number(body, "[body]", "light_range_cells", BodySpec().light_range_cells, strict=False)))
     return RobotConfig(
         robot=t["robot"], team=team["name"], members=list(team.get("order", members)),
         start=(int(_number(start, "[start]", "x", 0, -1e9)), int(_number(start, "[start]", "y", 0, -1e9)),
                Heading[heading]),
         zenoh=ZenohSettings.from_dict(t.get("zenoh", {})),
         body=body.get("kind", "sim"), port=body.get("port"), calibration=dict(t.get("calibration", {})),
-        cell_inches=int(_number(mapping, "[mapping]", "cell_inches", 16)),
-        sonar_range_inches=int(_number(mapping, "[mapping]", "sonar_range_ft", 20) * 12),
-        merge=MergeRule(mapping.get("merge", MergeRule.MASTER_COPY.value)),
+        spec=spec, arbiter=t.get("arbiter", "winner-take-all"), task=task_name, task_options=task,
         hop_timeout=_number(ring, "[ring]", "hop_timeout_ms", HOP_TIMEOUT * 1000) / 1000,
         loss_timeout=_number(ring, "[ring]", "loss_timeout_ms", 1) / 1000 if "loss_timeout_ms" in ring else None,
         idle_hold=_number(ring, "[ring]", "idle_hold_ms", IDLE_HOLD * 1000, strict=False) / 1000,
@@ -139,10 +151,10 @@ def robot_toml(c: RobotConfig) -> str:
         return str(v)
     x, y, h = c.start
     z = c.zenoh
-    lines = [f"robot = {q(c.robot)}", "", "[team]", f"name = {q(c.team)}", f"members = {q(c.members)}", "",
+    lines = [f"robot = {q(c.robot)}", f"arbiter = {q(c.arbiter)}", "", "[team]", f"name = {q(c.team)}",
+             f"members = {q(c.members)}", "",
              "[start]", f"x = {x}", f"y = {y}", f"heading = {q(h.name.lower())}", "",
-             "[mapping]", f"cell_inches = {c.cell_inches}", f"sonar_range_ft = {c.sonar_range_inches / 12}",
-             f"merge = {q(c.merge.value)}", "",
+             "[task]", f"name = {q(c.task)}", *(f"{k} = {q(v)}" for k, v in c.task_options.items()), "",
              "[ring]", f"hop_timeout_ms = {c.hop_timeout * 1000:g}", f"idle_hold_ms = {c.idle_hold * 1000:g}"]
     if c.loss_timeout is not None:
         lines.append(f"loss_timeout_ms = {c.loss_timeout * 1000:g}")
@@ -153,4 +165,7 @@ def robot_toml(c: RobotConfig) -> str:
     lines += ["", "[body]", f"kind = {q(c.body)}"]
     if c.port:
         lines.append(f"port = {q(c.port)}")
+    if c.spec is not None:
+        lines += [f"cell_inches = {c.spec.cell_inches}", f"sonar_range_ft = {c.spec.sonar_range_inches / 12}",
+                  f"light_range_cells = {c.spec.light_range_cells}"]
     return "\n".join(lines) + "\n"

@@ -271,6 +271,19 @@ class Drawing:
     origin: Cell = (0, 0)
     marks: dict[str, list[Cell]] = field(default_factory=dict)
 
+    def window(self, x0: int, y0: int, w: int, h: int) -> np.ndarray:
+        """The cells over the team-frame window at ``(x0, y0)``, unknown where not drawn."""
+        from collective.grid import UNKNOWN
+
+        out = np.full((h, w), UNKNOWN, dtype=np.int8)
+        if self.cells is not None:
+            ox, oy = self.origin
+            dh, dw = self.cells.shape
+            ax0, ay0, ax1, ay1 = max(ox, x0), max(oy, y0), min(ox + dw, x0 + w), min(oy + dh, y0 + h)
+            if ax0 < ax1 and ay0 < ay1:
+                out[ay0 - y0:ay1 - y0, ax0 - x0:ax1 - x0] = self.cells[ay0 - oy:ay1 - oy, ax0 - ox:ax1 - ox]
+        return out
+
 
 class Task(Protocol):
     """A team task. Subclass :class:`BaseTask` to get the optional parts."""

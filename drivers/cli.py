@@ -1,40 +1,21 @@
-"""``collective brainstem ...`` and the pieces ``collective sim --body brainstem`` needs.
+"""``collective brainstem probe|emulate``: first checks on BrainStem hardware, and an emulated robot.
 
-:func:`register` adds the ``brainstem`` subcommand to the main parser (``probe`` and
-``emulate``); :func:`emulated_bodies` gives a simulated team BrainStem bodies that each
-drive their own emulated stem over a real pty; :func:`brainstem_team` swaps them into a
-built :class:`LocalTeam`.
-
-Emulated team runs live on virtual time (:class:`VirtualClock`, one per robot), so the
-same seed gives the same map however loaded the machine is, and a drive pulse costs no
-wall time. ``collective brainstem emulate`` serves a robot to another process, which
-cannot share a virtual clock: it runs on the wall clock, ``--time-scale`` times faster
-than life.
+``collective brainstem emulate`` serves a robot to another process, which cannot share a
+virtual clock (see :mod:`collective.drivers.brainstem.bodies`): it runs on the wall
+clock, ``--time-scale`` times faster than life.
 """
 
 from __future__ import annotations
 
 import argparse
-import contextlib
 import sys
 import time
-from dataclasses import replace
-from typing import Iterator
 
-from collective.drivers.brainstem.body import BrainStemBody
-from collective.drivers.brainstem.calibration import Calibration
-from collective.drivers.brainstem.clock import VirtualClock
 from collective.drivers.brainstem.emulator import EmulatorConfig, team_stems, world_physics
 from collective.drivers.brainstem.errors import BrainStemError
 from collective.drivers.brainstem.link import Link
 from collective.drivers.brainstem.ptyserver import PtyServer
-from collective.sim.body import Physics
-from collective.sim.models import NOISE, NoiseModel
-
-#: Reply timeout of emulated bodies: replies come as fast as the host machine lets them,
-#: and a generous bound keeps a loaded machine from turning slow replies into retries
-#: (a retried compass read would draw its noise again and change the run).
-EMULATED_REPLY_TIMEOUT_S = 1.0
+from collective.sim.models import NOISE
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -97,86 +78,3 @@ def _emulate(args: argparse.Namespace) -> int:
     finally:
         server.close()
     return 0
-
-
-@contextlib.contextmanager
-def emulated_bodies(physics: Physics, noise: NoiseModel, seed: int,
-                    calibration: Calibration | None = None) -> Iterator[list[BrainStemBody]]:
-    """A BrainStem body per robot of ``physics``, each over its own emulated stem on a pty.
-
-    The stems share ``physics`` (so sonars see the other robots) and run in one server
-    thread; every body talks to its stem through pyserial, the link and the drivers,
-    byte for byte as it would to a real robot. Each body and its stem share a
-    :class:`VirtualClock` that moves only while the body sleeps (drive pulses, ranging),
-    so motion follows the commands and not the host's load. The line is unpaced: on
-    virtual time nothing would move the clock while the host waits for a reply, and the
-    9600-baud cost is measured on the wall clock by :mod:`.bench` instead.
-    """
-    base = (calibration or Calibration()).scaled(1.0)
-    cal = replace(base, reply_timeout_s=max(base.reply_timeout_s, EMULATED_REPLY_TIMEOUT_S))
-    clocks = [VirtualClock() for _ in physics.cells]
-    stems = team_stems(physics, noise, seed, EmulatorConfig(baud=None), clocks[0].now())
-    with contextlib.ExitStack() as stack:
-        server = stack.enter_context(PtyServer(stems, clocks))
-        bodies = []
-        for i, (path, clock) in enumerate(zip(server.paths, clocks)):
-            link = stack.enter_context(Link.open(path, cal.link_config(), clock))
-            clock.bind(server.far_end(i, link.stats))
-            link.resync()
-            bodies.append(BrainStemBody(link, cal))
-        try:
-            yield bodies
-        finally:
-            for body in bodies:
-                with contextlib.suppress(BrainStemError):
-                    body.stop()
-
-
-@contextlib.contextmanager
-def brainstem_team(options: object, calibration: Calibration | None = None) -> Iterator[object]:
-    """A :class:`LocalTeam` for ``options`` whose robots drive emulated BrainStems.
-
-    The team is built as usual, then each robot's simulated body and cycle are replaced
-    by a BrainStem body on the team's own physics.
-    """
-    from collective.arbiter import ARBITERS
-    from collective.mapping import mapping_cycle
-    from collective.sim.team import LocalTeam, SimOptions
-
-    assert isinstance(options, SimOptions)
-    team = LocalTeam.build(options)
-    physics = team.robots[0].body.physics
-    with emulated_bodies(physics, NOISE[options.noise], options.seed, calibration) as bodies:
-        for robot, body in zip(team.robots, bodies):
-            robot.body = body
-            robot.cycle = mapping_cycle(body, ARBITERS[options.arbiter]())
-        yield team
-
-
-@contextlib.contextmanager
-def brainstem_body(port: str, calibration: dict[str, object] | None = None, cell_inches: int = 16,
-                   sonar_range_inches: int = 240) -> Iterator[BrainStemBody]:
-    """The body ``collective run`` drives on a real port (or a pty, or a ``brainstem://`` URL).
-
-    ``calibration`` is the robot TOML's ``[calibration]`` table; the link is resynchronised
-    before the body is handed out and the treads are stopped when it is given back.
-    """
-    cal = Calibration.from_mapping({**(calibration or {}), "port": port, "cell_inches": cell_inches,
-                                    "sonar_range_inches": sonar_range_inches})
-    with Link.open(cal.port, cal.link_config()) as link:
-        link.resync()
-        body = BrainStemBody(link, cal)
-        try:
-            yield body
-        finally:
-            with contextlib.suppress(BrainStemError):
-                body.stop()
-
-
-def run_brainstem_sim(options: object, calibration: Calibration | None = None) -> dict[str, object]:
-    """Run a simulated team on emulated BrainStems; the report of DESIGN.md 7."""
-    with brainstem_team(options, calibration) as team:
-        start = time.perf_counter()
-        done = team.run()
-        return team.report(done, time.perf_counter() - start)
-

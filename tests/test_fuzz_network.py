@@ -1,6 +1,6 @@
 """Bad input at the edges: fuzz every handler that takes bytes from the network.
 
-The codec, ring messages, a robot's intake of samples (``RobotNode._take_in``) and the
+The codec, ring messages, a robot's intake of samples (``Member.heard``) and the
 world server's query handler get arbitrary bytes and arbitrary msgpack structures, and
 structures close to valid ones (the likeliest attacks). None may raise; the board must
 stay well-formed (only members' entries, never one claiming to be the receiver's own from
@@ -21,12 +21,11 @@ from hypothesis import strategies as st
 from collective.heading import Heading
 from collective.mapping import MappingBoard, MappingConfig
 from collective.ring import Ring, RingError, Taken, Token, message_from_wire
-from collective.robot import RobotNode
-from collective.robot_config import RobotConfig
-from collective.sim.body import Physics
+from collective.member import Member, Say
 from collective.sim.models import NOISE
-from collective.sim.remote import WorldServer
+from collective.sim.service import WorldService
 from collective.sim.world import load_world
+from collective.transport.bodies import BodyServer
 from collective.transport.codec import CodecError, decode, decode_entry, encode
 from collective.transport.keys import TeamKeys
 from collective.transport.link import Sample
@@ -127,22 +126,10 @@ def test_ring_messages_are_validated(wire):
 
 
 # -- a robot's intake -------------------------------------------------------------------------------
-class RecordingLink:
-    """What a robot reports on its log key."""
-
-    def __init__(self) -> None:
-        self.logged: list[tuple[str, dict]] = []
-
-    def log(self, message: str, **detail: object) -> None:
-        self.logged.append((message, detail))
-
-
-def _robot() -> tuple[RobotNode, RecordingLink]:
-    node = RobotNode(RobotConfig("r1", "t", MEMBERS))
-    node.board = MappingBoard(MappingConfig("r1", MEMBERS, (2, 2, Heading.NORTH)))
-    node.ring = Ring("t", "r1", MEMBERS, now=1000.0)
-    node.board.blackboard.update("pose", [2, 2, 0], "test")
-    return node, RecordingLink()
+def _robot() -> Member:
+    board = MappingBoard(MappingConfig("r1", MEMBERS, (2, 2, Heading.NORTH)))
+    board.blackboard.update("pose", [2, 2, 0], "test")
+    return Member(KEYS, "r1", board, Ring("t", "r1", MEMBERS, now=1000.0))
 
 
 @contextlib.contextmanager
@@ -165,41 +152,42 @@ def test_a_robot_takes_in_anything_without_crashing_or_corrupting_its_board(batc
 
 
 def _robot_takes_in(batch) -> None:
-    node, link = _robot()
-    own_before = {(e.path, e.seq) for e in node.board.blackboard.snapshot() if e.owner == "r1"}
+    member = _robot()
+    bb = member.board.blackboard
+    own_before = {e.path: e.value for e in bb.snapshot() if e.owner == "r1"}
     now = 1000.0
+    said: list[Say] = []
     for s in batch:
         now += 0.01
-        with node.lock:
-            effects = node._take_in(link, s, now)
-        assert isinstance(effects, list)
-    rejected = [m for m, d in link.logged if d.get("kind") == "rejected"]
-    assert node.counters.rejected == len(rejected) == len(node.counters.reasons)  # each counted, reported once
-    bb = node.board.blackboard
+        outputs = member.heard(s.key, s.payload, s.kind, now)
+        said += [o for o in outputs if isinstance(o, Say)]
+    rejected = [o for o in said if o.kind == "rejected"]
+    assert member.intake.rejected == len(rejected) == len(member.intake.reasons)  # each counted, reported once
     for e in bb.snapshot():
         assert e.owner in MEMBERS
         decode_entry(e.owner, e.path, encode(e.to_wire()))  # still a valid entry on the wire
-    # Nothing from the network became one of our own entries (beyond what we wrote).
-    own_after = {(e.path, e.seq) for e in bb.snapshot() if e.owner == "r1"}
-    assert {p for p, _ in own_after} - {p for p, _ in own_before} <= {"team/alive"}
+    # Nothing from the network became one of our own entries: a forgery under our name is
+    # answered by rewriting what we hold (a tombstone where we held nothing), and said.
+    for e in bb.snapshot():
+        if e.owner == "r1" and e.path != "team/alive":
+            assert (e.value == own_before[e.path]) if e.path in own_before else e.deleted, e
+    assert member.stats.forged == len([o for o in said if o.kind == "forged"])
     assert set(bb.version_vector()) <= set(MEMBERS)
 
 
 def test_every_kind_of_bad_sample_is_rejected_and_counted():
-    node, link = _robot()
+    member = _robot()
     bad = [Sample("garbage", b"", "put"), Sample("collective/t/r9/bb/pose", _msgpack({"v": 1}), "put"),
            Sample("collective/t/r2/bb/pose", b"\xc1", "put"), Sample("collective/t/r2/bb/pose", b"", "delete"),
            Sample("collective/t/r2/bb/pose", _msgpack({"v": [1, 2, 0], "o": "r1", "s": 1, "t": 1.0}), "put"),
            Sample("collective/t/r2/ring", _msgpack({"kind": "token"}), "put")]
-    for s in bad:
-        with node.lock:
-            node._take_in(link, s, 1000.0)
-    assert node.counters.rejected == len(bad) == len([1 for _, d in link.logged if d.get("kind") == "rejected"])
+    said = [o for s in bad for o in member.heard(s.key, s.payload, s.kind, 1000.0) if isinstance(o, Say)]
+    assert member.intake.rejected == len(bad) == len([o for o in said if o.kind == "rejected"])
 
 
 # -- the world server ----------------------------------------------------------------------------
 class FakeQuery:
-    """What WorldServer._on_query touches of a zenoh.Query."""
+    """What BodyServer._on_query touches of a zenoh.Query."""
 
     class _Bytes:
         def __init__(self, data: bytes) -> None:
@@ -256,10 +244,9 @@ def test_the_world_answers_every_query_once_and_its_bodies_stay_in_the_world(bat
 
 
 def _world_answers(batch, rnd) -> None:
-    physics = Physics(WORLD)
-    for x, y, h in WORLD.with_robots(2, 1):
-        physics.add(x, y, h)
-    server = WorldServer(_NoSession(), KEYS, physics, MEMBERS, NOISE["realistic"], rnd.randint(0, 99))
+    service = WorldService(WORLD, WORLD.with_robots(2, 1), MEMBERS, NOISE["realistic"], rnd.randint(0, 99))
+    physics = service.physics
+    server = BodyServer(_NoSession(), KEYS, service.handle)
     errors = 0
     for key, payload in batch:
         q = FakeQuery(key, payload if rnd.random() > 0.05 else None)

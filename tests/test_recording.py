@@ -15,7 +15,6 @@ from PIL import Image
 from collective.monitor import _subscribe, _wait_for_peer, map_of
 from collective.recording import Recorder, RecordingError, read
 from collective.render import COLOURS, MapPicture, to_png
-from collective.sim.report import compose
 from collective.sim.team import SimOptions
 from collective.sim.world import load_world
 from collective.sim.zenoh_team import ZenohTeam, free_endpoint
@@ -76,7 +75,7 @@ def test_the_map_of_a_recording_is_the_teams_final_board_pixel_for_pixel(recorde
     path, team = recorded
     observer = map_of(path, None)
     cells, x0, y0 = observer.grid()
-    final = compose([g.window(x0, y0, cells.shape[1], cells.shape[0]) for g in team._layers()])
+    final = team.task.draw(team.view()).window(x0, y0, cells.shape[1], cells.shape[0])
     assert np.array_equal(cells, final)
     png = to_png(MapPicture(cells), tmp_path / "cells.png", scale=8)
     with Image.open(png) as image:

@@ -119,24 +119,22 @@ def _state(pid: int) -> str:
 
 
 def test_a_motion_asked_for_twice_moves_the_robot_once():
-    import zenoh
-
-    from collective.sim.body import Physics
     from collective.sim.models import NOISE
-    from collective.sim.remote import RemoteBody, WorldServer
+    from collective.sim.service import WorldService
+    from collective.transport.bodies import BodyServer, RemoteBody
     from collective.transport.config import ZenohSettings
     from collective.transport.keys import TeamKeys
+    from collective.transport.link import open_session
 
     world = load_world("hall")
-    physics = Physics(world)
-    x, y, h = world.starts[0]
-    physics.add(x, y, h)
+    service = WorldService(world, world.starts[:1], ["r1"], NOISE["none"], 1)
+    physics = service.physics
     endpoint = free_endpoint()
-    with zenoh.open(ZenohSettings(listen=[endpoint]).to_config()) as server_session, \
-            zenoh.open(ZenohSettings(connect=[endpoint]).to_config()) as robot_session:
-        server = WorldServer(server_session, TeamKeys("t"), physics, ["r1"], NOISE["none"], 1)
-        time.sleep(0.5)
+    with open_session(ZenohSettings(listen=[endpoint])) as server_session, \
+            open_session(ZenohSettings(connect=[endpoint])) as robot_session:
+        server = BodyServer(server_session, TeamKeys("t"), service.handle)
         body = RemoteBody(robot_session, TeamKeys("t"), "r1")
+        assert body.wait_for_world().sonar_range_inches == world.sonar_range_inches  # the world says what the body is
         assert body.turn(1).ok  # from west to north, into the open hall
         start = physics.cells[0]
         assert body.forward(None).ok

@@ -15,21 +15,31 @@ from typing import Generic, TypeVar
 T = TypeVar("T")
 
 
-class Inbox(Generic[T]):
-    """Items pushed from any thread, drained in batches by one asyncio task."""
+#: How many samples an inbox holds before it drops the oldest. A robot drains its inbox
+#: every few milliseconds, so only a flood (a rogue peer) reaches this; what is dropped is
+#: counted, and the ring's digests fetch back any entry a teammate really published.
+INBOX_LIMIT = 20_000
 
-    def __init__(self, loop: asyncio.AbstractEventLoop) -> None:
+
+class Inbox(Generic[T]):
+    """Items pushed from any thread, drained in batches by one asyncio task; bounded."""
+
+    def __init__(self, loop: asyncio.AbstractEventLoop, limit: int = INBOX_LIMIT) -> None:
         self._loop = loop
-        self._items: deque[T] = deque()
+        self._items: deque[T] = deque(maxlen=limit)
+        #: Items dropped because the inbox was full (oldest first).
+        self.dropped = 0
         self._event = asyncio.Event()
         self._lock = threading.Lock()
         self._wake_pending = False
         self.wakeups = 0
 
     def push(self, item: T) -> None:
-        """Add an item (from any thread)."""
-        self._items.append(item)
+        """Add an item (from any thread); when full, the oldest item is dropped and counted."""
         with self._lock:
+            if len(self._items) == self._items.maxlen:
+                self.dropped += 1
+            self._items.append(item)
             if self._wake_pending:
                 return
             self._wake_pending = True

@@ -39,6 +39,10 @@ class TeamKeys:
     def prefix(self) -> str:
         return f"{ROOT}/{self.team}"
 
+    def robot(self, robot: str) -> str:
+        """Every key of ``robot``: its entries, ring, liveliness, log and body."""
+        return f"{self.prefix}/{robot}/**"
+
     def entry(self, robot: str, path: str) -> str:
         return f"{self.prefix}/{robot}/bb/{path}"
 
@@ -79,3 +83,22 @@ class TeamKeys:
         if kind in ("ring", "alive", "log") and not rest:
             return robot, kind, ""
         raise KeySpaceError(f"{key!r} is not a key of the team's key space")
+
+
+def intersects(a: str, b: str) -> bool:
+    """Whether two key expressions share a key (``*``: one chunk, ``**``: any number).
+
+    Pure, for answering queries without Zenoh; our keys never hold partial-chunk
+    wildcards (``a*b``), which this does not handle.
+    """
+    return _meet(a.split("/"), b.split("/"))
+
+
+def _meet(a: list[str], b: list[str]) -> bool:
+    if not a or not b:
+        return (not a or a == ["**"]) and (not b or b == ["**"])
+    if a[0] == "**":
+        return _meet(a[1:], b) or _meet(a, b[1:])
+    if b[0] == "**":
+        return _meet(a, b[1:]) or _meet(a[1:], b)
+    return (a[0] == b[0] or "*" in (a[0], b[0])) and _meet(a[1:], b[1:])

@@ -1,27 +1,50 @@
 """A process's connection to its team's key space on Zenoh.
 
-Everything received is handed, undecoded, to an :class:`~collective.transport.bridge.Inbox`
-as a :class:`Sample`; decoding and validation happen on the asyncio side, where a
+Everything received is handed, undecoded, to a sink (an
+:class:`~collective.transport.bridge.Inbox`'s push, say) as a :class:`Sample`; decoding and validation happen on the asyncio side, where a
 rejection can be counted and reported. Sends are plain puts.
 """
 
 from __future__ import annotations
 
+import contextlib
 import logging
 from dataclasses import dataclass
-from typing import Callable, Iterable
+from typing import Callable, Iterable, Iterator
 
 import zenoh
 
 from collective.blackboard import Entry
-from collective.transport.bridge import Inbox
 from collective.transport.codec import ENCODING, encode, encode_entry
+from collective.transport.config import ZenohSettings
 from collective.transport.keys import TeamKeys
 
 log = logging.getLogger(__name__)
 
 #: Answers a board query: ``selector -> [(key, payload)]``.
 Provider = Callable[[str], list[tuple[str, bytes]]]
+
+
+class TransportError(RuntimeError):
+    """Zenoh could not start or reach the team (a taken port, a bad endpoint or config)."""
+
+
+@contextlib.contextmanager
+def open_session(settings: ZenohSettings) -> Iterator[zenoh.Session]:
+    """A Zenoh session for ``settings``, closed on every way out.
+
+    Zenoh's own errors become :class:`TransportError` with the first line only: zenoh
+    appends Rust source paths and debug dumps a person cannot act on.
+    """
+    try:
+        session = zenoh.open(settings.to_config())
+    except zenoh.ZError as err:
+        first = str(err).split(" at /")[0].split(": [")[0].split("Json5Err")[0].strip().rstrip(":")
+        raise TransportError(f"zenoh could not start (check --listen/--connect and the config): {first}") from None
+    try:
+        yield session
+    finally:
+        session.close()
 
 
 @dataclass(frozen=True)
@@ -36,11 +59,11 @@ class Sample:
 class TeamLink:
     """Subscriptions, liveliness, the board queryable and puts for one team member."""
 
-    def __init__(self, session: zenoh.Session, keys: TeamKeys, inbox: Inbox[Sample],
+    def __init__(self, session: zenoh.Session, keys: TeamKeys, sink: Callable[[Sample], None],
                  robot: str | None = None, provider: Provider | None = None,
                  watch: Iterable[str] = ("bb", "ring", "alive")) -> None:
         self.session, self.keys, self.robot = session, keys, robot
-        self._inbox = inbox
+        self._sink = sink  # e.g. an Inbox's push: called on Zenoh's threads
         self._declared: list[object] = []
         self.bytes_sent = 0
         watch = set(watch)
@@ -54,17 +77,34 @@ class TeamLink:
         if provider is not None:
             self._provider = provider
             self._declared.append(session.declare_queryable(keys.board(), self._on_query))
-        if robot is not None:
-            self._declared.append(session.liveliness().declare_token(keys.alive(robot)))
+        self._token = None
+        self.join()
+
+    def __enter__(self) -> TeamLink:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def join(self) -> None:
+        """Declare this member's liveliness token (again, after :meth:`leave`)."""
+        if self.robot is not None and self._token is None:
+            self._token = self.session.liveliness().declare_token(self.keys.alive(self.robot))
+
+    def leave(self) -> None:
+        """Drop this member's liveliness token: the team treats it as gone (it still answers queries)."""
+        if self._token is not None:
+            self._token.undeclare()
+            self._token = None
 
     # -- from Zenoh's threads -------------------------------------------------------------
     def _on_sample(self, sample: zenoh.Sample) -> None:
         kind = "delete" if sample.kind == zenoh.SampleKind.DELETE else "put"
-        self._inbox.push(Sample(str(sample.key_expr), sample.payload.to_bytes(), kind))
+        self._sink(Sample(str(sample.key_expr), sample.payload.to_bytes(), kind))
 
     def _on_liveliness(self, sample: zenoh.Sample) -> None:
         kind = "gone" if sample.kind == zenoh.SampleKind.DELETE else "alive"
-        self._inbox.push(Sample(str(sample.key_expr), b"", kind))
+        self._sink(Sample(str(sample.key_expr), b"", kind))
 
     def _on_query(self, query: zenoh.Query) -> None:
         try:
@@ -100,14 +140,21 @@ class TeamLink:
         No consolidation: each robot's copy of an entry comes back, and the receiver's
         merge keeps the newest (Zenoh's default would keep one reply per key).
         """
+        return [(key, payload) for key, payload, _ in self.fetch_from(selector, timeout)]
+
+    def fetch_from(self, selector: str, timeout: float = 1.0) -> list[tuple[str, bytes, str]]:
+        """Like :meth:`fetch`, with who answered each reply (its attachment; ``""`` if unsaid)."""
         replies = []
         for reply in self.session.get(selector, timeout=timeout, consolidation=zenoh.ConsolidationMode.NONE):
             if reply.ok is not None:
-                replies.append((str(reply.ok.key_expr), reply.ok.payload.to_bytes()))
+                who = reply.ok.attachment
+                replies.append((str(reply.ok.key_expr), reply.ok.payload.to_bytes(),
+                                who.to_bytes().decode(errors="replace") if who is not None else ""))
         return replies
 
     def close(self) -> None:
         """Undeclare everything (the session itself is closed by its owner)."""
+        self.leave()
         for declared in reversed(self._declared):
             try:
                 declared.undeclare()  # type: ignore[attr-defined]

@@ -24,6 +24,7 @@ from collective.teammap import MAP_SECTION, MergeRule, TeamMap, parse_tile_path
 SCHEMA = Schema((
     BoardPath("map/*/*", "this robot's observations: a map tile of int8 cells (checked by the board)"),
     BoardPath("sonar/*", "the side's sonar in inches this cycle (None: no echo)"),
+    BoardPath("light/*", "the side's light sensor this cycle"),
     BoardPath("compass", "the compass bearing in degrees"),
     BoardPath("heading", "the cardinal heading the compass says"),
     BoardPath("mode", "perimeter, explore or done"),

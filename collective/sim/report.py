@@ -103,13 +103,7 @@ def picture(world: World, drawing: Drawing, poses: dict[str, Pose],
         cells[1:-1, 1:-1][world.blocked] = FULL
         cells[0, :] = cells[-1, :] = cells[:, 0] = cells[:, -1] = FULL
     else:
-        cells = np.full((h, w), UNKNOWN, dtype=np.int8)
-        ox, oy = drawing.origin
-        dh, dw = drawing.cells.shape
-        # The overlap of the drawing and the world window (index = cell + 1).
-        x0, y0, x1, y1 = max(ox, -1), max(oy, -1), min(ox + dw, w - 1), min(oy + dh, h - 1)
-        if x0 < x1 and y0 < y1:
-            cells[y0 + 1:y1 + 1, x0 + 1:x1 + 1] = drawing.cells[y0 - oy:y1 - oy, x0 - ox:x1 - ox]
+        cells = drawing.window(-1, -1, w, h)  # the world and its border: index = cell + 1
     shifted = {r: (x + 1, y + 1, hd) for r, (x, y, hd) in poses.items()}
     tracks = {r: [(x + 1, y + 1) for x, y in path] for r, path in paths.items()}
     marks = {label: [(x + 1, y + 1) for x, y in at] for label, at in drawing.marks.items()}

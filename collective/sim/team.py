@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 from typing import Any, Callable
 
 from collective.arbiter import ARBITERS, Cycle
-from collective.body import Body
+from collective.body import Body, BodySpec
 from collective.heading import Heading
 from collective.render import MapPicture
 from collective.sim.body import team_bodies
@@ -61,9 +61,10 @@ class SimOptions:
 
 
 def build_robot(task: Task, options: dict[str, object], arbiter: str, name: str, members: list[str],
-                start: tuple[int, int, Heading], body: Any, clock: Callable[[], float] | None = None) -> SimRobot:
-    """One robot of ``task`` over ``body`` (anything with a Body's calls and a ``spec()``)."""
-    setup = RobotSetup(name, members, start, body.spec(), dict(options), clock)
+                start: tuple[int, int, Heading], body: Body, spec: BodySpec,
+                clock: Callable[[], float] | None = None) -> SimRobot:
+    """One robot of ``task`` over ``body``."""
+    setup = RobotSetup(name, members, start, spec, dict(options), clock)
     built = task.build(setup, body, ARBITERS[arbiter]())
     return SimRobot(name, built.board, built.cycle, body)
 
@@ -85,18 +86,19 @@ class LocalTeam:
 
     @classmethod
     def build(cls, options: SimOptions, clock: Callable[[], float] = time.time,
-              bodies: list[Body] | None = None) -> LocalTeam:
-        """A team of ``options``; ``bodies`` replaces the simulated ones (e.g. emulated BrainStems)."""
+              bodies: list[tuple[Body, BodySpec]] | None = None) -> LocalTeam:
+        """A team of ``options``; ``bodies`` (with what each is) replaces the simulated ones
+        (emulated BrainStems, say), on the same starts."""
         task, values = options.load()
         world = options.world
         starts = world.with_robots(options.robots, options.seed)
         names = [f"r{i + 1}" for i in range(len(starts))]
         if bodies is None:
             _, sim = team_bodies(world, starts, names, NOISE[options.noise], options.seed)
-            bodies = list(sim)
+            bodies = [(b, b.spec()) for b in sim]
         team = cls(options, task, starts=starts)
-        for name, start, body in zip(names, starts, bodies):
-            team.robots.append(build_robot(task, values, options.arbiter, name, names, start, body, clock))
+        for name, start, (body, spec) in zip(names, starts, bodies):
+            team.robots.append(build_robot(task, values, options.arbiter, name, names, start, body, spec, clock))
         for robot in team.robots:
             team.paths[robot.name] = [robot.board.cell]
             team._share(robot)
@@ -117,7 +119,7 @@ class LocalTeam:
         """One rotation: every unfinished robot runs a cycle. Returns whether any did."""
         active = False
         for robot in self.robots:
-            if robot.done:
+            if robot.done and not self._resumed(robot):
                 continue
             active = True
             t0 = time.perf_counter()
@@ -135,6 +137,13 @@ class LocalTeam:
         if active:
             self.rotations += 1
         return active
+
+    def _resumed(self, robot: SimRobot) -> bool:
+        """A finished robot whose task takes its word back works again (as in a robot process)."""
+        if self.task.done(robot.board) is not None:
+            return False
+        robot.board.blackboard.take("done", "runtime")
+        return True
 
     def run(self, progress: Callable[[LocalTeam], None] | None = None, every: int = 25) -> str:
         """Run until every robot is done or ``max_steps``; returns how it ended."""

@@ -21,28 +21,27 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
-import zenoh
-
 from collective.blackboard import Blackboard
-from collective.grid import OccupancyGrid
 from collective.heading import Heading
+from collective.member import HeardRing, Intake
+from collective.observer import TeamObserver
 from collective.render import MapPicture
-from collective.ring import IDLE_HOLD, RingError, Taken, Token, message_from_wire
-from collective.robot import PARENT_ENV
+from collective.ring import IDLE_HOLD, Taken, Token
 from collective.robot_config import RobotConfig, robot_toml
-from collective.sim.body import Physics
 from collective.sim.models import NOISE
-from collective.sim.remote import WorldServer
-from collective.sim.report import build_report, coverage_of, picture
+from collective.sim.report import build_report, picture
+from collective.sim.service import WorldService
 from collective.sim.team import SimOptions
 from collective.sim.world import World
-from collective.observer import TeamObserver
-from collective.teammap import TeamMap
-from collective.transport.codec import CodecError, decode, decode_entry
+from collective.task import CORE_SCHEMA, TeamView
+from collective.transport.bodies import BodyServer
 from collective.transport.config import ZenohSettings
-from collective.transport.keys import KeySpaceError, TeamKeys
+from collective.transport.keys import TeamKeys
+from collective.transport.link import Sample, TeamLink, open_session
 
 log = logging.getLogger(__name__)
+#: Set for a robot process to the pid of the sim that started it (see collective.robot).
+PARENT_ENV = "COLLECTIVE_PARENT_PID"
 FAULTS = ("kill", "stop", "restart")
 #: Wall-clock guard for a whole run, on top of --max-steps.
 RUN_TIMEOUT = 600.0
@@ -130,6 +129,7 @@ class ZenohTeam:
                  faults: list[Fault] | None = None, team: str = "sim", workdir: str | None = None,
                  idle_hold: float = IDLE_HOLD, before_robots: Callable[[], None] | None = None) -> None:
         self.options, self.listen, self.faults = options, listen, list(faults or [])
+        self.task, self.task_values = options.load()
         self.idle_hold = idle_hold
         self._before_robots = before_robots  # e.g. a recorder that must not miss the start
         self.keys = TeamKeys(team)
@@ -144,12 +144,12 @@ class ZenohTeam:
         self.stopped: set[str] = set()
         self.rotations = 0
         self.ring = RingWatch()
-        self.watcher = TeamObserver(team, self.names)  # what the key space shows, as it happens
-        self._rejected = 0
+        # What the key space shows, as it happens.
+        self.watcher = TeamObserver(team, self.names, self.task)
         self._lock = threading.Lock()
         self._t0 = time.monotonic()
-        self.final: list[OccupancyGrid] = []
-        self._board = Blackboard("world")  # what the survivors held at the end (see _collect)
+        self.final: TeamView | None = None
+        self._board = self._blank_board()  # what the survivors held at the end (see _collect)
         self._pending = list(self.faults)
         self.started = threading.Event()
         self.bytes_seen = 0
@@ -159,10 +159,11 @@ class ZenohTeam:
     def _config(self, name: str) -> Path:
         x, y, h = self.starts[self.names.index(name)]
         world = self.options.world
+        # The body's spec is not written: the robot asks the world, as one started by hand does.
         config = RobotConfig(name, self.keys.team, self.names, (x, y, h),
                              ZenohSettings(listen=["tcp/127.0.0.1:0"], connect=[self.listen]),
-                             cell_inches=world.cell_inches, sonar_range_inches=world.sonar_range_inches,
-                             merge=self.options.rule, idle_hold=self.idle_hold)
+                             arbiter=self.options.arbiter, task=self.options.task,
+                             task_options=dict(self.options.task_options), idle_hold=self.idle_hold)
         path = self.workdir / f"{name}.toml"
         path.write_text(robot_toml(config))
         return path
@@ -230,7 +231,7 @@ class ZenohTeam:
 
     def _audit(self) -> None:
         held: dict[str, dict[tuple[str, str], int]] = {}
-        self._query_boards(self.session, held_by=held)
+        self._query_boards(self._blank_board(), held_by=held)
         with self._lock:
             for responder, entries in held.items():
                 mine = self.audited.setdefault(responder, {})
@@ -253,61 +254,47 @@ class ZenohTeam:
     @property
     def rejected(self) -> int:
         """Samples of the team this process could not make sense of."""
-        return self._rejected + self.watcher.rejected
+        return self.watcher.rejected + self._intake.rejected
 
-    def _on_entry(self, sample: zenoh.Sample) -> None:
+    def _on_sample(self, sample: Sample) -> None:
+        """Every sample of the team (on Zenoh's threads)."""
         self.bytes_seen += len(sample.payload)
         with self._lock:
-            self.watcher.take(str(sample.key_expr), sample.payload.to_bytes())
-
-    def _on_ring(self, sample: zenoh.Sample) -> None:
-        self.bytes_seen += len(sample.payload)
-        try:
-            message = message_from_wire(decode(sample.payload.to_bytes()))
-        except (CodecError, RingError):
-            self._rejected += 1
-            return
-        with self._lock:
-            self.ring.saw(message, time.monotonic())
-        if isinstance(message, Taken) and self._pending:
-            threading.Thread(target=self._trigger, args=(message.by,), daemon=True).start()
+            heard = self.watcher.take(sample.key, sample.payload, sample.kind)
+            if isinstance(heard, HeardRing):
+                self.ring.saw(heard.message, time.monotonic())
+        if isinstance(heard, HeardRing) and isinstance(heard.message, Taken) and self._pending:
+            threading.Thread(target=self._trigger, args=(heard.message.by,), daemon=True).start()
 
     # -- the run --------------------------------------------------------------------------
     def run(self, progress: Callable[[ZenohTeam], None] | None = None, every: int = 25,
             hold: threading.Event | None = None) -> str:
-        """Start the world and the robots, wait for the mapping to end (or, with ``hold``,
+        """Start the world and the robots, wait for the task to end (or, with ``hold``,
         until it is set: benchmarks keep an idle team up), then collect."""
         opts = self.options
-        session = self.session = zenoh.open(ZenohSettings(listen=[self.listen]).to_config())
-        world = None
-        declared: list[object] = []
-        try:
-            physics = Physics(opts.world)
-            for x, y, h in self.starts:
-                physics.add(x, y, h)
-            world = WorldServer(session, self.keys, physics, self.names, NOISE[opts.noise], opts.seed,
-                                self._on_cycle)
-            self.world = world
-            declared.append(session.declare_subscriber(self.keys.board(), self._on_entry))
-            declared.append(session.declare_subscriber(self.keys.ring(), self._on_ring))
-            if self._before_robots is not None:
-                self._before_robots()
-            self._t0 = time.monotonic()
-            for name in self.names:
-                self._spawn(name)
-            self.started.set()
-            done = self._wait(world, progress, hold)
-            self.final = self._collect(session)
-            return done
-        finally:
-            self._shutdown()
-            for d in declared:
-                d.undeclare()  # type: ignore[attr-defined]
-            if world is not None:
-                world.close()
-            session.close()
+        self._intake = Intake(self.keys, self.names)
+        # A router: it forwards between robots that have not (yet) linked to each other
+        # directly, so a late gossip never splits the team's view of who is alive.
+        with open_session(ZenohSettings(mode="router", listen=[self.listen])) as session:
+            world = self.world = WorldService(opts.world, self.starts, self.names, NOISE[opts.noise], opts.seed,
+                                              self._on_cycle)
+            try:
+                with BodyServer(session, self.keys, world.handle), \
+                        TeamLink(session, self.keys, self._on_sample, watch=("bb", "ring")) as link:
+                    self.link = link
+                    if self._before_robots is not None:
+                        self._before_robots()
+                    self._t0 = time.monotonic()
+                    for name in self.names:
+                        self._spawn(name)
+                    self.started.set()
+                    done = self._wait(world, progress, hold)
+                    self.final = self._collect()
+                    return done
+            finally:
+                self._shutdown()
 
-    def _wait(self, world: WorldServer, progress: Callable[[ZenohTeam], None] | None,
+    def _wait(self, world: WorldService, progress: Callable[[ZenohTeam], None] | None,
               hold: threading.Event | None) -> str:
         deadline = time.monotonic() + RUN_TIMEOUT
         while time.monotonic() < deadline:
@@ -321,12 +308,11 @@ class ZenohTeam:
                 progress(self)
             running = self._running()
             with self._lock:
-                done = {n for n, v in self.watcher.robots.items() if v.mode == "done"}
-            if running and set(running) <= done:
-                time.sleep(0.3)  # let the last turns publish the final boards
-                with self._lock:
-                    met = any(self.watcher.robots[n].met for n in running)
-                return "met" if met else "explored"
+                reasons = {n: v.done for n, v in self.watcher.robots.items() if v.done is not None}
+            if running and set(running) <= set(reasons):
+                # A robot's done entry comes after its last cycle: the queryables now hold
+                # the final boards, and _collect asks them.
+                return self.task.team_done([reasons[n] for n in running])
             if max(world.cycles.values()) >= self.options.max_steps or not running:
                 return "max_steps"
             for name, proc in list(self.procs.items()):
@@ -341,35 +327,25 @@ class ZenohTeam:
         return [n for n in self.names if n not in self.dead and n not in self.stopped]
 
 
-    def _query_boards(self, session: zenoh.Session, board: Blackboard | None = None,
-                      held_by: dict[str, dict[tuple[str, str], int]] | None = None) -> None:
+    def _blank_board(self) -> Blackboard:
+        return Blackboard("world", validator=(CORE_SCHEMA + self.task.schema).check)
+
+    def _query_boards(self, board: Blackboard, held_by: dict[str, dict[tuple[str, str], int]] | None = None) -> None:
         """Ask every robot's queryable for what it holds; merge it into ``board`` and, per
         answering robot, note ``(owner, path) -> seq`` in ``held_by``."""
-        board = board or Blackboard("world")
-        # Every robot's copy, not one reply per key: we merge by seq ourselves.
-        for reply in session.get(self.keys.board("*"), timeout=2.0, consolidation=zenoh.ConsolidationMode.NONE):
-            if reply.ok is None:
-                continue
-            try:
-                robot, _, path = self.keys.parse(str(reply.ok.key_expr))
-                entry = decode_entry(robot, path, reply.ok.payload.to_bytes())
-            except (KeySpaceError, CodecError):
-                self._rejected += 1
-                continue
-            board.merge([entry])
-            if held_by is not None and reply.ok.attachment is not None:
-                responder = reply.ok.attachment.to_bytes().decode(errors="replace")
-                held_by.setdefault(responder, {})[(entry.owner, entry.path)] = entry.seq
+        for key, payload, responder in self.link.fetch_from(self.keys.board("*"), timeout=2.0):
+            entries = self._intake.entries([(key, payload)], "collection")
+            board.merge(entries)
+            if held_by is not None and responder:
+                for entry in entries:
+                    held_by.setdefault(responder, {})[(entry.owner, entry.path)] = entry.seq
 
-    def _collect(self, session: zenoh.Session) -> list[OccupancyGrid]:
-        """What the surviving robots hold, merged: each owner's layer as they have it."""
-        board = Blackboard("world")
-        self._query_boards(session, board)
+    def _collect(self) -> TeamView:
+        """What the surviving robots hold, merged: each owner's entries as they have them."""
+        board = self._blank_board()
+        self._query_boards(board)
         self._board = board
-        merged = TeamMap("world", self.names)
-        for e in board.snapshot():
-            merged.accept(e)
-        return [merged.layers.get(n, OccupancyGrid()) for n in self.names]
+        return TeamView.of(self.names, board.snapshot(), self.options.world, self.starts)
 
     def _shutdown(self) -> None:
         for name, proc in self.procs.items():
@@ -385,17 +361,21 @@ class ZenohTeam:
                 proc.wait()
 
     # -- what a run shows -------------------------------------------------------------------
-    def _layers(self) -> list[OccupancyGrid]:
-        if self.final:
+    def view(self) -> TeamView:
+        """The final boards once collected; until then, what the key space has shown."""
+        if self.final is not None:
             return self.final
         with self._lock:
-            return self.watcher.layers()
+            return self.watcher.view(self.options.world, self.starts)
 
-    def coverage(self) -> float:
-        return coverage_of(self.options.world, self.starts, self._layers())
+    def team_steps(self) -> int:
+        return max(self.world.cycles.values(), default=0)
 
-    def _coverage_live(self) -> float:
-        """Coverage of what the survivors could still reach: dead robots' bodies are walls."""
+    def progress_line(self) -> str:
+        return self.task.progress(self.view())
+
+    def _live_view(self) -> TeamView | None:
+        """The team with dead and hung robots' bodies as walls, started from the survivors."""
         world = self.options.world
         blocked = world.blocked.copy()
         for name in self.dead | self.stopped:
@@ -403,21 +383,23 @@ class ZenohTeam:
             blocked[y, x] = True
         survivors = [(*self.world.physics.cells[self.names.index(n)], Heading.NORTH) for n in self._running()]
         if not survivors:
-            return 0.0
+            return None
         alive_world = World(world.name, blocked, survivors, world.cell_inches, world.sonar_range_ft)
-        return coverage_of(alive_world, survivors, self._layers())
+        view = self.view()
+        return TeamView(view.members, view.entries, alive_world, survivors)
 
     def picture(self, title: str = "") -> MapPicture:
+        view = self.view()
         with self._lock:
             views = {n: v for n, v in self.watcher.robots.items() if n in self.names}
             poses = {n: v.pose for n, v in views.items() if v.pose is not None}
             paths = {n: v.route() for n, v in views.items()}
-        return picture(self.options.world, self._layers(), poses, paths, title)
+        return picture(self.options.world, self.task.draw(view), poses, paths, title)
 
     def report(self, done: str, wall_s: float) -> dict[str, object]:
         steps = [self.world.cycles[n] for n in self.names]
-        result = build_report(self.options.world, self.options.seed, self.starts, self._layers(), steps, done,
-                              self.rotations, self.ring.hops, wall_s)
+        result = build_report(self.options.world, self.options.seed, self.starts, steps, done, self.rotations,
+                              self.ring.hops, wall_s, self.task.name, self.task.figures(self.view()))
         result["transport"] = "zenoh"
         result["faults"] = list(self.fault_log)
         result["survivors"] = self._running()
@@ -425,7 +407,10 @@ class ZenohTeam:
             result["faults_not_done"] = [f"{f.action} {f.robot}@{f.step}:{f.when}" for f in self._pending]
         if self.fault_log:
             result["lost_entries"] = len(self.lost())
-            result["coverage_live"] = round(self._coverage_live(), 4)
+            live = self._live_view()
+            figures = self.task.figures(live) if live is not None else {}
+            if "coverage" in figures:
+                result["coverage_live"] = figures["coverage"]
         return result
 
 
@@ -436,6 +421,3 @@ def free_endpoint() -> str:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return f"tcp/127.0.0.1:{s.getsockname()[1]}"
-
-
-

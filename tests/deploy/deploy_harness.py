@@ -18,19 +18,18 @@ from typing import Callable, Sequence
 import zenoh
 
 from collective.blackboard import Blackboard
-from collective.grid import OccupancyGrid
-from collective.ring import RingError, message_from_wire
+from collective.mapping.task import TASK as MAPPING
+from collective.member import HeardEntry, HeardRing, Intake
 from collective.robot_config import RobotConfig, robot_toml
-from collective.sim.body import Physics
 from collective.sim.models import NOISE
-from collective.sim.remote import WorldServer
-from collective.sim.report import compose, score, window
+from collective.sim.service import WorldService
 from collective.sim.world import load_world
 from collective.sim.zenoh_team import RingWatch
-from collective.teammap import TeamMap
-from collective.transport.codec import CodecError, decode, decode_entry
+from collective.task import TeamView
+from collective.transport.bodies import BodyServer
 from collective.transport.config import ZenohSettings
-from collective.transport.keys import KeySpaceError, TeamKeys
+from collective.transport.keys import TeamKeys
+from collective.transport.link import Sample, TeamLink
 
 
 def write_robot_toml(path: Path, name: str, team: str, members: list[str], zenoh_config_file: Path,
@@ -60,17 +59,17 @@ def stop(procs: Sequence[subprocess.Popen]) -> None:
             p.wait()
 
 
-class PacedWorldServer(WorldServer):
+class PacedBodyServer(BodyServer):
     """A world whose bodies sense no faster than real ones: each robot's queries are
     answered in order on a thread of its own, a ``sense`` at most every ``pace`` seconds
     (an SRF08 takes 65 ms to range; a real cycle of four is slower still)."""
 
-    def __init__(self, *args, pace: float, **kwargs) -> None:
+    def __init__(self, *args, names: Sequence[str], pace: float, **kwargs) -> None:
         self.pace = pace
         self._queues: dict[str, queue.SimpleQueue] = {}
         self._workers: list[threading.Thread] = []
         super().__init__(*args, **kwargs)
-        for name in self.bodies:
+        for name in names:
             q: queue.SimpleQueue = queue.SimpleQueue()
             self._queues[name] = q
             t = threading.Thread(target=self._serve, args=(q,), name=f"body-{name}", daemon=True)
@@ -112,41 +111,30 @@ class World:
         self.world = load_world(world)
         self.starts = self.world.with_robots(robots, seed)
         self.names = [f"r{i + 1}" for i in range(len(self.starts))]
-        physics = Physics(self.world)
-        for x, y, h in self.starts:
-            physics.add(x, y, h)
+        self.service = WorldService(self.world, self.starts, self.names, NOISE[noise], seed, on_cycle)
         self.ring = RingWatch()
         self.done: set[str] = set()
-        self.rejected = 0
+        self.intake = Intake(self.keys, self.names)
         self.lock = threading.Lock()
         self.session = zenoh.open(config)
         if pace > 0:
-            self.server: WorldServer = PacedWorldServer(self.session, self.keys, physics, self.names, NOISE[noise],
-                                                        seed, on_cycle, pace=pace)
+            self.server: BodyServer = PacedBodyServer(self.session, self.keys, self.service.handle,
+                                                      names=self.names, pace=pace)
         else:
-            self.server = WorldServer(self.session, self.keys, physics, self.names, NOISE[noise], seed, on_cycle)
-        self._subs = [self.session.declare_subscriber(self.keys.board(), self._on_entry),
-                      self.session.declare_subscriber(self.keys.ring(), self._on_ring)]
+            self.server = BodyServer(self.session, self.keys, self.service.handle)
+        self.link = TeamLink(self.session, self.keys, self._on_sample, watch=("bb", "ring"))
 
-    def _on_entry(self, sample: zenoh.Sample) -> None:
-        try:
-            robot, _, path = self.keys.parse(str(sample.key_expr))
-            entry = decode_entry(robot, path, sample.payload.to_bytes())
-        except (KeySpaceError, CodecError):
-            self.rejected += 1
-            return
-        if entry.path == "mode":
-            with self.lock:
-                (self.done.add if entry.value == "done" else self.done.discard)(entry.owner)
+    @property
+    def rejected(self) -> int:
+        return self.intake.rejected
 
-    def _on_ring(self, sample: zenoh.Sample) -> None:
-        try:
-            message = message_from_wire(decode(sample.payload.to_bytes()))
-        except (CodecError, RingError):
-            self.rejected += 1
-            return
+    def _on_sample(self, sample: Sample) -> None:
         with self.lock:
-            self.ring.saw(message, time.monotonic())
+            heard = self.intake.take(sample.key, sample.payload, sample.kind)
+            if isinstance(heard, HeardEntry) and heard.entry.path == "done":
+                self.done.add(heard.entry.owner)
+            elif isinstance(heard, HeardRing):
+                self.ring.saw(heard.message, time.monotonic())
 
     def taken(self, robot: str) -> int:
         with self.lock:
@@ -176,18 +164,10 @@ class World:
         """What each robot's queryable holds: responder -> {(owner, path): seq}."""
         held: dict[str, dict[tuple[str, str], int]] = {}
         # Every robot answers for the whole team: keep every reply, not one per key.
-        for reply in self.session.get(self.keys.board("*"), timeout=timeout,
-                                      consolidation=zenoh.ConsolidationMode.NONE):
-            if reply.ok is None or reply.ok.attachment is None:
-                continue
-            try:
-                robot, _, path = self.keys.parse(str(reply.ok.key_expr))
-                entry = decode_entry(robot, path, reply.ok.payload.to_bytes())
-            except (KeySpaceError, CodecError):
-                self.rejected += 1
-                continue
-            responder = reply.ok.attachment.to_bytes().decode(errors="replace")
-            held.setdefault(responder, {})[(entry.owner, entry.path)] = entry.seq
+        for key, payload, responder in self.link.fetch_from(self.keys.board("*"), timeout):
+            for entry in self.intake.entries([(key, payload)], "boards"):
+                if responder:
+                    held.setdefault(responder, {})[(entry.owner, entry.path)] = entry.seq
         return held
 
     def boards_agree(self, robots: Sequence[str], timeout: float = 20.0) -> dict[str, dict[tuple[str, str], int]]:
@@ -203,16 +183,12 @@ class World:
 
     def score(self) -> tuple[float, float]:
         """(coverage, accuracy) of the team's map as the robots' queryables hold it."""
-        board = merged_board(self)
-        merged = TeamMap("world", self.names)
-        for e in board.snapshot():
-            merged.accept(e)
-        layers = [merged.layers.get(n, OccupancyGrid()) for n in self.names]
-        return score(self.world, self.world.reachable(self.starts), compose([window(g, self.world) for g in layers]))
+        view = TeamView.of(self.names, merged_board(self).snapshot(), self.world, self.starts)
+        figures = MAPPING.figures(view)
+        return figures["coverage"], figures["accuracy"]
 
     def close(self) -> None:
-        for s in self._subs:
-            s.undeclare()
+        self.link.close()
         self.server.close()
         self.session.close()
 
@@ -226,18 +202,11 @@ class World:
 def merged_board(world: World) -> Blackboard:
     """Every robot's answer merged: the newest version of each entry anyone holds."""
     board = Blackboard("world")
-    for reply in world.session.get(world.keys.board("*"), timeout=2.0, consolidation=zenoh.ConsolidationMode.NONE):
-        if reply.ok is None:
-            continue
-        try:
-            robot, _, path = world.keys.parse(str(reply.ok.key_expr))
-            board.merge([decode_entry(robot, path, reply.ok.payload.to_bytes())])
-        except (KeySpaceError, CodecError):
-            continue
+    board.merge(world.intake.entries(world.link.fetch(world.keys.board("*"), 2.0), "merged board"))
     return board
 
 
-def describe(world: World, paths: Sequence[str] = ("mode", "pose", "status", "winner", "met")) -> str:
+def describe(world: World, paths: Sequence[str] = ("mode", "done", "pose", "status", "winner", "met")) -> str:
     """What each robot says of itself (for failure messages)."""
     board = merged_board(world)
     return "; ".join(f"{r}: " + ", ".join(f"{p}={board.read(p, owner=r)!r}" for p in paths) for r in world.names)

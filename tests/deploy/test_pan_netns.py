@@ -81,7 +81,7 @@ def test_a_pan_team_skips_a_robot_that_drops_out_and_takes_it_back(pan, tmp_path
             logs_of = lambda: "\n".join((tmp_path / f"{r}.log").read_text() for r in ROBOTS)  # noqa: E731
 
             # The ring turns through all three, then r3 drops out a few steps into the mapping.
-            assert world.wait(lambda: all(world.taken(r) >= 2 for r in ROBOTS) and world.server.cycles["r3"] >= 10,
+            assert world.wait(lambda: all(world.taken(r) >= 2 for r in ROBOTS) and world.service.cycles["r3"] >= 10,
                               60, procs), logs_of()
             assert not world.all_done(), "the mapping ended before the cut: nothing was tested"
             t_cut = time.monotonic()
@@ -97,7 +97,7 @@ def test_a_pan_team_skips_a_robot_that_drops_out_and_takes_it_back(pan, tmp_path
             # ... and take r3 back when its link returns.
             assert world.wait(lambda: world.taken_since("r3", t_up) >= 2, 40, procs), logs_of()
             back = min(t for t in world.ring.taken_at["r3"] if t >= t_up)
-            assert world.wait(world.all_done, 90, procs), (world.done, world.server.cycles, logs_of())
+            assert world.wait(world.all_done, 90, procs), (world.done, world.service.cycles, logs_of())
             held = world.boards_agree(ROBOTS, timeout=8)
             coverage, accuracy = world.score()
             t_end = time.monotonic()
@@ -118,7 +118,7 @@ def test_a_pan_team_skips_a_robot_that_drops_out_and_takes_it_back(pan, tmp_path
         print(f"\nPAN ({pan.kind}): {len(hops)} hops, hop p50 {p50 * 1000:.0f} ms, p99 {p99 * 1000:.0f} ms; "
               f"r1/r2 turning without r3 {skipped - t_cut:.2f} s after the cut; "
               f"r3 back in the ring {back - t_up:.2f} s after its link came up (taken {r3_before} times before); "
-              f"world cycles {world.server.cycles}; coverage {coverage:.3f}, accuracy {accuracy:.3f}; cut to agreement {t_end - t_cut:.1f} s; hub {pan.hub.sent if pan.hub else '-'} frames, "
+              f"world cycles {world.service.cycles}; coverage {coverage:.3f}, accuracy {accuracy:.3f}; cut to agreement {t_end - t_cut:.1f} s; hub {pan.hub.sent if pan.hub else '-'} frames, "
               f"{pan.hub.dropped if pan.hub else '-'} lost")
         # ... and every entry alike: an update lost in the partition shows as a digest that
         # differs under the same newest seq, and the holder fetches that owner whole.

@@ -14,7 +14,8 @@ from collective.drivers.brainstem.calibration import Calibration
 from collective.drivers.brainstem.devices import probe
 from collective.drivers.brainstem.errors import ParameterError
 from collective.drivers.brainstem.link import Link, LinkConfig
-from collective.drivers.cli import brainstem_team, register, run_brainstem_sim
+from collective.drivers.brainstem.bodies import brainstem_team, run_brainstem_sim
+from collective.drivers.cli import register
 from collective.sim.team import SimOptions
 from collective.sim.world import load_world
 
@@ -80,7 +81,7 @@ def test_a_missing_robot_file_is_a_clear_error(tmp_path: Path) -> None:
 
 
 def test_the_run_body_opens_any_pyserial_url_with_the_robot_calibration() -> None:
-    from collective.drivers.cli import brainstem_body
+    from collective.drivers.brainstem.bodies import brainstem_body
 
     with brainstem_body("brainstem://tabletop?robot=2&scale=20", {"time_scale": 20.0, "ranging_s": 0.004}) as body:
         assert body.sonar("left") == 40 and round(body.compass()) == 90
@@ -96,7 +97,7 @@ def _office_run(seed: int) -> tuple[object, ...]:
     options = SimOptions(load_world("office"), robots=2, seed=seed, noise="realistic", max_steps=1000)
     with brainstem_team(options) as team:
         done = team.run()
-        maps = [(layer.origin, layer.cells.tobytes()) for layer in team.layers()]
+        maps = [(layer.origin, layer.cells.tobytes()) for layer in team.task.layers(team.view())]
         return done, team.rotations, [r.board.pose for r in team.robots], maps
 
 

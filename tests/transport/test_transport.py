@@ -78,7 +78,7 @@ def test_robot_configs_round_trip_and_errors_name_the_file(tmp_path):
     base = 'robot = "r1"\n[team]\nname = "sim"\nmembers = ["r1"]\n'
     for extra, message in (("robto = 1\n", r"unknown \[team\] settings: robto"), ("[typo]\n", "unknown settings: typo"),
                            ("[ring]\nhop_timeout_ms = -5\n", r"\[ring\].hop_timeout_ms must be above 0"),
-                           ("[mapping]\ncell_inches = \"abc\"\n", r"\[mapping\].cell_inches must be a number"),
+                           ("[body]\ncell_inches = \"abc\"\n", r"\[body\].cell_inches must be a number"),
                            ("[start]\nheading = \"up\"\n", "not north, east"),
                            ("[ring]\nhop = 1\n", r"unknown \[ring\] settings: hop")):
         broken.write_text(base + extra)

@@ -1,0 +1,47 @@
+"""The bodies a robot process can drive, chosen by its config: the composition root's part.
+
+A ``sim`` body asks a world process over Zenoh (:class:`collective.transport.bodies.RemoteBody`);
+a ``brainstem`` body drives a BrainStem GP + Moto on a serial port, a pty or a
+``brainstem://`` URL. The robot node itself never knows which it has.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+from typing import Any, Iterator
+
+from collective.body import Body, BodySpec
+from collective.robot_config import RobotConfig
+
+log = logging.getLogger(__name__)
+
+
+@contextlib.contextmanager
+def open_body(config: RobotConfig, session: Any) -> Iterator[Body]:
+    """The body ``config`` names, given back (drives stopped) on every way out."""
+    if config.body == "brainstem":
+        from collective.drivers.brainstem.bodies import brainstem_body
+
+        with brainstem_body(config.port or "", config.calibration, config.spec) as body:
+            yield body
+        return
+    from collective.transport.bodies import RemoteBody
+    from collective.transport.keys import TeamKeys
+
+    body = RemoteBody(session, TeamKeys(config.team), config.robot)
+    body.wait_for_world()
+    yield body
+
+
+def body_spec(config: RobotConfig, body: Body) -> BodySpec:
+    """What the body is: a simulated body's world says so (and wins over the config, with a
+    warning); a real body's config does, or the defaults."""
+    told = getattr(body, "spec", None)
+    if not callable(told):
+        return config.spec or BodySpec()
+    spec = told()
+    if config.spec is not None and config.spec != spec:
+        log.warning("%s: the world says the body is %s, not %s as configured; using the world's",
+                    config.robot, spec, config.spec)
+    return spec

@@ -1,0 +1,148 @@
+"""Tasks by name, the runtime freed of any one task, and a task written outside the package.
+
+The rendezvous example (``examples/rendezvous``) is loaded the way a user's task would
+be: as ``module:attr`` from a folder on ``PYTHONPATH``, and through its entry point once
+installed. Robot processes are real ``collective run`` processes over Zenoh on loopback.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from collective.robot_config import load_robot_config
+from collective.sim.team import LocalTeam, SimOptions
+from collective.sim.world import load_world
+from collective.sim.zenoh_team import Fault, ZenohTeam, free_endpoint
+from collective.task import OptionError, resolve_options
+from collective.tasks import TaskError, known_tasks, load_task
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLE = ROOT / "examples" / "rendezvous"
+RUNTIME = [ROOT / "collective" / p for p in ("robot.py", "member.py", "observer.py", "bodies.py", "cli.py",
+                                             "bench.py", "task.py", "taskboard.py", "sim", "tasks.py")]
+
+
+@pytest.fixture
+def example_on_path(monkeypatch):
+    """The example importable here and in every robot process this test starts."""
+    monkeypatch.syspath_prepend(str(EXAMPLE))
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(EXAMPLE), os.environ.get("PYTHONPATH", "")]))
+
+
+def collective(*args: str, env: dict | None = None, timeout: float = 120) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "collective", *args], capture_output=True, text=True,
+                          timeout=timeout, env=env, start_new_session=True)
+
+
+def test_the_bundled_task_is_found_by_its_entry_point_and_unknown_ones_are_one_line_errors():
+    assert "mapping" in known_tasks()
+    assert load_task("mapping").name == "mapping"
+    with pytest.raises(TaskError, match="known tasks: .*mapping"):
+        load_task("patrol")
+    with pytest.raises(TaskError, match="cannot import"):
+        load_task("no_such_module:TASK")
+    run = collective("sim", "--task", "patrol", "--transport", "local")
+    assert run.returncode == 2 and run.stderr.count("\n") == 1 and "known tasks" in run.stderr, run.stderr
+    run = collective("sim", "--transport", "local", "--noise", "none", "--merge", "sideways")
+    assert run.returncode == 2 and "merge" in run.stderr
+
+
+def test_an_option_a_task_does_not_declare_is_refused_naming_its_options():
+    task = load_task("mapping")
+    with pytest.raises(OptionError, match="no option reach .*merge"):
+        resolve_options(task.options, {"reach": True}, task.name)
+    with pytest.raises(OptionError, match="sideways"):
+        resolve_options(task.options, {"merge": "sideways"}, task.name)
+
+
+def test_no_runtime_module_imports_the_mapping_task():
+    hits = subprocess.run(["grep", "-rln", "collective.mapping", "collective", "transport", "drivers"],
+                          capture_output=True, text=True, cwd=ROOT).stdout.split()
+    assert hits and all(h.startswith("collective/mapping/") for h in hits), hits
+
+
+def test_a_task_from_outside_the_package_runs_locally_by_module_and_attr(example_on_path):
+    team = LocalTeam.build(SimOptions(load_world("hall"), 3, 1, "none", max_steps=500, task="rendezvous_task:TASK"))
+    done = team.run()
+    assert done == "met", [r.board.blackboard.read("status") for r in team.robots]
+    meet = {tuple(r.board.blackboard.read("meet")) for r in team.robots}
+    assert len(meet) == 1
+    (mx, my), = meet
+    assert all(abs(r.board.cell[0] - mx) + abs(r.board.cell[1] - my) <= 2 for r in team.robots)
+
+
+def test_rendezvous_over_zenoh_survivors_meet_after_a_robot_is_killed(example_on_path):
+    team = ZenohTeam(SimOptions(load_world("hall"), 3, 1, "none", max_steps=800, task="rendezvous_task:TASK"),
+                     free_endpoint(), [Fault("kill", "r1", 5, "holds=r3")])  # r3 on its way
+    done = team.run()
+    r = team.report(done, 0.0)
+    assert r["task"] == "rendezvous" and r["faults"] and r["survivors"] == ["r2", "r3"], r
+    assert done == "met", r
+    poses = {n: tuple(team.final.value(n, "pose")) for n in ("r2", "r3")}
+    meets = {tuple(team.final.value(n, "meet")) for n in ("r2", "r3")}
+    assert len(meets) == 1, meets
+    (mx, my), = meets
+    # The first meeting cell was r1's; with r1 dead, the team re-agreed on r2's.
+    assert poses["r2"][:2] == (mx, my)
+    assert abs(poses["r3"][0] - mx) + abs(poses["r3"][1] - my) <= 1, poses
+
+
+def test_the_arbiter_and_task_options_reach_every_robot_process(tmp_path):
+    team = ZenohTeam(SimOptions(load_world("tabletop"), 2, 1, "none", max_steps=400, arbiter="proportional",
+                                task_options={"merge": "latest"}), free_endpoint(), workdir=str(tmp_path))
+    team.run()
+    for name in team.names:
+        config = load_robot_config(tmp_path / f"{name}.toml")
+        assert config.arbiter == "proportional" and config.task_options == {"merge": "latest"}
+        assert "arbiter proportional" in (tmp_path / f"{name}.log").read_text()  # what the process ran
+
+
+def test_a_robot_started_by_hand_takes_its_body_from_the_world(tmp_path):
+    """`collective world --world hall` says 8 ft sonars; the robot TOML says nothing (or 20 ft)."""
+    endpoint = free_endpoint()
+    world = subprocess.Popen([sys.executable, "-m", "collective", "world", "--world", "hall", "--robots", "1",
+                              "--noise", "none", "--listen", endpoint], stdout=subprocess.PIPE, text=True,
+                             start_new_session=True)
+    robot = None
+    try:
+        toml = (ROOT / "deploy" / "robots" / "sim-r1.toml").read_text()
+        toml = toml.replace('members = ["r1", "r2"]', 'members = ["r1"]').replace("tcp/127.0.0.1:7447", endpoint)
+        toml = toml.replace('kind = "sim"', 'kind = "sim"\nsonar_range_ft = 20')
+        config = tmp_path / "r1.toml"
+        config.write_text(toml)
+        with open(tmp_path / "r1.log", "w") as log:
+            robot = subprocess.Popen([sys.executable, "-m", "collective", "-v", "run", "--config", str(config)],
+                                     stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+            deadline = time.monotonic() + 30
+            text = ""
+            while time.monotonic() < deadline and "sonar_range_inches=96" not in text:
+                time.sleep(0.2)
+                text = (tmp_path / "r1.log").read_text()
+        assert "the world says the body is" in text and "sonar_range_inches=96" in text, text
+    finally:
+        for p in (robot, world):
+            if p is not None and p.poll() is None:
+                os.killpg(p.pid, 15)
+                p.wait(timeout=10)
+
+
+def test_a_robot_toml_names_its_task_and_options_and_a_bad_one_is_a_one_line_error(tmp_path):
+    base = (ROOT / "deploy" / "robots" / "sim-r1.toml").read_text()
+    good = tmp_path / "good.toml"
+    good.write_text('arbiter = "proportional"\n' + base + '\n[task]\nname = "mapping"\nmerge = "latest"\n')
+    config = load_robot_config(good)
+    assert (config.task, config.task_options, config.arbiter) == ("mapping", {"merge": "latest"}, "proportional")
+    for extra, message in (('\n[task]\nname = "mapping"\nreach = true\n', "no option reach"),
+                           ('\n[task]\nname = "patrol"\n', "no task 'patrol'; known tasks"),
+                           ('\n[task]\nmerge = "sideways"\n', "sideways")):
+        bad = tmp_path / "bad.toml"
+        bad.write_text(base + extra)
+        run = collective("run", "--config", str(bad), timeout=60)
+        assert run.returncode == 2 and run.stderr.count("\n") == 1 and message in run.stderr, run.stderr
