@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import logging
-import signal
 import sys
 from pathlib import Path
 
@@ -13,6 +12,7 @@ from collective.drivers.brainstem.errors import BrainStemError
 from collective.sim.models import NOISE
 from collective.sim.world import BUNDLED, WorldError, load_world
 from collective.sim.zenoh_team import FaultError
+from collective.stopping import Stop
 from collective.recording import RecordingError
 from collective.task import OptionError, Task
 from collective.tasks import DEFAULT_TASK, TaskError, load_task
@@ -162,10 +162,6 @@ def _parser(task: Task) -> argparse.ArgumentParser:
     return parser
 
 
-def _interrupt(signum: int, frame: object) -> None:
-    raise KeyboardInterrupt
-
-
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit code (2 for bad input)."""
     argv = sys.argv[1:] if argv is None else argv
@@ -176,8 +172,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"collective: error: {err}", file=sys.stderr)
         return 2
     args.task_object = task
-    # SIGTERM unwinds like Ctrl-C, so every command's clean-up (sessions, child robots) runs.
-    signal.signal(signal.SIGTERM, _interrupt)
+    # SIGINT and SIGTERM: long-running commands (sim, world, router) stop at a safe point
+    # and clean up within their bounds; the others unwind with KeyboardInterrupt.
+    args.signals = Stop.install()
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(levelname)s %(name)s: %(message)s")
     try:
@@ -236,9 +233,11 @@ def _sim(args: argparse.Namespace) -> int:
             return 2
         from collective.drivers.brainstem.bodies import brainstem_team
 
+        args.signals.graceful = True
         with brainstem_team(options) as team:
-            run_sim(team, world.name, args.seed, args.max_steps, args.json, args.png)  # type: ignore[arg-type]
-        return 0
+            result = run_sim(team, world.name, args.seed, args.max_steps, args.json, args.png,  # type: ignore[arg-type]
+                             stop=args.signals.event)
+        return 130 if result["done"] == "interrupted" else 0
     if transport == "local":
         team = LocalTeam.build(options)
     else:
@@ -248,8 +247,9 @@ def _sim(args: argparse.Namespace) -> int:
         faults = [Fault.parse(action, spec, names)
                   for action in ("kill", "stop", "restart") for spec in getattr(args, action)]
         team = ZenohTeam(options, args.listen, faults)
-    run_sim(team, world.name, args.seed, args.max_steps, args.json, args.png)
-    return 0
+    args.signals.graceful = True
+    result = run_sim(team, world.name, args.seed, args.max_steps, args.json, args.png, stop=args.signals.event)
+    return 130 if result["done"] == "interrupted" else 0
 
 
 def _monitor(args: argparse.Namespace) -> int:
@@ -272,14 +272,9 @@ def _existing(path: str) -> Path:
     return Path(path)
 
 
-def _serve_until_interrupted(what: str) -> int:
-    """Block until SIGINT or SIGTERM; the caller's ``finally`` closes the session."""
-    import signal
-    import threading
-
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+def _serve_until_interrupted(what: str, stop: Stop) -> int:
+    """Block until SIGINT or SIGTERM; the caller's ``with`` closes the session."""
+    stop.graceful = True
     print(what, flush=True)
     stop.wait()
     return 0
@@ -299,7 +294,7 @@ def _world(args: argparse.Namespace) -> int:
     with open_session(ZenohSettings(listen=[args.listen])) as session, \
             BodyServer(session, TeamKeys(args.team), service.handle):
         return _serve_until_interrupted(
-            f"world {world.name} serving {', '.join(names)} of team {args.team} on {args.listen}")
+            f"world {world.name} serving {', '.join(names)} of team {args.team} on {args.listen}", args.signals)
 
 
 def _router(args: argparse.Namespace) -> int:
@@ -310,7 +305,7 @@ def _router(args: argparse.Namespace) -> int:
     settings = ZenohSettings(mode="router", listen=listen, config_file=args.config)
     with open_session(settings) as session:
         where = args.config or ", ".join(listen)
-        return _serve_until_interrupted(f"zenoh router {session.zid()} on {where}")
+        return _serve_until_interrupted(f"zenoh router {session.zid()} on {where}", args.signals)
 
 
 def _bench(args: argparse.Namespace) -> int:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Callable, Protocol, TextIO
@@ -16,7 +17,8 @@ class SimTeam(Protocol):
 
     rotations: int
 
-    def run(self, progress: Callable[[SimTeam], None] | None = None, every: int = 25) -> str: ...
+    def run(self, progress: Callable[[SimTeam], None] | None = None, every: int = 25,
+            stop: threading.Event | None = None) -> str: ...
 
     def team_steps(self) -> int:
         """Cycles of the robot that has run the most."""
@@ -32,7 +34,8 @@ class SimTeam(Protocol):
 
 
 def run_sim(team: SimTeam, world_name: str, seed: int, max_steps: int, as_json: bool, png: str | None,
-            out: TextIO = sys.stdout, err: TextIO = sys.stderr) -> dict[str, object]:
+            out: TextIO = sys.stdout, err: TextIO = sys.stderr,
+            stop: threading.Event | None = None) -> dict[str, object]:
     """Run the team, showing progress on ``err`` (a live map on a terminal), then the result."""
     live = err.isatty() and not as_json
     every = 1 if live else max(1, max_steps // 200)
@@ -55,8 +58,12 @@ def run_sim(team: SimTeam, world_name: str, seed: int, max_steps: int, as_json: 
     if live:
         err.write("\x1b[2J")
     start = time.perf_counter()
-    done = team.run(progress, every)
+    done = team.run(progress, every, stop)
     result = team.report(done, time.perf_counter() - start)
+    if done == "interrupted":
+        line = f"interrupted at step {result['steps']} of {result['robots']} robots on {world_name}"
+        err.write(f"{line}{', ' + team.progress_line().strip() if team.progress_line().strip() else ''}\n")
+        return result
     figures = ", ".join(f"{k} {_figure(v)}" for k, v in result.items()
                         if k not in _RUN_KEYS and isinstance(v, (int, float)) and not isinstance(v, bool))
     drawing = team.picture(f"{world_name}: {result['task']}, {result['robots']} robots, seed {seed}")

@@ -7,6 +7,7 @@ The team knows no task: it builds each robot through the task it is given.
 
 from __future__ import annotations
 
+import threading
 import time
 from dataclasses import dataclass, field
 from typing import Any, Callable
@@ -145,9 +146,12 @@ class LocalTeam:
         robot.board.blackboard.take("done", "runtime")
         return True
 
-    def run(self, progress: Callable[[LocalTeam], None] | None = None, every: int = 25) -> str:
-        """Run until every robot is done or ``max_steps``; returns how it ended."""
+    def run(self, progress: Callable[[LocalTeam], None] | None = None, every: int = 25,
+            stop: threading.Event | None = None) -> str:
+        """Run until every robot is done, ``max_steps``, or ``stop``; returns how it ended."""
         while self.rotations < self.options.max_steps and self.step():
+            if stop is not None and stop.is_set():
+                return "interrupted"
             if progress and self.rotations % every == 0:
                 progress(self)
         if not all(r.done for r in self.robots):

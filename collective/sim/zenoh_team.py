@@ -45,6 +45,9 @@ PARENT_ENV = "COLLECTIVE_PARENT_PID"
 FAULTS = ("kill", "stop", "restart")
 #: Wall-clock guard for a whole run, on top of --max-steps.
 RUN_TIMEOUT = 600.0
+#: How long robot processes get to stop on SIGTERM before they are killed (they take well
+#: under a second; the world must exit within 2 s of its own SIGTERM).
+SHUTDOWN_GRACE = 1.2
 
 
 class FaultError(ValueError):
@@ -268,9 +271,11 @@ class ZenohTeam:
 
     # -- the run --------------------------------------------------------------------------
     def run(self, progress: Callable[[ZenohTeam], None] | None = None, every: int = 25,
-            hold: threading.Event | None = None) -> str:
+            stop: threading.Event | None = None, hold: threading.Event | None = None) -> str:
         """Start the world and the robots, wait for the task to end (or, with ``hold``,
-        until it is set: benchmarks keep an idle team up), then collect."""
+        until it is set: benchmarks keep an idle team up), then collect. With ``stop``
+        set, it ends at once ("interrupted"), skipping the collection."""
+        self._stop = stop or threading.Event()
         opts = self.options
         self._intake = Intake(self.keys, self.names)
         # A router: it forwards between robots that have not (yet) linked to each other
@@ -289,8 +294,9 @@ class ZenohTeam:
                         self._spawn(name)
                     self.started.set()
                     done = self._wait(world, progress, hold)
-                    self.final = self._collect()
-                    return done
+                    if not self._stop.is_set():
+                        self.final = self._collect_unless_stopped()
+                    return "interrupted" if self._stop.is_set() else done
             finally:
                 self._shutdown()
 
@@ -299,9 +305,11 @@ class ZenohTeam:
         deadline = time.monotonic() + RUN_TIMEOUT
         while time.monotonic() < deadline:
             if hold is not None:
-                hold.wait(RUN_TIMEOUT)
+                while not hold.wait(0.05) and not self._stop.is_set():
+                    pass
                 return "held"
-            time.sleep(0.02)
+            if self._stop.wait(0.02):
+                return "interrupted"
             with self._lock:
                 self.rotations = min((self.ring.taken.get(n, 0) for n in self._running()), default=0)
             if progress:
@@ -340,6 +348,16 @@ class ZenohTeam:
                 for entry in entries:
                     held_by.setdefault(responder, {})[(entry.owner, entry.path)] = entry.seq
 
+    def _collect_unless_stopped(self) -> TeamView | None:
+        """:meth:`_collect` on a thread of its own, given up if a stop comes meanwhile (a
+        query can take its whole timeout, and stopping must not)."""
+        got: list[TeamView] = []
+        worker = threading.Thread(target=lambda: got.append(self._collect()), name="collect", daemon=True)
+        worker.start()
+        while worker.is_alive() and not self._stop.wait(0.02):
+            worker.join(0.0)
+        return got[0] if got else None
+
     def _collect(self) -> TeamView:
         """What the surviving robots hold, merged: each owner's entries as they have them."""
         board = self._blank_board()
@@ -348,14 +366,16 @@ class ZenohTeam:
         return TeamView.of(self.names, board.snapshot(), self.options.world, self.starts)
 
     def _shutdown(self) -> None:
+        """Stop every robot process: SIGTERM, and SIGKILL for any still up after its grace."""
         for name, proc in self.procs.items():
             if proc.poll() is None:
                 if name in self.stopped:
                     proc.send_signal(signal.SIGCONT)
                 proc.terminate()
+        deadline = time.monotonic() + SHUTDOWN_GRACE
         for proc in self.procs.values():
             try:
-                proc.wait(timeout=10)
+                proc.wait(timeout=max(deadline - time.monotonic(), 0.01))
             except subprocess.TimeoutExpired:
                 proc.kill()
                 proc.wait()

@@ -1,0 +1,56 @@
+"""SIGINT and SIGTERM as an event that long-running commands check at safe points.
+
+Raising ``KeyboardInterrupt`` wherever a signal lands can cut a clean-up in half (a
+session opened but not yet guarded, children terminated but not waited for), and a
+process that leaves a Zenoh session open never exits. A command that declares itself
+:attr:`Stop.graceful` is told instead, and finishes its current step, cleans up within
+its bounds and exits; short commands keep Ctrl-C's usual ``KeyboardInterrupt``.
+"""
+
+from __future__ import annotations
+
+import signal
+import threading
+from typing import Callable
+
+
+class Stop:
+    """The signals a process was asked to stop by, and what to do when one comes."""
+
+    def __init__(self) -> None:
+        self.event = threading.Event()
+        self.signum: int | None = None
+        #: When false (the default), the first signal raises ``KeyboardInterrupt`` as usual.
+        self.graceful = False
+        self._callbacks: list[Callable[[], None]] = []
+
+    @classmethod
+    def install(cls) -> Stop:
+        """A stop for this process's SIGINT and SIGTERM (call from the main thread)."""
+        stop = cls()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, stop._handle)
+        return stop
+
+    def _handle(self, signum: int, frame: object) -> None:
+        first = not self.event.is_set()
+        self.signum = signum
+        self.event.set()
+        if not self.graceful:
+            if first:
+                raise KeyboardInterrupt
+            return
+        for callback in list(self._callbacks):
+            callback()
+
+    def on_stop(self, callback: Callable[[], None]) -> None:
+        """Call ``callback`` (from the signal handler: keep it to setting flags) when a signal comes."""
+        self._callbacks.append(callback)
+        if self.event.is_set():
+            callback()
+
+    def is_set(self) -> bool:
+        return self.event.is_set()
+
+    def wait(self, timeout: float | None = None) -> bool:
+        return self.event.wait(timeout)

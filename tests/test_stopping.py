@@ -1,0 +1,98 @@
+"""SIGTERM at any moment: every long-running command exits promptly and leaves no child.
+
+Each command runs in a process group of its own; the whole group gets SIGTERM at a
+moment spread over the run (start-up, mid-run, the final collection, after the report),
+and must be gone, children included, within a bound. The bound is looser than the 2 s
+the README promises, so a loaded machine does not fail the test; `collective bench`
+does not time this, the test prints the slowest exit it saw.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from collective.sim.zenoh_team import free_endpoint
+
+#: What the test allows; the README's promise (and what a quiet machine shows) is 2 s.
+BOUND_S = 4.0
+
+
+def _group_gone(pgid: int) -> bool:
+    try:
+        os.killpg(pgid, 0)
+    except ProcessLookupError:
+        return True
+    return False
+
+
+def strike(args: list[str], at: float, stdin: int | None = subprocess.DEVNULL) -> tuple[float, bool]:
+    """Start ``collective ARGS``, SIGTERM its group ``at`` seconds later; (exit seconds, children left)."""
+    proc = subprocess.Popen([sys.executable, "-m", "collective", *args], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, stdin=stdin, start_new_session=True)
+    try:
+        time.sleep(at)
+        t0 = time.monotonic()
+        try:
+            os.killpg(proc.pid, signal.SIGTERM)
+        except ProcessLookupError:
+            return 0.0, False  # it had finished already: nothing to stop
+        deadline = t0 + BOUND_S
+        while proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.01)
+        took = time.monotonic() - t0 if proc.poll() is not None else float("inf")
+        while not _group_gone(proc.pid) and time.monotonic() < deadline + 1:
+            time.sleep(0.02)  # children SIGTERMed with the group may take a moment more
+        return took, not _group_gone(proc.pid)
+    finally:
+        if not _group_gone(proc.pid):
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+
+
+def test_sim_stops_within_its_bound_at_twenty_moments_around_the_end():
+    args = ["sim", "--world", "office", "--robots", "2", "--noise", "none"]
+    t0 = time.monotonic()
+    ref = subprocess.run([sys.executable, "-m", "collective", *args, "--listen", free_endpoint()],
+                         capture_output=True, text=True, timeout=120, start_new_session=True)
+    total = time.monotonic() - t0
+    assert ref.returncode == 0, ref.stderr
+    moments = [total * (0.55 + 0.55 * i / 19) for i in range(20)]  # the last tenth, the collection, the report
+    results = [(at, *strike([*args, "--listen", free_endpoint()], at)) for at in moments]
+    slowest = max(took for _, took, _ in results)
+    print(f"sim run {total:.2f} s; slowest exit after SIGTERM {slowest:.2f} s over {len(results)} moments")
+    assert all(took < BOUND_S for _, took, _ in results), results
+    assert not any(left for _, _, left in results), results
+
+
+@pytest.mark.parametrize("command", ["world", "router", "emulate", "run"])
+def test_serving_commands_stop_on_sigterm(command, tmp_path):
+    endpoint = free_endpoint()
+    procs: list[subprocess.Popen] = []
+    if command == "world":
+        args = ["world", "--world", "tabletop", "--listen", endpoint]
+    elif command == "router":
+        args = ["router", "--listen", endpoint]
+    elif command == "emulate":
+        args = ["brainstem", "emulate", "--world", "tabletop"]
+    else:  # a robot whose world is up and mapping with it
+        procs.append(subprocess.Popen([sys.executable, "-m", "collective", "world", "--world", "tabletop",
+                                       "--robots", "1", "--noise", "none", "--listen", endpoint],
+                                      stdout=subprocess.DEVNULL, start_new_session=True))
+        toml = tmp_path / "r1.toml"
+        toml.write_text(f'robot = "r1"\n[team]\nname = "sim"\nmembers = ["r1"]\n'
+                        f'[zenoh]\nlisten = ["tcp/127.0.0.1:0"]\nconnect = ["{endpoint}"]\n')
+        args = ["run", "--config", str(toml)]
+    try:
+        for at in (0.3, 1.5, 3.0):
+            took, left = strike(args, at)
+            assert took < BOUND_S and not left, (command, at, took, left)
+    finally:
+        for p in procs:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait()
