@@ -4,21 +4,20 @@ from __future__ import annotations
 
 import argparse
 import logging
-import signal
 import sys
 from pathlib import Path
-
-import zenoh
 
 from collective.arbiter import ARBITERS
 from collective.drivers.brainstem.errors import BrainStemError
 from collective.sim.models import NOISE
 from collective.sim.world import BUNDLED, WorldError, load_world
 from collective.sim.zenoh_team import FaultError
+from collective.stopping import Stop
 from collective.recording import RecordingError
 from collective.task import OptionError, Task
 from collective.tasks import DEFAULT_TASK, TaskError, load_task
 from collective.transport.config import ConfigError
+from collective.transport.link import TransportError
 
 
 def _task_arguments(p: argparse.ArgumentParser, task: Task) -> None:
@@ -103,7 +102,7 @@ def _parser(task: Task) -> argparse.ArgumentParser:
     run.add_argument("--port", metavar="PORT",
                      help="serial port of a BrainStem body (overrides the config's; a /dev/pts/N or "
                           "brainstem:// URL works too)")
-    _task_arguments(run, task)
+    run.add_argument("--task", metavar="NAME", help="the task, over the config's [task] name")
 
     world = sub.add_parser("world", help="serve a simulated world's bodies to robot processes over Zenoh",
                            description="Serve the simulated bodies of a world to `collective run` robots "
@@ -177,10 +176,6 @@ def _parser(task: Task) -> argparse.ArgumentParser:
     return parser
 
 
-def _interrupt(signum: int, frame: object) -> None:
-    raise KeyboardInterrupt
-
-
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit code (2 for bad input)."""
     argv = sys.argv[1:] if argv is None else argv
@@ -191,8 +186,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"collective: error: {err}", file=sys.stderr)
         return 2
     args.task_object = task
-    # SIGTERM unwinds like Ctrl-C, so every command's clean-up (sessions, child robots) runs.
-    signal.signal(signal.SIGTERM, _interrupt)
+    # SIGINT and SIGTERM: long-running commands (sim, world, router) stop at a safe point
+    # and clean up within their bounds; the others unwind with KeyboardInterrupt.
+    args.signals = Stop.install()
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(levelname)s %(name)s: %(message)s")
     try:
@@ -213,6 +209,8 @@ def main(argv: list[str] | None = None) -> int:
             config = load_robot_config(args.config)
             if args.port:
                 config.body, config.port = "brainstem", args.port
+            if args.task:
+                config.task = args.task
             return run_robot(config)
         return _bench(args)
     except (WorldError, ConfigError, FaultError, RecordingError, TaskError, OptionError) as err:
@@ -221,10 +219,8 @@ def main(argv: list[str] | None = None) -> int:
     except BrainStemError as err:
         print(f"collective: brainstem: {err}", file=sys.stderr)
         return 1
-    except zenoh.ZError as err:  # e.g. the listen endpoint is taken
-        first = str(err).split(" at /")[0].split(": [")[0]  # zenoh appends Rust source paths
-        print(f"collective: error: zenoh could not start (check --listen/--connect and the config): {first}",
-              file=sys.stderr)
+    except TransportError as err:  # e.g. the listen endpoint is taken
+        print(f"collective: error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130
@@ -249,11 +245,13 @@ def _sim(args: argparse.Namespace) -> int:
         if transport != "local":
             print("collective: error: --body brainstem runs with --transport local for now", file=sys.stderr)
             return 2
-        from collective.drivers.cli import brainstem_team
+        from collective.drivers.brainstem.bodies import brainstem_team
 
+        args.signals.graceful = True
         with brainstem_team(options) as team:
-            run_sim(team, world.name, args.seed, args.max_steps, args.json, args.png)  # type: ignore[arg-type]
-        return 0
+            result = run_sim(team, world.name, args.seed, args.max_steps, args.json, args.png,  # type: ignore[arg-type]
+                             stop=args.signals.event)
+        return 130 if result["done"] == "interrupted" else 0
     if transport == "local":
         team = LocalTeam.build(options)
     else:
@@ -263,8 +261,9 @@ def _sim(args: argparse.Namespace) -> int:
         faults = [Fault.parse(action, spec, names)
                   for action in ("kill", "stop", "restart") for spec in getattr(args, action)]
         team = ZenohTeam(options, args.listen, faults)
-    run_sim(team, world.name, args.seed, args.max_steps, args.json, args.png)
-    return 0
+    args.signals.graceful = True
+    result = run_sim(team, world.name, args.seed, args.max_steps, args.json, args.png, stop=args.signals.event)
+    return 130 if result["done"] == "interrupted" else 0
 
 
 def _monitor(args: argparse.Namespace) -> int:
@@ -287,58 +286,40 @@ def _existing(path: str) -> Path:
     return Path(path)
 
 
-def _serve_until_interrupted(what: str) -> int:
-    """Block until SIGINT or SIGTERM; the caller's ``finally`` closes the session."""
-    import signal
-    import threading
-
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+def _serve_until_interrupted(what: str, stop: Stop) -> int:
+    """Block until SIGINT or SIGTERM; the caller's ``with`` closes the session."""
+    stop.graceful = True
     print(what, flush=True)
     stop.wait()
     return 0
 
 
 def _world(args: argparse.Namespace) -> int:
-    import zenoh
-
-    from collective.sim.body import Physics
-    from collective.sim.remote import WorldServer
+    from collective.sim.service import WorldService
+    from collective.transport.bodies import BodyServer
     from collective.transport.config import ZenohSettings
     from collective.transport.keys import TeamKeys
+    from collective.transport.link import open_session
 
     world = load_world(args.world).with_targets(args.targets, args.seed)
     starts = world.with_robots(args.robots, args.seed)
     names = [f"r{i + 1}" for i in range(len(starts))]
-    physics = Physics(world)
-    for x, y, h in starts:
-        physics.add(x, y, h)
-    session = zenoh.open(ZenohSettings(listen=[args.listen]).to_config())
-    try:
-        server = WorldServer(session, TeamKeys(args.team), physics, names, NOISE[args.noise], args.seed)
-        try:
-            return _serve_until_interrupted(
-                f"world {world.name} serving {', '.join(names)} of team {args.team} on {args.listen}")
-        finally:
-            server.close()
-    finally:
-        session.close()
+    service = WorldService(world, starts, names, NOISE[args.noise], args.seed)
+    with open_session(ZenohSettings(listen=[args.listen])) as session, \
+            BodyServer(session, TeamKeys(args.team), service.handle):
+        return _serve_until_interrupted(
+            f"world {world.name} serving {', '.join(names)} of team {args.team} on {args.listen}", args.signals)
 
 
 def _router(args: argparse.Namespace) -> int:
-    import zenoh
-
     from collective.transport.config import ZenohSettings
+    from collective.transport.link import open_session
 
     listen = args.listen or ["tcp/0.0.0.0:7447"]
     settings = ZenohSettings(mode="router", listen=listen, config_file=args.config)
-    session = zenoh.open(settings.to_config())
-    try:
+    with open_session(settings) as session:
         where = args.config or ", ".join(listen)
-        return _serve_until_interrupted(f"zenoh router {session.zid()} on {where}")
-    finally:
-        session.close()
+        return _serve_until_interrupted(f"zenoh router {session.zid()} on {where}", args.signals)
 
 
 def _bench(args: argparse.Namespace) -> int:
