@@ -15,7 +15,8 @@ On top of the mapping board (the team map the robots navigate by), every robot s
 
 The board derives from these entries what the behaviors ask: the team's searched cells,
 everyone's sightings and found targets, who claims what. A teammate's entry that does not
-have its path's shape is rejected before it is stored (:data:`SCHEMA`).
+have its path's shape is rejected before it is stored (:data:`SEARCH_PATHS`; the map's
+paths are the mapping task's).
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from typing import Any, Iterator
 
 from collective.blackboard import Entry
 from collective.grid import DEFAULT_BOUND, EMPTY, FULL, TILE
+from collective.mapping.board import SCHEMA as MAPPING_SCHEMA
 from collective.mapping.board import MappingBoard, MappingConfig
 from collective.task import BoardPath, RobotSetup, Schema
 
@@ -73,14 +75,16 @@ def _is_estimate(v: Any) -> str | None:
     return f"{v!r} is not [x, y, cells away] or None"
 
 
-#: The search task's own board paths (the mapping task's and the runtime's come on top).
-SCHEMA = Schema((
+#: The search task's own board paths.
+SEARCH_PATHS = Schema((
     BoardPath("searched/*/*", "cells this robot's light sensors covered and found dark (row bitmasks)", _is_rows),
     BoardPath("sighting/*", "a light seen: [x, y, confidence, open|confirmed|dismissed, of]", _is_sighting),
     BoardPath("found/*", "a target this robot confirmed: [x, y, its step]", _is_found),
     BoardPath("claim", "the cell this robot is heading for (exploring or homing in)", _is_claim),
     BoardPath("estimate", "where this cycle's light says a target is: [x, y, cells away]", _is_estimate),
 ))
+#: Every path of a search robot's board besides the runtime's: the mapping task's, then the search's.
+SCHEMA = MAPPING_SCHEMA + SEARCH_PATHS
 
 
 @dataclass
@@ -215,7 +219,7 @@ class SearchBoard(MappingBoard):
         config = MappingConfig(setup.robot, list(setup.members), setup.start, setup.body.cell_inches,
                                setup.body.sonar_range_inches)
         kwargs = {} if setup.clock is None else {"clock": setup.clock}
-        super().__init__(config, recovered=setup.recovered, options=setup.options, schema=SCHEMA,
+        super().__init__(config, recovered=setup.recovered, options=setup.options, schema=SEARCH_PATHS,
                          body=setup.body, **kwargs)
 
     # -- entries ------------------------------------------------------------------------------
