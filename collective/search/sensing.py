@@ -19,7 +19,7 @@ no command. In order:
    whose sides (the sensors that would see a target there) are all quiet, is searched:
    at that range any target at any bearing would have lit them past :data:`QUIET`.
 5. **Sightings.** An estimate nobody has a sighting for (within two cells) becomes an
-   own sighting; while homing in, estimates update the pursued sighting. The strong ones
+   own sighting; while homing in, estimates near the pursued sighting update it. The strong ones
    (clean, within :data:`STRONG` cells; see :func:`locate`) are kept for confirmation,
    homing in or not: a robot passing by a light a teammate is homing in on settles it.
 """
@@ -44,6 +44,9 @@ WINDOW = 101
 STRONG = 2.5
 #: A new estimate within this many cells (Chebyshev) of an open sighting is that sighting's light.
 SAME_LIGHT = 2
+#: An estimate within this many cells of the light being homed in on refines its sighting
+#: (estimates from afar are a cell or two out); one farther off is another light.
+ASSOCIATE = 3
 #: Cycles a robot ignores light near a sighting it dismissed (a light it could not settle
 #: is not chased round and round; if it is a target, it is seen again later).
 DISMISSED_MEMORY = 40
@@ -169,7 +172,7 @@ class LightSensing:
             board.strong.append((board.steps, board.cell, estimate))
             del board.strong[:-4]
         pursued = board.sightings.get(board.pursuit or "")
-        if pursued is not None:
+        if pursued is not None and chebyshev(pursued.cell, estimate.cell) <= ASSOCIATE:
             board.update_sighting(pursued, self.name, estimate.cell, estimate.confidence)
             return
         recent = [s.cell for s, at in board.dismissed if board.steps - at <= DISMISSED_MEMORY]
@@ -178,7 +181,8 @@ class LightSensing:
 
     @staticmethod
     def _follow_pursuit(board: SearchBoard, estimate: Estimate | None) -> None:
-        """Count the cycles the pursued light's cell has been in sight (or is a wall) and dark."""
+        """Count the cycles the pursued light's cell has been surely in sight (every cell
+        between known empty), or is a wall, and dark."""
         pursued = board.sightings.get(board.pursuit or "")
         if pursued is None:
             return
@@ -186,7 +190,7 @@ class LightSensing:
         cell, here = pursued.cell, board.cell
         near = (cell[0] - here[0]) ** 2 + (cell[1] - here[1]) ** 2 <= board.search_radius ** 2
         # A light put inside a wall is a misread: no target stands in one.
-        if estimate is None and near and (board.light_blocked(*cell) or in_sight(board.light_blocked, here, cell)):
+        if estimate is None and near and (board.light_blocked(*cell) or in_sight(board.not_clear, here, cell)):
             board.dark += 1
         else:
             board.dark = 0
