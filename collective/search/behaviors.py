@@ -9,8 +9,8 @@
   a line, which look like one nearer target from one cell but not from the next.
 * :class:`Avoid` gets out of the way: of a teammate homing in on a light nearby (its
   claim), or of one that has stood in the robot's way for :data:`PATIENCE` cycles.
-* :class:`HomeIn` follows the light: to where this cycle's estimate (or, in the dark, the
-  sighting) puts it. It homes in on the robot's own open sightings, nearest first, and
+* :class:`HomeIn` follows the light: to where its sighting, kept up to date with the
+  estimates of that light, puts it. It homes in on the robot's own open sightings, nearest first, and
   takes over the open sightings of lost teammates (dead, or finished) that it is the
   nearest live robot to.
 * :class:`Explore` heads for the unsearched cell (or map frontier) it is best placed
@@ -200,8 +200,8 @@ class HomeIn:
     def _goal(self, board: SearchBoard) -> Cell:
         if self._pick is not None:
             return self._pick.cell
-        if board.estimate is not None:
-            return board.estimate.cell
+        # The pursued sighting, which light sensing keeps up to date with estimates of its
+        # own light: another light in sight must not turn the robot round.
         return board.sightings[board.pursuit].cell  # type: ignore[index]
 
     def _choose(self, board: SearchBoard) -> Sighting | None:

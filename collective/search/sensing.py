@@ -38,6 +38,8 @@ from collective.search.board import Cell, Estimate, SearchBoard, chebyshev
 #: Raw units above its baseline a side must stay under to see nothing: five standard
 #: deviations of the SRF08's light noise (about 3 units, README "Simulation").
 QUIET = 15
+#: The SRF08's light register is one byte: a reading this high may hide any more light.
+SATURATED = 255
 #: Readings per side the baseline is the median of.
 WINDOW = 101
 #: An estimate this close (cells) is precise enough to confirm a target with.
@@ -90,11 +92,12 @@ class Baseline:
 def locate(excess: dict[str, float], here: Cell, heading: Heading, range_cells: int) -> Estimate | None:
     """Where a target must be for these excesses (``None`` when every side is quiet).
 
-    The estimate is *clean* when one target, and only one, can explain the readings:
-    all four sides lit by half a target or more (it is on this cell), or one side lit no
-    more than a target a cell away can light it and the other three quiet (it is straight
-    out on that side, as far as the brightness says). Two lights, or a misread brighter
-    than any one target, give a bearing to home in on but never a clean estimate.
+    The estimate is *clean* when one target, and only one, can explain the brightest
+    light: all four sides lit by half a target or more (it is on this cell), or one side
+    lit no more than a target a cell away can light it and both its neighbours quiet (it
+    is straight out on that side, as far as the brightness says). Two lights at an angle,
+    or a misread brighter than any one target, give a bearing to home in on but never a
+    clean estimate.
     """
     lit = {s: v for s, v in excess.items() if v >= QUIET}
     if not lit:
@@ -111,7 +114,9 @@ def locate(excess: dict[str, float], here: Cell, heading: Heading, range_cells: 
     hs, hn = heading.relative(side), heading.relative(near)
     fx = distance * (math.cos(bearing) * hs.dx + math.sin(bearing) * hn.dx)
     fy = distance * (math.cos(bearing) * hs.dy + math.sin(bearing) * hn.dy)
-    clean = len(lit) == 1 and a <= PEAK * range_cells / (range_cells + 1) + QUIET
+    # Straight out on ``side`` when its neighbours are dark: light on the opposite side is
+    # another target's, behind, and adds nothing to this side.
+    clean = b == 0.0 and SIDES[(i + 3) % 4] not in lit and a <= PEAK * range_cells / (range_cells + 1) + QUIET
     return Estimate((here[0] + round(fx), here[1] + round(fy)), distance, min(1.0, amplitude / PEAK), clean=clean)
 
 
@@ -132,10 +137,13 @@ class LightSensing:
                  if (t[0] - here[0]) ** 2 + (t[1] - here[1]) ** 2 <= reach * reach
                  and in_sight(board.light_blocked, here, t)]
         residuals = {}
+        saturated = set()
         for side in SIDES:
             raw = bb.read(_LIGHT[side])
             if raw is None:
                 return  # a side without a reading: nothing to conclude this cycle
+            if raw >= SATURATED:
+                saturated.add(side)
             axis = heading.relative(side)
             residuals[side] = raw - sum(added_light(t[0] - here[0], t[1] - here[1], axis, reach) for t in known)
         if self._first is None:
@@ -151,10 +159,12 @@ class LightSensing:
         estimate = board.estimate = locate(excess, here, heading, reach)
         bb.update("estimate", None if estimate is None else
                   [estimate.cell[0], estimate.cell[1], round(estimate.distance, 2)], self.name)
-        self._mark_searched(board, {s for s, v in excess.items() if v < QUIET})
+        # A saturated side may hide more light than the known targets': it is never dark.
+        quiet = {s for s, v in excess.items() if v < QUIET and s not in saturated}
+        self._mark_searched(board, quiet)
         if estimate is not None:
             self._note(board, estimate)
-        self._follow_pursuit(board, estimate)
+        self._follow_pursuit(board, quiet)
 
     @staticmethod
     def _mark_searched(board: SearchBoard, quiet: set[str]) -> None:
@@ -180,17 +190,16 @@ class LightSensing:
             board.post_sighting(estimate.cell, estimate.confidence, writer=self.name)
 
     @staticmethod
-    def _follow_pursuit(board: SearchBoard, estimate: Estimate | None) -> None:
-        """Count the cycles the pursued light's cell has been surely in sight (every cell
-        between known empty), or is a wall, and dark."""
+    def _follow_pursuit(board: SearchBoard, quiet: set[str]) -> None:
+        """Count the cycles the pursued light's cell has been dark: the sides facing it quiet,
+        and it surely in sight (every cell between known empty) or a wall."""
         pursued = board.sightings.get(board.pursuit or "")
         if pursued is None:
             return
         board.pursuit_steps += 1
-        cell, here = pursued.cell, board.cell
-        near = (cell[0] - here[0]) ** 2 + (cell[1] - here[1]) ** 2 <= board.search_radius ** 2
-        # A light put inside a wall is a misread: no target stands in one.
-        if estimate is None and near and (board.light_blocked(*cell) or in_sight(board.not_clear, here, cell)):
-            board.dark += 1
-        else:
-            board.dark = 0
+        (x, y), here = pursued.cell, board.cell
+        dx, dy = x - here[0], y - here[1]
+        dark = dx * dx + dy * dy <= board.search_radius ** 2 \
+            and all(s in quiet for s in facing_sides(dx, dy, board.heading)) \
+            and (board.light_blocked(x, y) or in_sight(board.not_clear, here, (x, y)))  # no target stands in a wall
+        board.dark = board.dark + 1 if dark else 0
