@@ -3,6 +3,10 @@
 ``sim``: how many robot cycles per second the simulator runs (whole cycles: sensing,
 map building, arbitration, behaviors, actuation, publishing and the merge), and the
 median time of one control cycle with the body's sensing taken out.
+
+``team``: how much sooner bigger teams finish a task: the steps until done per team
+size, over seeds, against the smallest team (deterministic step counts, so the figures
+are the same on any machine).
 """
 
 from __future__ import annotations
@@ -80,6 +84,54 @@ def bench_sim(world: World, robots: int = 2, seconds: float = 3.0, seed: int = 1
     control = sorted(t - s for t, s in zip(team.cycle_seconds, sensing))
     return SimFigures(world.name, team.task.name, robots, runs, cycles, cycles / elapsed,
                       1e6 * statistics.median(control), 1e6 * control[int(0.9 * (len(control) - 1))])
+
+
+@dataclass
+class TeamFigures:
+    """What ``bench team`` measured on one world: steps until done, per team size and seed."""
+
+    world: str
+    task: str
+    noise: str
+    steps: dict[int, list[int]]
+    #: How each run ended, per team size (a run that gave up makes its figure a floor).
+    done: dict[int, list[str]]
+
+    def ratios(self, robots: int) -> tuple[float, float]:
+        """(mean steps over mean steps of the smallest team, mean of the per-seed ratios)."""
+        base = self.steps[min(self.steps)]
+        mine = self.steps[robots]
+        return sum(mine) / sum(base), statistics.mean(a / b for a, b in zip(mine, base))
+
+    def lines(self) -> list[str]:
+        smallest = min(self.steps)
+        out = [f"world {self.world}, task {self.task}, noise {self.noise}, seeds 1..{len(self.steps[smallest])}"]
+        for robots, steps in sorted(self.steps.items()):
+            of_means, mean_of = self.ratios(robots)
+            ended = ", ".join(sorted(set(self.done[robots])))
+            out.append(f"  {robots} robots: steps {steps} (mean {statistics.mean(steps):.1f}, ended {ended}); "
+                       f"against {smallest}: ratio of means {of_means:.3f}, mean of ratios {mean_of:.3f}")
+        return out
+
+
+def bench_team(world: World, sizes: list[int], seeds: int = 5, noise: str = "realistic", task: str = "mapping",
+               task_options: dict[str, object] | None = None, targets: int = 0,
+               max_steps: int = 20000) -> TeamFigures:
+    """Every team size on ``world`` for seeds 1..``seeds`` (each seed placing its own
+    ``targets``, the same for every size), in one process."""
+    from collective.tasks import briefed, load_task
+
+    steps: dict[int, list[int]] = {n: [] for n in sizes}
+    done: dict[int, list[str]] = {n: [] for n in sizes}
+    for seed in range(1, seeds + 1):
+        placed = world.with_targets(targets, seed)
+        values = briefed(load_task(task), placed, dict(task_options or {}))
+        for n in sizes:
+            team = LocalTeam.build(SimOptions(placed, n, seed, noise, max_steps=max_steps, task=task,
+                                              task_options=values))
+            done[n].append(team.run())
+            steps[n].append(team.team_steps())
+    return TeamFigures(world.name, task, noise, steps, done)
 
 
 # -- the ring --------------------------------------------------------------------------------

@@ -15,7 +15,7 @@ from collective.sim.zenoh_team import FaultError
 from collective.stopping import Stop
 from collective.recording import RecordingError
 from collective.task import OptionError, Task
-from collective.tasks import DEFAULT_TASK, TaskError, load_task
+from collective.tasks import DEFAULT_TASK, TaskError, briefed, load_task
 from collective.transport.config import ConfigError
 from collective.transport.link import TransportError
 
@@ -42,15 +42,6 @@ def _task_arguments(p: argparse.ArgumentParser, task: Task) -> None:
 def task_options_given(args: argparse.Namespace, task: Task) -> dict[str, object]:
     """The task options given on the command line (the rest keep the task's defaults)."""
     return {o.name: v for o in task.options if (v := getattr(args, f"task_{o.name}", None)) is not None}
-
-
-def briefed(task: Task, world: object, given: dict[str, object]) -> dict[str, object]:
-    """``given`` plus the mission briefing a simulated world gives a task that asks for it:
-    an ``expect`` option hears how many targets there are (never where), unless given."""
-    targets = getattr(world, "targets", [])
-    if targets and "expect" not in given and any(o.name == "expect" for o in task.options):
-        return {**given, "expect": len(targets)}
-    return given
 
 
 def _chosen_task(argv: list[str]) -> Task:
@@ -169,6 +160,14 @@ def _parser(task: Task) -> argparse.ArgumentParser:
     bsim.add_argument("--seconds", type=float, default=3.0, help="how long to run missions for")
     bsim.add_argument("--targets", type=int, default=0, metavar="K", help="place K light targets (as sim does)")
     _task_arguments(bsim, task)
+    bteam = bench_sub.add_parser("team", help="how much sooner bigger teams finish, over seeds (steps, not time)")
+    bteam.add_argument("--world", action="append", help="a world (repeatable; default office)")
+    bteam.add_argument("--robots", type=int, action="append", help="team sizes (repeatable; default 1, 2, 4)")
+    bteam.add_argument("--seeds", type=int, default=5, help="seeds 1..N (default 5)")
+    bteam.add_argument("--noise", choices=sorted(NOISE), default="realistic")
+    bteam.add_argument("--targets", type=int, default=0, metavar="K",
+                       help="place K light targets per seed where a world has none")
+    _task_arguments(bteam, task)
     bring = bench_sub.add_parser("ring", help="token ring latency, rotation, recovery, bytes per hop, RSS")
     bring.add_argument("--robots", type=int, action="append",
                        help="team sizes to measure (repeatable; default 2, 4, 8, 16)")
@@ -323,7 +322,15 @@ def _router(args: argparse.Namespace) -> int:
 
 
 def _bench(args: argparse.Namespace) -> int:
-    from collective.bench import bench_bytes_per_hop, bench_ring_size, bench_sim
+    from collective.bench import bench_bytes_per_hop, bench_ring_size, bench_sim, bench_team
+
+    if args.what == "team":
+        for name in args.world or ["office"]:
+            world = load_world(name)
+            figures = bench_team(world, args.robots or [1, 2, 4], args.seeds, args.noise, args.task,
+                                 task_options_given(args, args.task_object), 0 if world.targets else args.targets)
+            print("\n".join(figures.lines()), flush=True)
+        return 0
 
     if args.what == "sim":
         world = load_world(args.world).with_targets(args.targets, 1)

@@ -56,3 +56,13 @@ def load_task(name: str) -> Task:
     if missing:
         raise TaskError(f"{name!r} is not a task: it lacks {', '.join(missing)} (subclass collective.task.BaseTask)")
     return task
+
+
+def briefed(task: Task, world: object, given: dict[str, object]) -> dict[str, object]:
+    """``given`` plus the mission briefing a simulated world gives a task that asks for it:
+    an ``expect`` option hears how many light targets the world holds (never where),
+    unless ``given`` says otherwise."""
+    targets = getattr(world, "targets", [])
+    if targets and "expect" not in given and any(o.name == "expect" for o in task.options):
+        return {**given, "expect": len(targets)}
+    return given

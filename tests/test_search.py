@@ -11,7 +11,7 @@ import pytest
 from PIL import Image
 
 from collective.blackboard import Entry
-from collective.cli import briefed
+from collective.tasks import briefed
 from collective.heading import Heading
 from collective.search.board import SearchBoard
 from collective.search.task import TASK
@@ -193,3 +193,19 @@ def test_search_on_emulated_brainstems_through_real_bytes():
 
     r = run_brainstem_sim(options(with_targets("tabletop", k=2), 2))
     assert r["done"] == "found" and r["targets_found"] == 2 and r["false_targets"] == 0, r
+
+
+@pytest.mark.parametrize("when", ["step", "holding"])
+def test_over_zenoh_a_killed_robot_loses_nothing_and_the_survivors_find_every_target(when):
+    from collective.sim.zenoh_team import Fault, ZenohTeam, free_endpoint
+
+    world = with_targets(str(MOVINGAI / "room-32-32-4.map"))
+    team = ZenohTeam(options(world, 3), free_endpoint(), [Fault("kill", "r2", 40, when)])
+    r = team.report(team.run(), 0.0)
+    assert r["transport"] == "zenoh" and r["survivors"] == ["r1", "r3"] and r["faults"][0]["robot"] == "r2", r
+    steps = r["robot_steps"]
+    assert 30 <= steps[1] < min(steps[0], steps[2]), steps  # killed midway: the others went on
+    assert r["done"] == "found" and r["targets_found"] == 3 and r["false_targets"] == 0, r
+    assert r["lost_entries"] == 0, team.lost()
+    # what r2 had searched before it died is still held by the survivors
+    assert any(owner == "r2" and path.startswith("searched/") for owner, path in team.audited["r1"])
