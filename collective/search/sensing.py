@@ -89,21 +89,25 @@ class Baseline:
         bisect.insort(self._sorted, reading)
 
 
-def locate(excess: dict[str, float], here: Cell, heading: Heading, range_cells: int) -> Estimate | None:
+def locate(excess: dict[str, float], here: Cell, heading: Heading, range_cells: int,
+           saturated: frozenset[str] | set[str] = frozenset()) -> Estimate | None:
     """Where a target must be for these excesses (``None`` when every side is quiet).
 
-    The estimate is *clean* when one target, and only one, can explain the brightest
+    A ``saturated`` side (a full byte) may be brighter than it says: it counts as lit, and
+    never makes an estimate clean but for the own cell. The estimate is *clean* when one
+    target, and only one, can explain the brightest
     light: all four sides lit by half a target or more (it is on this cell), or one side
     lit no more than a target a cell away can light it and both its neighbours quiet (it
     is straight out on that side, as far as the brightness says). Two lights at an angle,
     or a misread brighter than any one target, give a bearing to home in on but never a
     clean estimate.
     """
-    lit = {s: v for s, v in excess.items() if v >= QUIET}
+    lit = {s: v for s, v in excess.items() if v >= QUIET or s in saturated}
     if not lit:
         return None
-    if len(lit) == len(SIDES) and min(lit.values()) >= PEAK / 2:
-        return Estimate(here, 0.0, min(1.0, min(lit.values()) / PEAK), on_cell=True, clean=True)
+    if all(excess[s] >= PEAK / 2 or s in saturated for s in SIDES) and len(saturated) < len(SIDES):
+        return Estimate(here, 0.0, min(1.0, min(excess[s] for s in SIDES if s not in saturated) / PEAK),
+                        on_cell=True, clean=True)
     side = max(lit, key=lambda s: lit[s])
     i = SIDES.index(side)
     near = max((SIDES[(i + 1) % 4], SIDES[(i + 3) % 4]), key=lambda s: lit.get(s, 0.0))
@@ -116,7 +120,8 @@ def locate(excess: dict[str, float], here: Cell, heading: Heading, range_cells: 
     fy = distance * (math.cos(bearing) * hs.dy + math.sin(bearing) * hn.dy)
     # Straight out on ``side`` when its neighbours are dark: light on the opposite side is
     # another target's, behind, and adds nothing to this side.
-    clean = b == 0.0 and SIDES[(i + 3) % 4] not in lit and a <= PEAK * range_cells / (range_cells + 1) + QUIET
+    clean = b == 0.0 and SIDES[(i + 3) % 4] not in lit and side not in saturated \
+        and a <= PEAK * range_cells / (range_cells + 1) + QUIET
     return Estimate((here[0] + round(fx), here[1] + round(fy)), distance, min(1.0, amplitude / PEAK), clean=clean)
 
 
@@ -156,7 +161,7 @@ class LightSensing:
             self.baselines[side].take(residual, level)
             excess[side] = residual - level
         board.excess = excess
-        estimate = board.estimate = locate(excess, here, heading, reach)
+        estimate = board.estimate = locate(excess, here, heading, reach, saturated)
         bb.update("estimate", None if estimate is None else
                   [estimate.cell[0], estimate.cell[1], round(estimate.distance, 2)], self.name)
         # A saturated side may hide more light than the known targets': it is never dark.
