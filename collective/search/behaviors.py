@@ -20,9 +20,11 @@
 
 from __future__ import annotations
 
-from collective.grid import EMPTY
+import numpy as np
+
+from collective.grid import EMPTY, OccupancyGrid
 from collective.heading import Heading, step
-from collective.mapping.frontier import is_stand, path_from, reach
+from collective.mapping.frontier import frontier_mask, is_stand, path_from, reach
 from collective.mapping.recognition import choose_anchor, turn_toward
 from collective.search.board import Cell, SearchBoard, Sighting, chebyshev
 from collective.search.sensing import SAME_LIGHT
@@ -104,7 +106,9 @@ class Confirm:
         if board.strong and board.strong[-1][0] == board.steps:
             _, here_b, b = board.strong[-1]
             for at_a, here_a, a in board.strong[:-1]:
-                if board.steps - at_a > AGREE_WITHIN or chebyshev(a.cell, b.cell) > 1:
+                # Lit all round is the target's own cell only: two such cells are two lights.
+                slack = 0 if a.on_cell or b.on_cell else 1
+                if board.steps - at_a > AGREE_WITHIN or chebyshev(a.cell, b.cell) > slack:
                     continue
                 if board.option("reach"):
                     if a.on_cell and b.on_cell and here_a == here_b:
@@ -264,36 +268,37 @@ class Explore:
         self._planned_at = board.steps
         mates = {r: (x, y) for r, (x, y, _) in board.teammates().items() if board.alive(r)}
         view, here, heading = board.map.view, board.cell, board.heading
+        stands, ox, oy = frontier_mask(view)
+        ys, xs = np.nonzero(stands)
+        frontier = {(int(x) + ox, int(y) + oy) for x, y in zip(xs, ys)}
+        searched = board.searched
+
+        def wanted(cell: Cell) -> bool:  # a known-empty cell (reach yields no other)
+            return cell not in searched or cell in frontier
+
         came: dict[Cell, Cell | None] = {}
-        blocked = set(mates.values()) | self.obstructed
-        candidates = [(d, c) for d, c in enumerate(reach(view, here, heading, blocked, came))
-                      if self._wanted(board, c)]
+        mine = depths(view, here, heading, set(mates.values()) | self.obstructed, came)
+        candidates = [c for c in mine if c != here and wanted(c)]
         if not candidates:
             self.goal, self.path = None, []
             # Nothing left this robot can reach: unless teammates only stand in the way.
-            board.exhausted = not any(self._wanted(board, c) for c in reach(view, here, heading, self.obstructed, {}))
+            board.exhausted = not any(wanted(c) for c in reach(view, here, heading, self.obstructed, {}))
             board.set_claim(None, self.name)
             return
         board.exhausted = False
         # How far (by path) each working teammate is from every cell, for the ranks.
-        theirs = []
-        for r, cell in mates.items():
-            their_came: dict[Cell, Cell | None] = {}
-            theirs.append((r, _path_lengths(their_came, list(reach(view, cell, heading, self.obstructed,
-                                                                    their_came)))))
+        theirs = [(r, depths(view, cell, heading, self.obstructed)) for r, cell in mates.items()]
         claims = list(board.claims().values())
-        mine = {c: order for order, c in candidates}
-        steps_to = _path_lengths(came, [c for _, c in candidates])
+        order = {c: k for k, c in enumerate(candidates)}
+        far = 1 << 30
 
-        def cost(item: tuple[int, Cell]) -> tuple[int, int, int]:
-            order, cell = item
-            d = steps_to[cell]
-            rank = sum(1 for r, dist in theirs
-                       if (dist.get(cell, 1 << 30), r) < (d, board.robot))
+        def cost(cell: Cell) -> tuple[int, int, int]:
+            d = mine[cell]
+            rank = sum(1 for r, dist in theirs if (dist.get(cell, far), r) < (d, board.robot))
             rank += any(_manhattan(cell, c) <= CLAIM_RADIUS for c in claims)
-            return rank, d, mine[cell]
+            return rank, d, order[cell]
 
-        _, self.goal = min(candidates, key=cost)
+        self.goal = min(candidates, key=cost)
         self.path = path_from(came, self.goal)
         board.set_claim(self.goal, self.name)
 
@@ -305,18 +310,14 @@ class Explore:
         board.waits = board.waits + 1 if done == "teammate" else 0
 
 
-def _path_lengths(came: dict[Cell, Cell | None], cells: list[Cell]) -> dict[Cell, int]:
-    """Steps from the search's start to each of ``cells`` (``came`` from one :func:`reach`)."""
-    length: dict[Cell, int] = {}
-    for cell in cells:
-        chain, node = [], cell
-        while node is not None and node not in length:
-            chain.append(node)
-            node = came[node]
-        base = -1 if node is None else length[node]
-        for k, c in enumerate(reversed(chain)):
-            length[c] = base + k + 1
-    return length
+def depths(view: OccupancyGrid, start: Cell, heading: Heading, blocked: set[Cell],
+           came: dict[Cell, Cell | None] | None = None) -> dict[Cell, int]:
+    """Steps from ``start`` to every cell :func:`reach` reaches (start included, nearest first)."""
+    came = {} if came is None else came
+    depth = {start: 0}
+    for cell in reach(view, start, heading, blocked, came):
+        depth[cell] = depth[came[cell]] + 1  # type: ignore[index]
+    return depth
 
 
 def _manhattan(a: Cell, b: Cell) -> int:
