@@ -4,7 +4,8 @@
   (readings only one target explains, a cell or two away at most) taken from two cells a
   few cycles apart agree within a cell, or the robot stands on it, lit from all four sides
   twice (with ``--reach``, only the latter); a false light, once its cell has been in sight
-  and dark two cycles running, or after :data:`PURSUIT_LIMIT` cycles. A single misread,
+  and dark two cycles running, or after :data:`PURSUIT_LIMIT` cycles. It yields a light a
+  nearer teammate is homing in on too. A single misread,
   however bright, can do neither, so it never counts as a target; nor can two targets in
   a line, which look like one nearer target from one cell but not from the next.
 * :class:`Avoid` gets out of the way: of a teammate homing in on a light nearby (its
@@ -120,6 +121,8 @@ class Confirm:
             return None
         if any(chebyshev(pursued.cell, t) <= 1 for t in board.target_cells()):
             return "dismissed", None  # somebody located it meanwhile
+        if _nearer_rival(board, pursued):
+            return "yielded", None
         if board.dark >= 2 or board.pursuit_steps > PURSUIT_LIMIT:
             return "dismissed", None
         return None
@@ -137,6 +140,21 @@ class Confirm:
         else:
             board.end_pursuit(status, self.name)
         board.blackboard.put("status", f"{status} a light" + (f" at {cell}" if cell else ""), self.name)
+
+
+def _nearer_rival(board: SearchBoard, pursued: Sighting) -> bool:
+    """Whether a live teammate is homing in on the same light from nearer (by Manhattan
+    distance, then name): two robots seeing one light at once both sight it."""
+    mine = (_manhattan(board.cell, pursued.cell), board.robot)
+    poses = board.teammates()
+    for robot, claim in board.claims().items():
+        if chebyshev(claim, pursued.cell) > SAME_LIGHT + 1 or robot not in poses:
+            continue
+        theirs = [s for s in board.sightings.values()
+                  if s.owner == robot and s.status == "open" and chebyshev(s.cell, claim) <= SAME_LIGHT]
+        if theirs and (_manhattan(poses[robot][:2], claim), robot) < mine:
+            return True
+    return False
 
 
 class Avoid:

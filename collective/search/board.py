@@ -7,7 +7,8 @@ On top of the mapping board (the team map the robots navigate by), every robot s
   ``(16 tx + i, 16 ty + j)``);
 * ``sighting/<k>``: a light it saw, ``[x, y, confidence, status, of]``: the cell it
   estimates the light comes from, how bright (0..1 of a target on the robot's own cell),
-  ``open``, ``confirmed`` or ``dismissed``, and the sighting of a lost teammate it took
+  ``open``, ``confirmed``, ``dismissed`` (no target there) or ``yielded`` (a nearer
+  teammate is homing in on the same light), and the sighting of a lost teammate it took
   over (``"r2/3"``; ``""`` for its own);
 * ``found/<k>``: a target it confirmed, ``[x, y, step]`` (its cycle when it did);
 * ``claim``: the cell it is heading for, exploring or homing in, or ``None``;
@@ -31,7 +32,7 @@ from collective.mapping.board import MappingBoard, MappingConfig
 from collective.task import BoardPath, RobotSetup, Schema
 
 Cell = tuple[int, int]
-STATUSES = ("open", "confirmed", "dismissed")
+STATUSES = ("open", "confirmed", "dismissed", "yielded")
 #: Light sightings a robot may have at once; beyond it the oldest closed ones are forgotten.
 #: (Bounded, so a robot fooled by flickering light cannot fill its teammates' boards.)
 SIGHTINGS_KEPT = 64
@@ -78,7 +79,7 @@ def _is_estimate(v: Any) -> str | None:
 #: The search task's own board paths.
 SEARCH_PATHS = Schema((
     BoardPath("searched/*/*", "cells this robot's light sensors covered and found dark (row bitmasks)", _is_rows),
-    BoardPath("sighting/*", "a light seen: [x, y, confidence, open|confirmed|dismissed, of]", _is_sighting),
+    BoardPath("sighting/*", "a light seen: [x, y, confidence, open|confirmed|dismissed|yielded, of]", _is_sighting),
     BoardPath("found/*", "a target this robot confirmed: [x, y, its step]", _is_found),
     BoardPath("claim", "the cell this robot is heading for (exploring or homing in)", _is_claim),
     BoardPath("estimate", "where this cycle's light says a target is: [x, y, cells away]", _is_estimate),
@@ -207,7 +208,8 @@ class SearchBoard(MappingBoard):
         #: (this robot's step, its cell, the estimate).
         self.pursuit: str | None = None
         self.strong: list[tuple[int, Cell, Estimate]] = []
-        #: Own sightings dismissed, and at which step (recent ones are not sighted again at once).
+        #: Own sightings dismissed or yielded, and at which step (recent ones are not sighted
+        #: again at once).
         self.dismissed: list[tuple[Sighting, int]] = []
         #: Cycles in a row the pursued light's cell was in sight and dark, and cycles spent on it.
         self.dark = 0
@@ -302,11 +304,11 @@ class SearchBoard(MappingBoard):
         self.blackboard.update("claim", None if cell is None else [cell[0], cell[1]], writer)
 
     def end_pursuit(self, status: str, writer: str) -> None:
-        """Close the sighting being homed in on (``confirmed`` or ``dismissed``) and stop homing."""
+        """Close the sighting being homed in on (``confirmed``, ``dismissed`` or ``yielded``) and stop homing."""
         s = self.sightings.get(self.pursuit or "")
         if s is not None:
             self.update_sighting(s, writer, status=status)
-            if status == "dismissed":
+            if status in ("dismissed", "yielded"):
                 self.dismissed = [*self.dismissed[-7:], (self.sightings[s.id], self.steps)]
         self.pursuit, self.strong, self.dark, self.pursuit_steps = None, [], 0, 0
         self.set_claim(None, writer)
