@@ -1,22 +1,22 @@
 """The search task's rated behaviors: confirm, avoid, home in, explore (in tie-break order).
 
-* :class:`Confirm` settles the light being homed in on: a target, once clean estimates
-  (readings only one target explains, a cell or two away at most) taken from two cells a
-  few cycles apart agree within a cell, or the robot stands on it, lit from all four sides
-  twice (with ``--reach``, only the latter); a false light, once its cell has been in sight
-  and dark two cycles running, or after :data:`PURSUIT_LIMIT` cycles. It yields a light a
-  nearer teammate is homing in on too. A single misread,
-  however bright, can do neither, so it never counts as a target; nor can two targets in
-  a line, which look like one nearer target from one cell but not from the next.
-* :class:`Avoid` gets out of the way: of a teammate homing in on a light nearby (its
+* :class:`Confirm` settles lights. A target is confirmed once clean estimates (readings
+  one target alone explains, a cell or two away at most) from two cells a few cycles
+  apart agree within a cell, or once the robot stands on it, lit from all four sides
+  twice (with ``--reach``, only the latter). A single misread, however bright, can do
+  neither, so it never counts as a target; nor can two targets in a line, which look
+  like one nearer target from one cell but not from the next. The light being homed in
+  on is dismissed once its cell has been in sight and dark two cycles running, or after
+  :data:`PURSUIT_LIMIT` cycles, and yielded to a nearer teammate homing in on it too.
+* :class:`Avoid` gets out of the way: of a teammate homing in on a light close by (its
   claim), or of one that has stood in the robot's way for :data:`PATIENCE` cycles.
-* :class:`HomeIn` follows the light: to where its sighting, kept up to date with the
-  estimates of that light, puts it. It homes in on the robot's own open sightings, nearest first, and
-  takes over the open sightings of lost teammates (dead, or finished) that it is the
-  nearest live robot to.
+* :class:`HomeIn` drives to where the sighting it pursues (kept up to date with the
+  estimates of that light) puts the light. It homes in on the robot's own open sightings,
+  nearest first, and takes over the open sightings of lost teammates (dead, or
+  finished) that it is the nearest live robot to.
 * :class:`Explore` heads for the unsearched cell (or map frontier) it is best placed
-  for: the fewest working teammates nearer to it by path, then the nearest, away from
-  what teammates have claimed (MinPos, Bautin et al. 2012).
+  for: the fewest working teammates nearer to it by path (a teammate's claim close by
+  counts as one more), then the nearest (MinPos, Bautin et al. 2012).
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 
 from collective.grid import EMPTY, OccupancyGrid
-from collective.heading import Heading, step
+from collective.heading import SIDES, Heading, step
 from collective.mapping.frontier import frontier_mask, is_stand, path_from, reach
 from collective.mapping.recognition import choose_anchor, turn_toward
 from collective.search.board import Cell, SearchBoard, Sighting, chebyshev
@@ -42,6 +42,9 @@ HOMING_ROOM = 1
 CLAIM_RADIUS = 3
 #: Exploration replans at least this often (teammates move, and so do their claims).
 REPLAN_EVERY = 6
+#: Cycles a cell the sonar found occupied (the map says free) is kept out of plans: a
+#: teammate whose pose had not arrived yet moves on, a dead robot's body does not.
+OBSTRUCTION_MEMORY = 30
 
 
 def drive(board: SearchBoard, action: str, writer: str) -> None:
@@ -169,7 +172,7 @@ class Avoid:
         self._away_from = None
         if board.pursuit is None:
             homing = {s.cell for s in board.open_sightings() if s.owner != board.robot}
-            for r, claim in board.claims().items():
+            for claim in board.claims().values():
                 if claim in homing and chebyshev(board.cell, claim) <= HOMING_ROOM:
                     self._away_from = claim
                     return 0.8
@@ -193,7 +196,7 @@ class Avoid:
 
 
 def _side_of(heading: Heading, absolute: Heading) -> str:
-    return ("front", "right", "back", "left")[(absolute - heading) % 4]
+    return SIDES[(absolute - heading) % 4]
 
 
 class HomeIn:
@@ -264,7 +267,8 @@ class Explore:
     def __init__(self) -> None:
         self.goal: Cell | None = None
         self.path: list[Cell] = []
-        self.obstructed: set[Cell] = set()
+        #: Cells the sonar found occupied, and when.
+        self.obstructed: dict[Cell, int] = {}
         self._planned_at = -REPLAN_EVERY
 
     def attention(self, board: SearchBoard) -> float:
@@ -284,6 +288,8 @@ class Explore:
 
     def _replan(self, board: SearchBoard) -> None:
         self._planned_at = board.steps
+        self.obstructed = {c: at for c, at in self.obstructed.items() if board.steps - at < OBSTRUCTION_MEMORY}
+        obstructed = set(self.obstructed)
         mates = {r: (x, y) for r, (x, y, _) in board.teammates().items() if board.alive(r)}
         view, here, heading = board.map.view, board.cell, board.heading
         stands, ox, oy = frontier_mask(view)
@@ -295,17 +301,17 @@ class Explore:
             return cell not in searched or cell in frontier
 
         came: dict[Cell, Cell | None] = {}
-        mine = depths(view, here, heading, set(mates.values()) | self.obstructed, came)
+        mine = depths(view, here, heading, set(mates.values()) | obstructed, came)
         candidates = [c for c in mine if c != here and wanted(c)]
         if not candidates:
             self.goal, self.path = None, []
             # Nothing left this robot can reach: unless teammates only stand in the way.
-            board.exhausted = not any(wanted(c) for c in reach(view, here, heading, self.obstructed, {}))
+            board.exhausted = not any(wanted(c) for c in reach(view, here, heading, obstructed, {}))
             board.set_claim(None, self.name)
             return
         board.exhausted = False
         # How far (by path) each working teammate is from every cell, for the ranks.
-        theirs = [(r, depths(view, cell, heading, self.obstructed)) for r, cell in mates.items()]
+        theirs = [(r, depths(view, cell, heading, obstructed)) for r, cell in mates.items()]
         claims = list(board.claims().values())
         order = {c: k for k, c in enumerate(candidates)}
         far = 1 << 30
@@ -323,7 +329,7 @@ class Explore:
     def act(self, board: SearchBoard) -> None:
         done = step_along(board, self.path, self.name)
         if done == "blocked":
-            self.obstructed.add(self.path[0])
+            self.obstructed[self.path[0]] = board.steps
             self.path = []
         board.waits = board.waits + 1 if done == "teammate" else 0
 
