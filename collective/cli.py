@@ -126,6 +126,7 @@ def _parser(task: Task) -> argparse.ArgumentParser:
     watch.add_argument("--rate", type=float, default=4.0, help="redraws per second (default 4)")
     watch.add_argument("--seconds", type=float, help="stop after this long (default: until Ctrl-C)")
     watch.add_argument("--png", metavar="OUT", help="on leaving, write a picture of the map as it was then")
+    watch.add_argument("--task", default=DEFAULT_TASK, metavar="NAME", help="the team's task (default: mapping)")
     connection(watch)
 
     record = sub.add_parser("record", help="record every sample of a team to a file")
@@ -145,6 +146,7 @@ def _parser(task: Task) -> argparse.ArgumentParser:
     mapcmd.add_argument("file", metavar="FILE")
     mapcmd.add_argument("--png", metavar="OUT")
     mapcmd.add_argument("--at", type=float, metavar="SECONDS", help="the moment to draw (default: the end)")
+    mapcmd.add_argument("--task", default=DEFAULT_TASK, metavar="NAME", help="the team's task (default: mapping)")
 
     from collective.certs import register as register_certs
     from collective.drivers.cli import register
@@ -269,11 +271,12 @@ def _monitor(args: argparse.Namespace) -> int:
     from collective import monitor
 
     if args.command == "map":
-        return monitor.render_map(_existing(args.file), Path(args.png) if args.png else None, args.at)
+        return monitor.render_map(_existing(args.file), Path(args.png) if args.png else None, args.at,
+                                  task=args.task_object)
     settings = monitor.settings_for(args.connect, args.zenoh_config)
     if args.command == "watch":
         return monitor.watch(args.team, settings, max(args.rate, 0.1), args.seconds,
-                             Path(args.png) if args.png else None)
+                             Path(args.png) if args.png else None, task=args.task_object)
     if args.command == "record":
         return monitor.record(args.team, Path(args.out), settings, args.seconds)
     return monitor.replay(_existing(args.file), settings, args.speed, args.step)

@@ -21,6 +21,7 @@ import zenoh
 from collective.observer import TeamObserver
 from collective.recording import Recorder, read
 from collective.render import to_png, to_text
+from collective.task import Task
 from collective.transport.config import ZenohSettings
 from collective.transport.keys import TeamKeys
 
@@ -127,10 +128,10 @@ def replay(path: Path, settings: ZenohSettings, speed: float, step: bool,
 
 
 # -- map -----------------------------------------------------------------------------------
-def map_of(path: Path, at: float | None) -> TeamObserver:
-    """The team as a recording knew it at ``at`` seconds (default: its end)."""
+def map_of(path: Path, at: float | None, task: Task | None = None) -> TeamObserver:
+    """The team as a recording knew it at ``at`` seconds (default: its end), as ``task`` sees it."""
     header, records = read(path)
-    observer = TeamObserver(header.team)
+    observer = TeamObserver(header.team, task=task)
     for r in records:
         if at is not None and r.t > at:
             break
@@ -138,8 +139,9 @@ def map_of(path: Path, at: float | None) -> TeamObserver:
     return observer
 
 
-def render_map(path: Path, png: Path | None, at: float | None, out: TextIO = sys.stdout) -> int:
-    observer = map_of(path, at)
+def render_map(path: Path, png: Path | None, at: float | None, out: TextIO = sys.stdout,
+               task: Task | None = None) -> int:
+    observer = map_of(path, at, task)
     when = "its end" if at is None else f"{at:g} s"
     picture = observer.picture(f"{path.name} at {when}: {len(observer.robots)} robots")
     out.write(to_text(picture) + "\n")
@@ -165,11 +167,12 @@ def view_text(observer: TeamObserver) -> str:
 
 
 def watch(team: str, settings: ZenohSettings, rate: float, seconds: float | None, png: Path | None = None,
-          out: TextIO = sys.stdout) -> int:
+          out: TextIO = sys.stdout, task: Task | None = None) -> int:
     """Redraw the team's state ``rate`` times a second, in place, until interrupted; with
-    ``png``, the picture of the map as it was at the end is written there too."""
+    ``png``, the picture of the map as it was at the end is written there too. ``task``
+    (default: mapping) says what the team's entries are and what to draw."""
     stop = _stop_on_signals()
-    observer = TeamObserver(team)
+    observer = TeamObserver(team, task=task)
     lock = threading.Lock()
 
     def sink(kind: str, key: str, payload: bytes) -> None:

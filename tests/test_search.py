@@ -209,3 +209,29 @@ def test_over_zenoh_a_killed_robot_loses_nothing_and_the_survivors_find_every_ta
     assert r["lost_entries"] == 0, team.lost()
     # what r2 had searched before it died is still held by the survivors
     assert any(owner == "r2" and path.startswith("searched/") for owner, path in team.audited["r1"])
+
+
+def test_watch_task_search_shows_sightings_and_confirmed_targets(tmp_path):
+    import threading
+
+    from collective.render import MARK_TEXT
+    from collective.sim.zenoh_team import ZenohTeam, free_endpoint
+
+    endpoint = free_endpoint()
+    team = ZenohTeam(options(with_targets("office"), 2), endpoint)
+    runner = threading.Thread(target=team.run)
+    runner.start()
+    png = tmp_path / "live.png"
+    try:
+        watch = subprocess.run([sys.executable, "-m", "collective", "watch", "--task", "search", "--connect", endpoint,
+                                "--rate", "2", "--seconds", "8", "--png", str(png)],
+                               capture_output=True, text=True, timeout=60)
+    finally:
+        runner.join(timeout=120)
+    assert watch.returncode == 0, watch.stderr
+    frame = watch.stdout.split("\x1b[H")[-1]
+    drawn, _, status = frame.partition("\n\x1b[K\n")
+    # Seen from outside, the world is unknown: the marks are sightings, then confirmed targets.
+    assert MARK_TEXT[1] in drawn, frame
+    assert "rejected: 0" in status, status
+    assert png.exists()
