@@ -186,6 +186,8 @@ def test_collective_sim_task_search_on_the_command_line(tmp_path):
     too_many = collective("sim", "--task", "search", "--world", "tabletop", "--targets", "30", "--transport", "local")
     assert too_many.returncode == 2 and too_many.stderr.count("\n") == 1
     assert too_many.stderr.startswith("collective: error: tabletop: has 17 reachable cells")
+    world = collective("world", "--world", "tabletop", "--targets", "30", "--listen", "tcp/127.0.0.1:1")
+    assert world.returncode == 2 and world.stderr.startswith("collective: error: tabletop: has 17 reachable cells")
 
 
 def test_search_on_emulated_brainstems_through_real_bytes():
@@ -195,20 +197,21 @@ def test_search_on_emulated_brainstems_through_real_bytes():
     assert r["done"] == "found" and r["targets_found"] == 2 and r["false_targets"] == 0, r
 
 
-@pytest.mark.parametrize("when", ["step", "holding"])
-def test_over_zenoh_a_killed_robot_loses_nothing_and_the_survivors_find_every_target(when):
+@pytest.mark.parametrize("fault, when", [("kill", "step"), ("kill", "holding"), ("stop", "step")],
+                         ids=["killed", "killed-holding", "hung"])
+def test_over_zenoh_a_lost_robot_loses_nothing_and_the_survivors_find_every_target(fault, when):
     from collective.sim.zenoh_team import Fault, ZenohTeam, free_endpoint
 
     world = with_targets(str(MOVINGAI / "room-32-32-4.map"))
-    team = ZenohTeam(options(world, 3), free_endpoint(), [Fault("kill", "r2", 40, when)])
+    team = ZenohTeam(options(world, 3), free_endpoint(), [Fault(fault, "r2", 40, when)])
     r = team.report(team.run(), 0.0)
     assert r["transport"] == "zenoh" and r["survivors"] == ["r1", "r3"] and r["faults"][0]["robot"] == "r2", r
     steps = r["robot_steps"]
     assert 30 <= steps[1] < min(steps[0], steps[2]), steps  # killed midway: the others went on
     assert r["done"] == "found" and r["targets_found"] == 3 and r["false_targets"] == 0, r
     assert r["lost_entries"] == 0, team.lost()
-    # what r2 had searched before it died is still held by the survivors
-    assert any(owner == "r2" and path.startswith("searched/") for owner, path in team.audited["r1"])
+    # what r2 had searched before it was lost is still held by the survivors at the end
+    assert team.final is not None and team.final.own("r2", "searched/")
 
 
 def test_watch_task_search_shows_sightings_and_confirmed_targets(tmp_path):
