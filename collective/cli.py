@@ -112,9 +112,11 @@ def _parser() -> argparse.ArgumentParser:
 
     from collective.certs import register as register_certs
     from collective.drivers.cli import register
+    from collective.foxglove.cli import register as register_foxglove
 
     register(sub)
     register_certs(sub)
+    register_foxglove(sub, connection)
 
     bench = sub.add_parser("bench", help="measure performance figures (printed, never asserted)")
     bench_sub = bench.add_subparsers(dest="what", required=True)

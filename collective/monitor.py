@@ -2,12 +2,14 @@
 
 Each connects (as a Zenoh client, so it joins nobody's mesh) to ``tcp/127.0.0.1:7447`` by
 default, where a running ``collective sim`` listens, or where ``--connect`` or a zenoh
-config file says. They only subscribe (``replay`` only publishes): watching never slows
-the robots.
+config file says; a monitor started before the team waits for it. They only subscribe
+(``replay`` only publishes): watching never slows the robots. ``record`` writes MCAP
+when its file ends in ``.mcap``; ``map`` and ``replay`` read both kinds.
 """
 
 from __future__ import annotations
 
+import json
 import logging
 import signal
 import sys
@@ -18,8 +20,9 @@ from typing import Callable, TextIO
 
 import zenoh
 
+from collective.foxglove.mcap_file import McapRecorder, read_recording
 from collective.observer import TeamObserver
-from collective.recording import Recorder, read
+from collective.recording import Recorder
 from collective.render import to_png, to_text
 from collective.transport.config import ZenohSettings
 from collective.transport.keys import TeamKeys
@@ -40,6 +43,28 @@ def _stop_on_signals() -> threading.Event:
     return stop
 
 
+def open_session(settings: ZenohSettings, stop: threading.Event, err: TextIO = sys.stderr,
+                 until: float | None = None, retry: float = 0.5) -> zenoh.Session | None:
+    """A client session once the team answers. Until then it tries again every ``retry``
+    seconds, having said once that it waits and where; ``None`` if ``stop`` is set or the
+    monotonic time ``until`` passes first. Monitors may so start before the team."""
+    waiting = False
+    while not stop.is_set() and (until is None or time.monotonic() < until):
+        config = settings.to_config()
+        try:
+            return zenoh.open(config)
+        except zenoh.ZError as error:
+            if "Unable to connect" not in str(error):
+                raise
+        if not waiting:
+            where = ", ".join(json.loads(config.get_json("connect/endpoints"))) or settings.config_file
+            err.write(f"waiting for the team at {where} (nothing answers there yet); Ctrl-C to stop\n")
+            err.flush()
+            waiting = True
+        stop.wait(retry)
+    return None
+
+
 def _subscribe(session: zenoh.Session, keys: TeamKeys, sink: Callable[[str, str, bytes], None]) -> list:
     """Every sample of the team and its liveliness changes, as ``sink(kind, key, payload)``."""
     def on_sample(s: zenoh.Sample) -> None:
@@ -54,22 +79,26 @@ def _subscribe(session: zenoh.Session, keys: TeamKeys, sink: Callable[[str, str,
 
 # -- record ------------------------------------------------------------------------------
 def record(team: str, out: Path, settings: ZenohSettings, seconds: float | None, err: TextIO = sys.stderr) -> int:
-    """Record everything under ``collective/<team>/**`` until interrupted (or ``seconds``)."""
+    """Record everything under ``collective/<team>/**`` until interrupted (or ``seconds``),
+    as MCAP if ``out`` ends in ``.mcap``."""
     stop = _stop_on_signals()
-    recorder = Recorder(out, team)
-    session = zenoh.open(settings.to_config())
+    deadline = None if seconds is None else time.monotonic() + seconds
+    recorder = (McapRecorder if out.suffix == ".mcap" else Recorder)(out, team)
+    session = None
     try:
-        subs = _subscribe(session, TeamKeys(team), lambda k, key, p: recorder.write(k, key, p))
-        err.write(f"recording team {team} to {out}; Ctrl-C to stop\n")
-        deadline = None if seconds is None else time.monotonic() + seconds
-        while not stop.wait(0.5) and (deadline is None or time.monotonic() < deadline):
-            recorder.tick()
-            err.write(f"\r{recorder.count} samples")
-            err.flush()
-        for sub in subs:
-            sub.undeclare()
+        session = open_session(settings, stop, err, deadline)
+        if session is not None:  # else stopped before the team came: the file holds no sample
+            subs = _subscribe(session, TeamKeys(team), lambda k, key, p: recorder.write(k, key, p))
+            err.write(f"recording team {team} to {out}; Ctrl-C to stop\n")
+            while not stop.wait(0.5) and (deadline is None or time.monotonic() < deadline):
+                recorder.tick()
+                err.write(f"\r{recorder.count} samples")
+                err.flush()
+            for sub in subs:
+                sub.undeclare()
     finally:
-        session.close()
+        if session is not None:
+            session.close()
         recorder.close()
     err.write(f"\n{recorder.count} samples written to {out}\n")
     return 0
@@ -91,7 +120,7 @@ def replay(path: Path, settings: ZenohSettings, speed: float, step: bool,
            stdin: TextIO = sys.stdin, err: TextIO = sys.stderr) -> int:
     """Publish a recording's samples back, at ``speed`` times the original pace or one
     Enter at a time; liveliness changes are not replayed (they were other sessions')."""
-    header, records = read(path)
+    header, records = read_recording(path)
     stop = _stop_on_signals()
     session = zenoh.open(settings.to_config())
     sent = 0
@@ -129,7 +158,7 @@ def replay(path: Path, settings: ZenohSettings, speed: float, step: bool,
 # -- map -----------------------------------------------------------------------------------
 def map_of(path: Path, at: float | None) -> TeamObserver:
     """The team as a recording knew it at ``at`` seconds (default: its end)."""
-    header, records = read(path)
+    header, records = read_recording(path)
     observer = TeamObserver(header.team)
     for r in records:
         if at is not None and r.t > at:
@@ -175,11 +204,13 @@ def watch(team: str, settings: ZenohSettings, rate: float, seconds: float | None
         with lock:
             observer.take(key, payload, kind)
 
-    session = zenoh.open(settings.to_config())
+    deadline = None if seconds is None else time.monotonic() + seconds
+    session = open_session(settings, stop, sys.stderr, deadline)
+    if session is None:
+        return 0
     try:
         subs = _subscribe(session, TeamKeys(team), sink)
         out.write("\x1b[2J")
-        deadline = None if seconds is None else time.monotonic() + seconds
         while not stop.is_set() and (deadline is None or time.monotonic() < deadline):
             with lock:
                 frame = view_text(observer)

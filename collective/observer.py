@@ -2,8 +2,9 @@
 
 A :class:`TeamObserver` is fed raw samples (key, payload, kind) from a live
 subscription or a recording, and keeps the team's composed map, each robot's pose and
-track, who holds the token, each robot's last arbitration and who is alive. It never
-writes to the team. Pure: no Zenoh here, so live views and recordings share it.
+track, who holds the token, each robot's last arbitration, who is alive and how much
+each robot reported rejecting. It never writes to the team. Pure: no Zenoh here, so
+live views and recordings share it.
 """
 
 from __future__ import annotations
@@ -38,6 +39,7 @@ class RobotView:
     status: str = ""
     met: bool = False
     alive: bool = False
+    rejections: int = 0   # what the robot said it rejected, on its log key
 
     def route(self) -> list[tuple[int, int]]:
         """The cells the robot went through, in order: its track (every first visit; a
@@ -84,6 +86,10 @@ class TeamObserver:
                 self._entry(decode_entry(robot, rest, payload))
             elif what == "ring":
                 self._ring(message_from_wire(decode(payload)))
+            elif what == "log":
+                event = decode(payload)
+                if isinstance(event, dict) and event.get("kind") == "rejected":
+                    self.robot(robot).rejections += 1
         except (CodecError, RingError):
             self.rejected += 1
 

@@ -46,7 +46,7 @@ def to_text(picture: MapPicture) -> str:
     return "\n".join("".join(r).rstrip() for r in rows)
 
 
-def _axis_aligned(track: list[Cell]) -> list[Cell]:
+def axis_aligned(track: list[Cell]) -> list[Cell]:
     """Robots only move along the axes: where a track skips cells (it was sampled), bend
     it at a corner instead of cutting diagonally across walls."""
     out: list[Cell] = []
@@ -84,7 +84,7 @@ def to_png(picture: MapPicture, path: str | Path, scale: int = 16) -> Path:
 
     for i, name in enumerate(names):
         colour = ROBOT_COLOURS[i % len(ROBOT_COLOURS)]
-        track = _axis_aligned(picture.tracks.get(name, []))
+        track = axis_aligned(picture.tracks.get(name, []))
         if len(track) > 1:
             draw.line([centre(c) for c in track], fill=colour, width=max(1, scale // 6))
         if name in picture.poses:

@@ -7,6 +7,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import tomli_w
+
 from collective.blackboard import ID_PATTERN
 from collective.heading import Heading
 from collective.ring import HOP_TIMEOUT, IDLE_HOLD
@@ -128,29 +130,28 @@ def _from_table(t: dict[str, Any]) -> RobotConfig:
 
 
 def robot_toml(c: RobotConfig) -> str:
-    """The TOML text of a config (how ``collective sim`` writes its robots' configs)."""
-    def q(v: object) -> str:
-        if isinstance(v, bool):
-            return "true" if v else "false"
-        if isinstance(v, str):
-            return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-        if isinstance(v, list):
-            return "[" + ", ".join(q(i) for i in v) + "]"
-        return str(v)
+    """The TOML text of a config (how ``collective sim`` writes its robots' configs);
+    :func:`load_robot_config` reads it back to an equal config."""
     x, y, h = c.start
     z = c.zenoh
-    lines = [f"robot = {q(c.robot)}", "", "[team]", f"name = {q(c.team)}", f"members = {q(c.members)}", "",
-             "[start]", f"x = {x}", f"y = {y}", f"heading = {q(h.name.lower())}", "",
-             "[mapping]", f"cell_inches = {c.cell_inches}", f"sonar_range_ft = {c.sonar_range_inches / 12}",
-             f"merge = {q(c.merge.value)}", "",
-             "[ring]", f"hop_timeout_ms = {c.hop_timeout * 1000:g}", f"idle_hold_ms = {c.idle_hold * 1000:g}"]
+    ring: dict[str, Any] = {"hop_timeout_ms": c.hop_timeout * 1000, "idle_hold_ms": c.idle_hold * 1000}
     if c.loss_timeout is not None:
-        lines.append(f"loss_timeout_ms = {c.loss_timeout * 1000:g}")
-    lines += ["", "[zenoh]", f"mode = {q(z.mode)}", f"listen = {q(z.listen)}", f"connect = {q(z.connect)}",
-              f"multicast_scouting = {q(z.multicast_scouting)}", f"lease_ms = {z.lease_ms}"]
+        ring["loss_timeout_ms"] = c.loss_timeout * 1000
+    zenoh: dict[str, Any] = {"mode": z.mode, "listen": z.listen, "connect": z.connect,
+                             "multicast_scouting": z.multicast_scouting, "lease_ms": z.lease_ms}
     if z.config_file:
-        lines.append(f"config_file = {q(z.config_file)}")
-    lines += ["", "[body]", f"kind = {q(c.body)}"]
+        zenoh["config_file"] = z.config_file
+    body: dict[str, Any] = {"kind": c.body}
     if c.port:
-        lines.append(f"port = {q(c.port)}")
-    return "\n".join(lines) + "\n"
+        body["port"] = c.port
+    table: dict[str, Any] = {
+        "robot": c.robot,
+        "team": {"name": c.team, "members": c.members},
+        "start": {"x": x, "y": y, "heading": h.name.lower()},
+        "mapping": {"cell_inches": c.cell_inches, "sonar_range_ft": c.sonar_range_inches / 12,
+                    "merge": c.merge.value},
+        "ring": ring, "zenoh": zenoh, "body": body,
+    }
+    if c.calibration:
+        table["calibration"] = c.calibration
+    return tomli_w.dumps(table)

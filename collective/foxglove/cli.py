@@ -1,0 +1,81 @@
+"""The ``collective export``, ``collective foxglove`` and ``collective plot`` commands."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Callable
+
+from collective.recording import RecordingError
+
+
+def register(sub: argparse._SubParsersAction, connection: Callable[[argparse.ArgumentParser], None]) -> None:
+    """Add the commands; ``connection`` adds ``--connect``/``--zenoh-config`` as watch has them."""
+    export = sub.add_parser("export", help="convert a recording to MCAP (Foxglove, rosbag2's format)",
+                            description="Write a .rec recording as MCAP: every sample, the team map as "
+                                        "foxglove.Grid, the robots as a scene, and plottable state.")
+    export.add_argument("source", metavar="RUN.rec")
+    export.add_argument("out", metavar="RUN.mcap")
+    export.set_defaults(func=_export)
+
+    bridge = sub.add_parser("foxglove", help="serve a live team to the Foxglove app (WebSocket)",
+                            description="Watch a team read-only, as watch does, and serve the channels a "
+                                        "recording holds over Foxglove's WebSocket protocol.")
+    bridge.add_argument("--team", default="sim")
+    bridge.add_argument("--host", default="127.0.0.1",
+                        help="where the WebSocket server listens (default 127.0.0.1; 0.0.0.0 for a LAN)")
+    bridge.add_argument("--port", type=int, default=8765, help="its port (default 8765; 0: any free one)")
+    bridge.add_argument("--seconds", type=float, help="stop after this long (default: until Ctrl-C)")
+    connection(bridge)
+    bridge.set_defaults(func=_bridge)
+
+    plot = sub.add_parser("plot", help="a run's timeline as a PNG: coverage, token, attention",
+                          description="Draw coverage over time per robot and team, the token holder's "
+                                      "swimlane and one robot's attention ratings (needs the plot extra).")
+    plot.add_argument("file", metavar="RUN.mcap", help="an MCAP recording (or a .rec one)")
+    plot.add_argument("--png", metavar="OUT", help="where to write it (default: FILE with .png)")
+    plot.add_argument("--robot", help="whose attention ratings to draw (default: the first)")
+    plot.set_defaults(func=_plot)
+
+
+def _recording(path: str) -> Path:
+    if not Path(path).is_file():
+        raise RecordingError(f"{path}: no such recording")
+    return Path(path)
+
+
+def _export(args: argparse.Namespace) -> int:
+    from collective.foxglove.mcap_file import export
+
+    count = export(_recording(args.source), Path(args.out))
+    print(f"{count} samples of {args.source} written to {args.out}")
+    return 0
+
+
+def _bridge(args: argparse.Namespace) -> int:
+    from collective.foxglove.bridge import serve
+    from collective.monitor import settings_for
+
+    if not 0 <= args.port <= 65535:
+        print(f"collective: error: --port {args.port} is not a port", file=sys.stderr)
+        return 2
+    try:
+        return serve(args.team, settings_for(args.connect, args.zenoh_config), args.host, args.port, args.seconds)
+    except RuntimeError as err:  # the SDK's server could not start, e.g. the port is taken
+        print(f"collective: error: the Foxglove server could not start on {args.host}:{args.port}: {err}",
+              file=sys.stderr)
+        return 2
+
+
+def _plot(args: argparse.Namespace) -> int:
+    from collective.foxglove.plot import PlotError, draw, timeline
+
+    path = _recording(args.file)
+    try:
+        print(draw(timeline(path), Path(args.png) if args.png else path.with_suffix(".png"), args.robot,
+                   path.name))
+    except PlotError as err:
+        print(f"collective: error: {err}", file=sys.stderr)
+        return 2
+    return 0
