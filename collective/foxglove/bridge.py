@@ -15,7 +15,7 @@ import time
 from typing import TextIO
 
 import foxglove
-from foxglove.websocket import ChannelView, Client
+from foxglove.websocket import ChannelView, Client, ServerListener
 
 from collective.foxglove.channels import TeamChannels
 from collective.foxglove.sink import ChannelSink
@@ -27,7 +27,7 @@ from collective.transport.keys import TeamKeys
 TICK = 0.2
 
 
-class _Newcomers:
+class _Newcomers(ServerListener):
     """The server's listener: the topics clients subscribed to since the last look."""
 
     def __init__(self) -> None:

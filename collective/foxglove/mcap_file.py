@@ -4,9 +4,9 @@ A recording holds every sample on its raw channel (schema ``collective.Sample``)
 the derived channels of :mod:`collective.foxglove.channels`; its metadata record
 ``collective`` names the team and the Unix time that sample times count from. The file
 is written by the Foxglove SDK and read with the ``mcap`` library. Chunks are closed and
-flushed at least once a second, so a recorder killed mid-run loses at most the last
-second, and the file reads up to the cut: without the summary a finished file ends with,
-it is read front to back (README, "Watch in Foxglove").
+flushed every quarter of a second, so a recorder killed mid-run loses at most that, and
+the file reads up to the cut: without the summary a finished file ends with, it is read
+front to back (README, "Watch in Foxglove").
 """
 
 from __future__ import annotations
@@ -20,19 +20,20 @@ from pathlib import Path
 from typing import Any, Callable, Iterator
 
 import foxglove
-from mcap.exceptions import McapError
 from mcap.records import Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
 from collective.foxglove.channels import SAMPLE, TeamChannels, sample_from_message
 from collective.foxglove.sink import ChannelSink
-from collective.recording import FLUSH_EVERY, FORMAT, VERSION, Header, Record, RecordingError
+from collective.recording import FORMAT, VERSION, Header, Record, RecordingError
 from collective.recording import read as read_rec
 
 log = logging.getLogger(__name__)
 MAGIC = b"\x89MCAP0\r\n"
 #: The name of the metadata record that makes an MCAP file a collective recording.
 METADATA = "collective"
+#: How often chunks are closed and written out (seconds): what a crash may lose.
+FLUSH_EVERY = 0.25
 
 
 class McapRecorder:
@@ -125,7 +126,9 @@ def _records(path: Path) -> Iterator[Any]:
             for record in reader.records:
                 count += isinstance(record, Message)
                 yield record
-        except McapError as err:  # EndOfFile, or garbage where the cut left half a record
+        except Exception as err:  # noqa: BLE001 - a cut record fails the parser it lands in
+            # (EndOfFile, struct.error, a compressor's error, garbage read as a length):
+            # everything before it was whole.
             log.warning("%s: cut short (%s); reading the %d messages before the cut",
                         path, type(err).__name__, count)
 

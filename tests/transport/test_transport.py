@@ -86,6 +86,19 @@ def test_robot_configs_round_trip_and_errors_name_the_file(tmp_path):
             load_robot_config(broken)
 
 
+def test_robot_toml_writes_every_setting_back_calibration_and_all(tmp_path):
+    """tomli-w writes it: a real robot's config (BrainStem, nested calibration tables, hex
+    addresses) and every optional setting read back equal."""
+    config = load_robot_config(Path(__file__).resolve().parents[2] / "deploy" / "robots" / "r1.toml")
+    config.loss_timeout, config.zenoh.config_file = 0.75, str(tmp_path / "a \"quoted\" path.json5")
+    config.calibration["note"] = 'says "hi"\n'
+    path = tmp_path / "r1.toml"
+    path.write_text(robot_toml(config))
+    again = load_robot_config(path)
+    assert again == config
+    assert again.calibration["sonars"] == {"right": 0xE0, "back": 0xE2, "left": 0xE4, "front": 0xE6}
+
+
 def test_a_burst_from_another_thread_wakes_the_loop_once_or_a_few_times():
     async def main() -> tuple[int, int]:
         inbox: Inbox[int] = Inbox(asyncio.get_running_loop())
