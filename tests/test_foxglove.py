@@ -11,6 +11,7 @@ import json
 import os
 import re
 import signal
+import socket
 import struct
 import subprocess
 import sys
@@ -235,7 +236,9 @@ def run(tmp_path_factory):
         late.join(10)
         killer.join(60)
         procs["cut"].wait(timeout=10)
-        codes = {name: stop(proc) for name, proc in procs.items()}
+        # Ctrl-C for the recorder, a service manager's SIGTERM for the others.
+        codes = {name: stop(proc, signal.SIGINT if name == "record" else signal.SIGTERM)
+                 for name, proc in procs.items()}
         yield {"folder": folder, "team": team, "done": done, "ended": ended, "live": live, "late": late,
                "killed": killed, "codes": codes}
     finally:
@@ -396,6 +399,13 @@ def test_bad_files_are_one_line_errors(tmp_path):
                           (("plot", str(other)), "not a collective recording")):
         done = collective(*args)
         assert done.returncode == 2 and done.stderr.count("\n") == 1 and message in done.stderr, (args, done.stderr)
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = str(taken.getsockname()[1])
+        done = collective("foxglove", "--port", port, "--connect", free_endpoint(), "--seconds", "5")
+    assert done.returncode == 2 and done.stderr.count("\n") == 1, done.stderr
+    assert f"could not start on 127.0.0.1:{port}: Failed to bind port" in done.stderr
 
 
 def test_samples_keep_their_payload_and_show_decoded_values_but_not_tiles():

@@ -46,13 +46,19 @@ class _Newcomers(ServerListener):
 
 def serve(team: str, settings: ZenohSettings, host: str, port: int, seconds: float | None = None,
           err: TextIO = sys.stderr) -> int:
-    """Serve the team on ``ws://host:port`` until interrupted (or ``seconds``)."""
+    """Serve the team on ``ws://host:port`` until interrupted (or ``seconds``); 2 if the
+    server cannot start there."""
     stop = _stop_on_signals()
     deadline = None if seconds is None else time.monotonic() + seconds
     context = foxglove.Context()
     newcomers = _Newcomers()
-    server = foxglove.start_server(name=f"collective team {team}", host=host, port=port, context=context,
-                                   server_listener=newcomers)
+    try:
+        server = foxglove.start_server(name=f"collective team {team}", host=host, port=port, context=context,
+                                       server_listener=newcomers)
+    except RuntimeError as error:  # the SDK's FoxgloveError, e.g. the port is taken
+        err.write(f"collective: error: the Foxglove server could not start on {host}:{port}: "
+                  f"{str(error).removeprefix('FoxgloveError: ')}\n")
+        return 2
     err.write(f"serving team {team} to Foxglove on ws://{host}:{server.port}; Ctrl-C to stop\n")
     err.flush()
     sink = ChannelSink(context)

@@ -60,12 +60,7 @@ def _bridge(args: argparse.Namespace) -> int:
     if not 0 <= args.port <= 65535:
         print(f"collective: error: --port {args.port} is not a port", file=sys.stderr)
         return 2
-    try:
-        return serve(args.team, settings_for(args.connect, args.zenoh_config), args.host, args.port, args.seconds)
-    except RuntimeError as err:  # the SDK's server could not start, e.g. the port is taken
-        print(f"collective: error: the Foxglove server could not start on {args.host}:{args.port}: {err}",
-              file=sys.stderr)
-        return 2
+    return serve(args.team, settings_for(args.connect, args.zenoh_config), args.host, args.port, args.seconds)
 
 
 def _plot(args: argparse.Namespace) -> int:
