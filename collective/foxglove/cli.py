@@ -7,8 +7,6 @@ import sys
 from pathlib import Path
 from typing import Callable
 
-from collective.recording import RecordingError
-
 
 def register(sub: argparse._SubParsersAction, connection: Callable[[argparse.ArgumentParser], None]) -> None:
     """Add the commands; ``connection`` adds ``--connect``/``--zenoh-config`` as watch has them."""
@@ -39,16 +37,11 @@ def register(sub: argparse._SubParsersAction, connection: Callable[[argparse.Arg
     plot.set_defaults(func=_plot)
 
 
-def _recording(path: str) -> Path:
-    if not Path(path).is_file():
-        raise RecordingError(f"{path}: no such recording")
-    return Path(path)
-
-
 def _export(args: argparse.Namespace) -> int:
+    from collective.cli import _existing
     from collective.foxglove.mcap_file import export
 
-    count = export(_recording(args.source), Path(args.out))
+    count = export(_existing(args.source), Path(args.out))
     print(f"{count} samples of {args.source} written to {args.out}")
     return 0
 
@@ -64,9 +57,10 @@ def _bridge(args: argparse.Namespace) -> int:
 
 
 def _plot(args: argparse.Namespace) -> int:
+    from collective.cli import _existing
     from collective.foxglove.plot import PlotError, draw, timeline
 
-    path = _recording(args.file)
+    path = _existing(args.file)
     try:
         print(draw(timeline(path), Path(args.png) if args.png else path.with_suffix(".png"), args.robot,
                    path.name))
