@@ -4,23 +4,54 @@ from __future__ import annotations
 
 import argparse
 import logging
-import signal
 import sys
 from pathlib import Path
-
-import zenoh
 
 from collective.arbiter import ARBITERS
 from collective.drivers.brainstem.errors import BrainStemError
 from collective.sim.models import NOISE
 from collective.sim.world import BUNDLED, WorldError, load_world
 from collective.sim.zenoh_team import FaultError
+from collective.stopping import Stop
 from collective.recording import RecordingError
-from collective.teammap import MergeRule
+from collective.task import OptionError, Task
+from collective.tasks import DEFAULT_TASK, TaskError, load_task
 from collective.transport.config import ConfigError
+from collective.transport.link import TransportError
 
 
-def _parser() -> argparse.ArgumentParser:
+def _task_arguments(p: argparse.ArgumentParser, task: Task) -> None:
+    """``--task`` and the chosen task's own options, as ``--<option>`` flags."""
+    p.add_argument("--task", default=DEFAULT_TASK, metavar="NAME",
+                   help=f"the team's task: a registered name or package.module:attr (default: {DEFAULT_TASK})")
+    group = p.add_argument_group(f"options of the {task.name} task")
+    for o in task.options:
+        flag, dest = f"--{o.name.replace('_', '-')}", f"task_{o.name}"
+        try:
+            if isinstance(o.default, bool):
+                group.add_argument(flag, dest=dest, action=argparse.BooleanOptionalAction, default=None,
+                                   help=f"{o.help} (default: {o.default})")
+            else:
+                group.add_argument(flag, dest=dest, default=None, choices=o.choices or None,
+                                   type=None if o.choices else type(o.default),
+                                   help=f"{o.help} (default: {o.default})")
+        except argparse.ArgumentError:
+            raise TaskError(f"task {task.name!r}: option {flag} clashes with one of the command's own") from None
+
+
+def task_options_given(args: argparse.Namespace, task: Task) -> dict[str, object]:
+    """The task options given on the command line (the rest keep the task's defaults)."""
+    return {o.name: v for o in task.options if (v := getattr(args, f"task_{o.name}", None)) is not None}
+
+
+def _chosen_task(argv: list[str]) -> Task:
+    pre = argparse.ArgumentParser(add_help=False)
+    pre.add_argument("--task", default=DEFAULT_TASK)
+    known, _ = pre.parse_known_args(argv)
+    return load_task(known.task)
+
+
+def _parser(task: Task) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="collective", description=__doc__)
     parser.add_argument("-v", "--verbose", action="store_true", help="log what the robots reject and why")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -35,8 +66,6 @@ def _parser() -> argparse.ArgumentParser:
                      help="sensor and motion noise (default: realistic)")
     sim.add_argument("--max-steps", type=int, default=20000,
                      help="give up once any robot has run this many cycles (over Zenoh, checked every 20 ms)")
-    sim.add_argument("--merge", choices=[r.value for r in MergeRule], default=MergeRule.MASTER_COPY.value,
-                     help="how robots compose each other's maps (default: master-copy, the thesis's)")
     sim.add_argument("--arbiter", choices=sorted(ARBITERS), default="winner-take-all",
                      help="arbitration strategy (default: winner-take-all, the thesis's)")
     sim.add_argument("--transport", choices=["zenoh", "local"], default=None,
@@ -54,6 +83,7 @@ def _parser() -> argparse.ArgumentParser:
                          help=f"{what} robot R's process at its step STEP (repeatable)")
     sim.add_argument("--json", action="store_true", help="print the report as JSON on the last line")
     sim.add_argument("--png", metavar="PATH", help="write a picture of the final map")
+    _task_arguments(sim, task)
 
     run = sub.add_parser("run", help="run one robot from its TOML config",
                          description="Run one robot: its behaviors, its board on Zenoh, the token ring.")
@@ -61,6 +91,7 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--port", metavar="PORT",
                      help="serial port of a BrainStem body (overrides the config's; a /dev/pts/N or "
                           "brainstem:// URL works too)")
+    run.add_argument("--task", metavar="NAME", help="the task, over the config's [task] name")
 
     world = sub.add_parser("world", help="serve a simulated world's bodies to robot processes over Zenoh",
                            description="Serve the simulated bodies of a world to `collective run` robots "
@@ -71,6 +102,7 @@ def _parser() -> argparse.ArgumentParser:
     world.add_argument("--noise", choices=sorted(NOISE), default="realistic")
     world.add_argument("--team", default="sim")
     world.add_argument("--listen", default="tcp/127.0.0.1:7447", metavar="ENDPOINT")
+    _task_arguments(world, task)
 
     router = sub.add_parser("router", help="run a Zenoh router for teams that span networks",
                             description="Run a Zenoh router (mode \"router\") until interrupted.")
@@ -124,6 +156,7 @@ def _parser() -> argparse.ArgumentParser:
     bsim.add_argument("--world", default="office")
     bsim.add_argument("--robots", type=int, default=2)
     bsim.add_argument("--seconds", type=float, default=3.0, help="how long to run missions for")
+    _task_arguments(bsim, task)
     bring = bench_sub.add_parser("ring", help="token ring latency, rotation, recovery, bytes per hop, RSS")
     bring.add_argument("--robots", type=int, action="append",
                        help="team sizes to measure (repeatable; default 2, 4, 8, 16)")
@@ -131,15 +164,19 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _interrupt(signum: int, frame: object) -> None:
-    raise KeyboardInterrupt
-
-
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit code (2 for bad input)."""
-    args = _parser().parse_args(argv)
-    # SIGTERM unwinds like Ctrl-C, so every command's clean-up (sessions, child robots) runs.
-    signal.signal(signal.SIGTERM, _interrupt)
+    argv = sys.argv[1:] if argv is None else argv
+    try:
+        task = _chosen_task(argv)
+        args = _parser(task).parse_args(argv)
+    except TaskError as err:
+        print(f"collective: error: {err}", file=sys.stderr)
+        return 2
+    args.task_object = task
+    # SIGINT and SIGTERM: long-running commands (sim, world, router) stop at a safe point
+    # and clean up within their bounds; the others unwind with KeyboardInterrupt.
+    args.signals = Stop.install()
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(levelname)s %(name)s: %(message)s")
     try:
@@ -160,18 +197,18 @@ def main(argv: list[str] | None = None) -> int:
             config = load_robot_config(args.config)
             if args.port:
                 config.body, config.port = "brainstem", args.port
+            if args.task:
+                config.task = args.task
             return run_robot(config)
         return _bench(args)
-    except (WorldError, ConfigError, FaultError, RecordingError) as err:
+    except (WorldError, ConfigError, FaultError, RecordingError, TaskError, OptionError) as err:
         print(f"collective: error: {err}", file=sys.stderr)
         return 2
     except BrainStemError as err:
         print(f"collective: brainstem: {err}", file=sys.stderr)
         return 1
-    except zenoh.ZError as err:  # e.g. the listen endpoint is taken
-        first = str(err).split(" at /")[0].split(": [")[0]  # zenoh appends Rust source paths
-        print(f"collective: error: zenoh could not start (check --listen/--connect and the config): {first}",
-              file=sys.stderr)
+    except TransportError as err:  # e.g. the listen endpoint is taken
+        print(f"collective: error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130
@@ -185,8 +222,9 @@ def _sim(args: argparse.Namespace) -> int:
         print("collective: error: --robots and --max-steps must be at least 1", file=sys.stderr)
         return 2
     world = load_world(args.world)
-    options = SimOptions(world, args.robots, args.seed, args.noise, args.max_steps,
-                         MergeRule(args.merge), args.arbiter)
+    options = SimOptions(world, args.robots, args.seed, args.noise, args.max_steps, args.arbiter,
+                         args.task, task_options_given(args, args.task_object))
+    options.load()  # an option the task does not take is an error before anything starts
     transport = args.transport or ("local" if args.body == "brainstem" else "zenoh")
     if transport == "local" and (args.kill or args.stop or args.restart):
         print("collective: error: faults need --transport zenoh (processes to kill)", file=sys.stderr)
@@ -195,11 +233,13 @@ def _sim(args: argparse.Namespace) -> int:
         if transport != "local":
             print("collective: error: --body brainstem runs with --transport local for now", file=sys.stderr)
             return 2
-        from collective.drivers.cli import brainstem_team
+        from collective.drivers.brainstem.bodies import brainstem_team
 
+        args.signals.graceful = True
         with brainstem_team(options) as team:
-            run_sim(team, world.name, args.seed, args.max_steps, args.json, args.png)  # type: ignore[arg-type]
-        return 0
+            result = run_sim(team, world.name, args.seed, args.max_steps, args.json, args.png,  # type: ignore[arg-type]
+                             stop=args.signals.event)
+        return 130 if result["done"] == "interrupted" else 0
     if transport == "local":
         team = LocalTeam.build(options)
     else:
@@ -209,8 +249,9 @@ def _sim(args: argparse.Namespace) -> int:
         faults = [Fault.parse(action, spec, names)
                   for action in ("kill", "stop", "restart") for spec in getattr(args, action)]
         team = ZenohTeam(options, args.listen, faults)
-    run_sim(team, world.name, args.seed, args.max_steps, args.json, args.png)
-    return 0
+    args.signals.graceful = True
+    result = run_sim(team, world.name, args.seed, args.max_steps, args.json, args.png, stop=args.signals.event)
+    return 130 if result["done"] == "interrupted" else 0
 
 
 def _monitor(args: argparse.Namespace) -> int:
@@ -233,65 +274,48 @@ def _existing(path: str) -> Path:
     return Path(path)
 
 
-def _serve_until_interrupted(what: str) -> int:
-    """Block until SIGINT or SIGTERM; the caller's ``finally`` closes the session."""
-    import signal
-    import threading
-
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+def _serve_until_interrupted(what: str, stop: Stop) -> int:
+    """Block until SIGINT or SIGTERM; the caller's ``with`` closes the session."""
+    stop.graceful = True
     print(what, flush=True)
     stop.wait()
     return 0
 
 
 def _world(args: argparse.Namespace) -> int:
-    import zenoh
-
-    from collective.sim.body import Physics
-    from collective.sim.remote import WorldServer
+    from collective.sim.service import WorldService
+    from collective.transport.bodies import BodyServer
     from collective.transport.config import ZenohSettings
     from collective.transport.keys import TeamKeys
+    from collective.transport.link import open_session
 
     world = load_world(args.world)
     starts = world.with_robots(args.robots, args.seed)
     names = [f"r{i + 1}" for i in range(len(starts))]
-    physics = Physics(world)
-    for x, y, h in starts:
-        physics.add(x, y, h)
-    session = zenoh.open(ZenohSettings(listen=[args.listen]).to_config())
-    try:
-        server = WorldServer(session, TeamKeys(args.team), physics, names, NOISE[args.noise], args.seed)
-        try:
-            return _serve_until_interrupted(
-                f"world {world.name} serving {', '.join(names)} of team {args.team} on {args.listen}")
-        finally:
-            server.close()
-    finally:
-        session.close()
+    service = WorldService(world, starts, names, NOISE[args.noise], args.seed)
+    with open_session(ZenohSettings(listen=[args.listen])) as session, \
+            BodyServer(session, TeamKeys(args.team), service.handle):
+        return _serve_until_interrupted(
+            f"world {world.name} serving {', '.join(names)} of team {args.team} on {args.listen}", args.signals)
 
 
 def _router(args: argparse.Namespace) -> int:
-    import zenoh
-
     from collective.transport.config import ZenohSettings
+    from collective.transport.link import open_session
 
     listen = args.listen or ["tcp/0.0.0.0:7447"]
     settings = ZenohSettings(mode="router", listen=listen, config_file=args.config)
-    session = zenoh.open(settings.to_config())
-    try:
+    with open_session(settings) as session:
         where = args.config or ", ".join(listen)
-        return _serve_until_interrupted(f"zenoh router {session.zid()} on {where}")
-    finally:
-        session.close()
+        return _serve_until_interrupted(f"zenoh router {session.zid()} on {where}", args.signals)
 
 
 def _bench(args: argparse.Namespace) -> int:
     from collective.bench import bench_bytes_per_hop, bench_ring_size, bench_sim
 
     if args.what == "sim":
-        figures = bench_sim(load_world(args.world), args.robots, args.seconds)
+        figures = bench_sim(load_world(args.world), args.robots, args.seconds, task=args.task,
+                            task_options=task_options_given(args, args.task_object))
         print("\n".join(figures.lines()))
         return 0
     print("token ring over Zenoh on loopback (idle robots, one process each):", flush=True)

@@ -35,7 +35,6 @@ from collective.grid import FULL, UNKNOWN
 from collective.monitor import _subscribe, _wait_for_peer, map_of
 from collective.recording import Recorder, read
 from collective.render import ROBOT_COLOURS
-from collective.sim.report import compose
 from collective.sim.team import SimOptions
 from collective.sim.world import load_world
 from collective.sim.zenoh_team import ZenohTeam, free_endpoint
@@ -165,7 +164,8 @@ def occupancy(grid) -> tuple[np.ndarray, int, int]:
 
 
 def final_map(team: ZenohTeam, x0: int, y0: int, shape: tuple[int, int]) -> np.ndarray:
-    return compose([g.window(x0, y0, shape[1], shape[0]) for g in team._layers()])
+    """What the team's boards held at the end, as its task draws them, over a window."""
+    return team.task.draw(team.view()).window(x0, y0, shape[1], shape[0])
 
 
 def decoded(path: Path, topics: list[str]) -> list:
@@ -411,16 +411,16 @@ def test_bad_files_are_one_line_errors(tmp_path):
 def test_samples_keep_their_payload_and_show_decoded_values_but_not_tiles():
     keys = TeamKeys("sim")
     entry = encode({"v": [3, 4, 1], "o": "r1", "s": 7, "t": 1.5, "w": "mapping"})
-    pose = sample_message(keys, 2.25, "put", "collective/sim/r1/bb/pose", entry)
+    pose = sample_message(2.25, "put", "collective/sim/r1/bb/pose", entry)
     assert pose["value"]["v"] == [3, 4, 1]
     assert sample_from_message(json.loads(json.dumps(pose))).payload == entry
-    tile = sample_message(keys, 2.5, "put", "collective/sim/r2/bb/map/0/1", encode({"v": {"cells": b"\x00"}}))
+    tile = sample_message(2.5, "put", "collective/sim/r2/bb/map/0/1", encode({"v": {"cells": b"\x00"}}))
     assert "value" not in tile and sample_from_message(tile).key.endswith("map/0/1")
     assert sample_topic(keys, "collective/sim/r1/bb/attention/mapping") == "/r1/bb/attention"
     assert sample_topic(keys, "collective/sim/r2/ring") == "/r2/ring"
     assert sample_topic(keys, "collective/other/r2/ring") == "/unparsed"
-    assert jsonable({"x": float("nan"), 1: b"\x01"}) == {"x": "nan", "1": "AQ=="}
-    garbage = sample_message(keys, 3.0, "put", "collective/sim/r1/bb/pose", b"\xc1")
+    assert jsonable({"x": float("nan"), 1: (2, float("-inf"))}) == {"x": "nan", "1": [2, "-inf"]}
+    garbage = sample_message(3.0, "put", "collective/sim/r1/bb/pose", b"\xc1")
     assert "value" not in garbage and sample_from_message(garbage).payload == b"\xc1"
     with pytest.raises(ValueError):
         sample_from_message({"kind": "put", "t": 1.0, "key": "k", "payload": "not base64!"})

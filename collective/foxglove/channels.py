@@ -41,11 +41,13 @@ from foxglove.messages import (
     Vector3,
 )
 
+from collective.grid import UNKNOWN
 from collective.heading import Heading
+from collective.member import HeardEntry
 from collective.observer import RobotView, TeamObserver
 from collective.recording import KINDS, Record
 from collective.render import COLOURS, ROBOT_COLOURS, axis_aligned
-from collective.teammap import parse_tile_path
+from collective.task import Task, TeamView
 from collective.transport.codec import CodecError, decode
 from collective.transport.keys import KeySpaceError, TeamKeys
 
@@ -53,6 +55,8 @@ from collective.transport.keys import KeySpaceError, TeamKeys
 CELL_M = 16 * 0.0254
 #: Grids are the heavy messages: a new set at most this often (seconds), and one at the end.
 GRID_PERIOD = 0.5
+#: Coverage (cells the drawings know) is counted at most this often.
+DRAW_PERIOD = 0.1
 MAP_FRAME, TEAM_FRAME = "map", "team"
 SAMPLE, TEAM_STATE, ROBOT_STATE, ATTENTION = (
     "collective.Sample", "collective.TeamState", "collective.RobotState", "collective.Attention")
@@ -68,13 +72,15 @@ SCHEMAS: dict[str, dict[str, Any] | None] = {
                                         "description": "the payload as it came (msgpack)"}}},
     TEAM_STATE: {"type": "object", "title": TEAM_STATE,
                  "properties": {"holder": {**_S, "description": "who holds the token"}, "epoch": _I,
-                                "cells": {**_I, "description": "cells the composed map knows"},
+                                "cells": {**_I, "description": "cells the task's drawing knows (coverage)"},
                                 "robots": _I,
                                 "rejected": {**_I, "description": "samples this monitor could not read"}}},
     ROBOT_STATE: {"type": "object", "title": ROBOT_STATE,
-                  "properties": {"alive": _B, "mode": _S, "status": _S, "met": _B,
+                  "properties": {"alive": _B,
                                  "winner": {**_S, "description": "the behavior that won the last arbitration"},
-                                 "cells": {**_I, "description": "cells the robot's own map layer knows"},
+                                 "done": {**_S, "description": "why it finished its task (empty while it works)"},
+                                 "fault": {**_S, "description": "a body failure it could not recover from"},
+                                 "cells": {**_I, "description": "cells its own entries draw (its map layer)"},
                                  "rejections": {**_I, "description": "what the robot reported rejecting"},
                                  "x": _I, "y": _I, "heading": _S}},
     ATTENTION: None,
@@ -109,10 +115,17 @@ def sample_topic(keys: TeamKeys, key: str) -> str:
     return f"/{robot}/{what}/{family}" if family else f"/{robot}/{what}"
 
 
-def jsonable(value: Any) -> Any:
-    """A decoded msgpack value as JSON can hold it: bytes as base64, odd floats as text."""
+def holds_bytes(value: Any) -> bool:
+    """Whether a decoded value carries raw bytes anywhere (a map tile's cells, say)."""
     if isinstance(value, (bytes, bytearray)):
-        return base64.b64encode(value).decode()
+        return True
+    if isinstance(value, dict):
+        return any(holds_bytes(v) for v in value.values())
+    return isinstance(value, (list, tuple)) and any(holds_bytes(v) for v in value)
+
+
+def jsonable(value: Any) -> Any:
+    """A decoded msgpack value without bytes as JSON can hold it: odd floats as text."""
     if isinstance(value, float) and not math.isfinite(value):
         return str(value)
     if isinstance(value, dict):
@@ -124,23 +137,18 @@ def jsonable(value: Any) -> Any:
     return repr(value)  # msgpack extension types
 
 
-def is_tile(keys: TeamKeys, key: str) -> bool:
-    try:
-        _, what, rest = keys.parse(key)
-    except KeySpaceError:
-        return False
-    return what == "bb" and parse_tile_path(rest) is not None
-
-
-def sample_message(keys: TeamKeys, t: float, kind: str, key: str, payload: bytes) -> dict[str, Any]:
-    """The JSON of one raw sample (schema ``collective.Sample``)."""
+def sample_message(t: float, kind: str, key: str, payload: bytes) -> dict[str, Any]:
+    """The JSON of one raw sample (schema ``collective.Sample``). Binary values (map tiles)
+    get no decoded view: the payload holds them already."""
     message: dict[str, Any] = {"key": key, "kind": kind, "t": t,
                                "payload": base64.b64encode(payload).decode()}
-    if payload and not is_tile(keys, key):
+    if payload:
         try:
-            message["value"] = jsonable(decode(payload))
+            value = decode(payload)
         except CodecError:
-            pass  # kept as it came, in the payload; the monitor counts it as rejected
+            return message  # kept as it came, in the payload; the monitor counts it as rejected
+        if not holds_bytes(value):
+            message["value"] = jsonable(value)
     return message
 
 
@@ -171,45 +179,44 @@ def _key(name: str) -> str:
 
 class TeamChannels:
     """The Foxglove channels of one team, from its samples; ``started`` is the Unix time
-    that sample times count from."""
+    that sample times count from. What the grids show is what the team's task draws
+    (:meth:`collective.task.Task.draw`): the team's drawing, and each robot's from its
+    own entries alone."""
 
-    def __init__(self, team: str, started: float, grid_period: float = GRID_PERIOD, cell_m: float = CELL_M) -> None:
-        self.observer = TeamObserver(team)
+    def __init__(self, team: str, started: float, task: Task | None = None, grid_period: float = GRID_PERIOD,
+                 draw_period: float = DRAW_PERIOD, cell_m: float = CELL_M) -> None:
+        self.observer = TeamObserver(team, task=task)
         self.started = started
-        self.grid_period = grid_period
-        self.cell_m = cell_m
+        self.grid_period, self.draw_period, self.cell_m = grid_period, draw_period, cell_m
         #: The last message of every derived topic (a live server sends it to a newcomer).
         self.latest: dict[str, Out] = {}
         self._sent: dict[str, Any] = {}
         self._cells: dict[str, int] = {}
         self._team_cells = 0
-        self._map_dirty = False
-        self._map_at = -math.inf
+        #: The last drawings: the team's window (x0, y0, cells) and each robot's cells over it.
+        self._drawn: tuple[int, int, np.ndarray, dict[str, np.ndarray]] | None = None
+        self._dirty = False    # entries came since the last drawing
+        self._stale = False    # the drawings changed since the last grids
+        self._drawn_at = self._grids_at = -math.inf
 
     def take(self, t: float, kind: str, key: str, payload: bytes) -> list[Out]:
         """One sample at ``t`` seconds: its raw message, then every derived one it changed."""
-        keys = self.observer.keys
-        out = [Out(sample_topic(keys, key), sample_message(keys, t, kind, key, payload), self._ns(t), SAMPLE)]
-        self.observer.take(key, payload, kind)
-        if kind == "put" and is_tile(keys, key):
-            # Counting is cheap, drawing is not: coverage follows every tile, grids come due.
-            self._map_dirty = True
-            robot = keys.parse(key)[0]
-            self._cells[robot] = self.observer.map.layer_known(robot)
-            self._team_cells = self.observer.map.view.known_count()
+        out = [Out(sample_topic(self.observer.keys, key), sample_message(t, kind, key, payload), self._ns(t), SAMPLE)]
+        if isinstance(self.observer.take(key, payload, kind), HeardEntry):
+            self._dirty = True
         out += self._changes(t)
         return out + self.due(t)
 
     def due(self, t: float) -> list[Out]:
-        """The grids, if the map changed and the last were sent ``grid_period`` ago."""
-        return self.flush(t) if self._map_dirty and t - self._map_at >= self.grid_period else []
+        """Coverage, if entries came and the last drawing is ``draw_period`` old; the grids,
+        if the drawings changed and the last grids are ``grid_period`` old."""
+        out = self._redraw(t) if self._dirty and t - self._drawn_at >= self.draw_period else []
+        return out + (self._grids(t) if self._stale and t - self._grids_at >= self.grid_period else [])
 
     def flush(self, t: float) -> list[Out]:
-        """The grids now if the map changed since they were sent (at the end of a recording)."""
-        if not self._map_dirty:
-            return []
-        self._map_dirty, self._map_at = False, t
-        return self._grids(t)
+        """Everything not yet sent, now (at the end of a recording)."""
+        out = self._redraw(t) if self._dirty else []
+        return out + (self._grids(t) if self._stale else [])
 
     # -- derived messages ------------------------------------------------------------------
     def _ns(self, t: float) -> int:
@@ -247,26 +254,40 @@ class TeamChannels:
         return out
 
     def _robot_state(self, robot: str, v: RobotView) -> dict[str, Any]:
-        state: dict[str, Any] = {"alive": v.alive, "mode": v.mode, "status": v.status, "met": v.met,
-                                 "winner": v.winner or "", "cells": self._cells.get(robot, 0),
+        state: dict[str, Any] = {"alive": v.alive, "winner": v.winner or "", "done": v.done or "",
+                                 "fault": v.fault or "", "cells": self._cells.get(robot, 0),
                                  "rejections": v.rejections}
         if v.pose is not None:
             state.update(x=v.pose[0], y=v.pose[1], heading=v.pose[2].name.lower())
         return state
 
+    def _redraw(self, t: float) -> list[Out]:
+        o = self.observer
+        view = o.view()
+        team = o.task.draw(view)
+        x0, y0, w, h = o.extent(team)
+        cells = team.window(x0, y0, w, h)
+        own = {r: o.task.draw(TeamView(view.members, {r: view.entries.get(r, [])})).window(x0, y0, w, h)
+               for r in sorted(o.robots)}
+        self._team_cells = int((cells != UNKNOWN).sum())
+        self._cells = {r: int((c != UNKNOWN).sum()) for r, c in own.items()}
+        last = self._drawn
+        if last is None or last[:2] != (x0, y0) or not np.array_equal(last[2], cells) or last[3].keys() != own.keys() \
+                or not all(np.array_equal(last[3][r], c) for r, c in own.items()):
+            self._stale = True
+        self._drawn, self._dirty, self._drawn_at = (x0, y0, cells, own), False, t
+        return self._changes(t)
+
     def _grids(self, t: float) -> list[Out]:
-        cells, x0, y0 = self.observer.grid()
-        h, w = cells.shape
+        assert self._drawn is not None  # stale only after a drawing
+        x0, y0, cells, own = self._drawn
+        self._stale, self._grids_at = False, t
         out = [self._out("/map", self._grid(cells, x0, y0, t, _TEAM_PALETTE, 0.0), t)]
-        for i, robot in enumerate(sorted(self.observer.robots)):
-            layer = self.observer.map.layers.get(robot)
-            if layer is None:
-                continue
+        for i, (robot, layer) in enumerate(own.items()):
             r, g, b = ROBOT_COLOURS[i % len(ROBOT_COLOURS)]
-            # A robot's layer over the team map: what it knows tinted its colour, the rest clear.
+            # A robot's own drawing over the team's: what it knows tinted its colour, the rest clear.
             palette = np.array([[0, 0, 0, 0], [r, g, b, 120], [*COLOURS[1], 255]], dtype=np.uint8)
-            layer_cells = layer.window(x0, y0, w, h)
-            out.append(self._out(f"/{robot}/map", self._grid(layer_cells, x0, y0, t, palette, -0.01 * (i + 1)), t))
+            out.append(self._out(f"/{robot}/map", self._grid(layer, x0, y0, t, palette, -0.01 * (i + 1)), t))
         return out
 
     def _grid(self, cells: np.ndarray, x0: int, y0: int, t: float, palette: np.ndarray, z: float) -> Grid:
