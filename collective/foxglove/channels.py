@@ -41,7 +41,7 @@ from foxglove.messages import (
     Vector3,
 )
 
-from collective.grid import UNKNOWN
+from collective.grid import EMPTY, FULL, UNKNOWN
 from collective.heading import Heading
 from collective.member import HeardEntry
 from collective.observer import RobotView, TeamObserver
@@ -90,7 +90,8 @@ SCHEMAS: dict[str, dict[str, Any] | None] = {
 _FIELDS = [PackedElementField(name="occupancy", offset=0, type=PackedElementFieldNumericType.Int8)] + [
     PackedElementField(name=n, offset=1 + i, type=PackedElementFieldNumericType.Uint8)
     for i, n in enumerate(("red", "green", "blue", "alpha"))]
-_TEAM_PALETTE = np.array([[*COLOURS[v], 255] for v in (-1, 0, 1)], dtype=np.uint8)
+#: RGBA by cell value + 1 (unknown, empty, full).
+_TEAM_PALETTE = np.array([[*COLOURS[v], 255] for v in (UNKNOWN, EMPTY, FULL)], dtype=np.uint8)
 
 
 @dataclass(frozen=True)
@@ -286,7 +287,7 @@ class TeamChannels:
         for i, (robot, layer) in enumerate(own.items()):
             r, g, b = ROBOT_COLOURS[i % len(ROBOT_COLOURS)]
             # A robot's own drawing over the team's: what it knows tinted its colour, the rest clear.
-            palette = np.array([[0, 0, 0, 0], [r, g, b, 120], [*COLOURS[1], 255]], dtype=np.uint8)
+            palette = np.array([[0, 0, 0, 0], [r, g, b, 120], [*COLOURS[FULL], 255]], dtype=np.uint8)
             out.append(self._out(f"/{robot}/map", self._grid(layer, x0, y0, t, palette, -0.01 * (i + 1)), t))
         return out
 

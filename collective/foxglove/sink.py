@@ -26,9 +26,6 @@ class ChannelSink:
         self.context = context
         self._channels: dict[str, Any] = {}
 
-    def topics(self) -> list[str]:
-        return sorted(self._channels)
-
     def log(self, out: Out) -> None:
         channel = self._channels.get(out.topic)
         if channel is None:
