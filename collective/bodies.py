@@ -18,8 +18,9 @@ log = logging.getLogger(__name__)
 
 
 @contextlib.contextmanager
-def open_body(config: RobotConfig, session: Any) -> Iterator[Body]:
-    """The body ``config`` names, given back (drives stopped) on every way out."""
+def open_body(config: RobotConfig, session: Any, stopping: Any = None) -> Iterator[Body]:
+    """The body ``config`` names, given back (drives stopped) on every way out; waiting
+    for a world gives up when ``stopping`` (an event) is set."""
     if config.body == "brainstem":
         from collective.drivers.brainstem.bodies import brainstem_body
 
@@ -30,7 +31,7 @@ def open_body(config: RobotConfig, session: Any) -> Iterator[Body]:
     from collective.transport.keys import TeamKeys
 
     body = RemoteBody(session, TeamKeys(config.team), config.robot)
-    body.wait_for_world()
+    body.wait_for_world(stopping=stopping)
     yield body
 
 

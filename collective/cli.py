@@ -1,13 +1,21 @@
-"""The ``collective`` command."""
+"""The ``collective`` command.
+
+A team of small robots acting as one mind: simulate a team (``sim``), run one robot
+(``run``), serve a simulated world (``world``), watch, record and replay a team, and
+measure (``bench``). ``collective COMMAND --help`` tells more.
+"""
+
 
 from __future__ import annotations
 
 import argparse
 import logging
+import os
 import sys
 from pathlib import Path
 
 from collective.arbiter import ARBITERS
+from collective.body import BodyError
 from collective.drivers.brainstem.errors import BrainStemError
 from collective.sim.models import NOISE
 from collective.sim.world import BUNDLED, WorldError, load_world
@@ -18,6 +26,10 @@ from collective.task import OptionError, Task
 from collective.tasks import DEFAULT_TASK, TaskError, load_task
 from collective.transport.config import ConfigError
 from collective.transport.link import TransportError
+
+DESCRIPTION = ("A team of small robots acting as one mind: simulate a team (sim), run one robot (run), serve a "
+               "simulated world (world), watch, record and replay a team, and measure (bench). "
+               "`collective COMMAND --help` tells more.")
 
 
 def _task_arguments(p: argparse.ArgumentParser, task: Task) -> None:
@@ -34,9 +46,17 @@ def _task_arguments(p: argparse.ArgumentParser, task: Task) -> None:
             else:
                 group.add_argument(flag, dest=dest, default=None, choices=o.choices or None,
                                    type=None if o.choices else type(o.default),
+                                   metavar=None if o.choices else o.name.upper().replace("-", "_"),
                                    help=f"{o.help} (default: {o.default})")
         except argparse.ArgumentError:
             raise TaskError(f"task {task.name!r}: option {flag} clashes with one of the command's own") from None
+
+
+def _positive(text: str) -> float:
+    value = float(text)
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"must be above 0, got {text}")
+    return value
 
 
 def task_options_given(args: argparse.Namespace, task: Task) -> dict[str, object]:
@@ -51,13 +71,21 @@ def _chosen_task(argv: list[str]) -> Task:
     return load_task(known.task)
 
 
+class _Parser(argparse.ArgumentParser):
+    """One-line errors naming the subcommand, with where to read more (not a usage dump)."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {message} (see `{self.prog} --help`)\n")
+
+
 def _parser(task: Task) -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="collective", description=__doc__)
+    parser = _Parser(prog="collective", description=DESCRIPTION)
     parser.add_argument("-v", "--verbose", action="store_true", help="log what the robots reject and why")
     sub = parser.add_subparsers(dest="command", required=True)
 
-    sim = sub.add_parser("sim", help="run a simulated team mapping a world",
-                         description="Run a simulated team mapping a world and report what it mapped.")
+    sim = sub.add_parser("sim", help="run a simulated team doing a task (mapping by default) in a world",
+                         description="Run a simulated team doing a task in a world, show its progress, "
+                                     "and report what it did.")
     sim.add_argument("--world", default="office",
                      help=f"a bundled world ({', '.join(BUNDLED)}) or a .world/.map file (default: office)")
     sim.add_argument("--robots", type=int, default=2, help="team size (default: 2)")
@@ -77,12 +105,19 @@ def _parser(task: Task) -> argparse.ArgumentParser:
                           "BrainStem GP + Moto over a pty, byte for byte")
     sim.add_argument("--listen", default="tcp/127.0.0.1:7447", metavar="ENDPOINT",
                      help="where the world process listens, for monitors (default tcp/127.0.0.1:7447)")
+    sim.add_argument("--zenoh-config", metavar="PATH",
+                     help="the world process joins with this zenoh JSON5 (e.g. `collective certs`' "
+                          "world/zenoh.json5); robot rN with the sibling rN/zenoh.json5 if there is one")
+    sim.add_argument("--team", default="sim", help="the team's name (default: sim)")
     for action, what in (("kill", "SIGKILL"), ("stop", "SIGSTOP (a hung robot)"),
                          ("restart", "SIGKILL and start again")):
         sim.add_argument(f"--{action}", action="append", default=[], metavar="R@STEP",
                          help=f"{what} robot R's process at its step STEP (repeatable)")
     sim.add_argument("--json", action="store_true", help="print the report as JSON on the last line")
     sim.add_argument("--png", metavar="PATH", help="write a picture of the final map")
+    sim.add_argument("--logs", metavar="DIR",
+                     help="keep each robot process's config and log (rN.toml, rN.log) in DIR "
+                          "(default: a temporary folder, removed at the end)")
     _task_arguments(sim, task)
 
     run = sub.add_parser("run", help="run one robot from its TOML config",
@@ -97,11 +132,15 @@ def _parser(task: Task) -> argparse.ArgumentParser:
                            description="Serve the simulated bodies of a world to `collective run` robots "
                                        "(body kind \"sim\") over Zenoh, until interrupted.")
     world.add_argument("--world", default="office", help="bundled world name or file (default: office)")
-    world.add_argument("--robots", type=int, default=2)
-    world.add_argument("--seed", type=int, default=1)
-    world.add_argument("--noise", choices=sorted(NOISE), default="realistic")
-    world.add_argument("--team", default="sim")
-    world.add_argument("--listen", default="tcp/127.0.0.1:7447", metavar="ENDPOINT")
+    world.add_argument("--robots", type=int, default=2, help="how many bodies to serve, r1..rN (default: 2)")
+    world.add_argument("--seed", type=int, default=1, help="random seed of placement and noise (default: 1)")
+    world.add_argument("--noise", choices=sorted(NOISE), default="realistic",
+                       help="sensor and motion noise (default: realistic)")
+    world.add_argument("--team", default="sim", help="the team whose bodies these are (default: sim)")
+    world.add_argument("--listen", default="tcp/127.0.0.1:7447", metavar="ENDPOINT",
+                       help="where robots and monitors reach the world (default: tcp/127.0.0.1:7447)")
+    world.add_argument("--zenoh-config", metavar="PATH",
+                       help="join with this zenoh JSON5 instead (e.g. `collective certs`' world/zenoh.json5)")
     _task_arguments(world, task)
 
     router = sub.add_parser("router", help="run a Zenoh router for teams that span networks",
@@ -118,28 +157,33 @@ def _parser(task: Task) -> argparse.ArgumentParser:
     watch = sub.add_parser("watch", help="a live terminal view of a team",
                            description="Live view of a team: its merged map, poses, the token, each "
                                        "robot's last winner and attention, who is alive.")
-    watch.add_argument("--team", default="sim")
-    watch.add_argument("--rate", type=float, default=4.0, help="redraws per second (default 4)")
+    watch.add_argument("--team", default="sim", help="the team to watch (default: sim)")
+    watch.add_argument("--rate", type=_positive, default=4.0, help="redraws per second, above 0 (default 4)")
     watch.add_argument("--seconds", type=float, help="stop after this long (default: until Ctrl-C)")
     watch.add_argument("--png", metavar="OUT", help="on leaving, write a picture of the map as it was then")
     connection(watch)
 
-    record = sub.add_parser("record", help="record every sample of a team to a file")
-    record.add_argument("--team", default="sim")
-    record.add_argument("--out", required=True, metavar="FILE")
+    record = sub.add_parser("record", help="record every sample of a team to a file",
+                            description="Record every sample of a team's key space, with its time, until "
+                                        "interrupted; `collective map` and `replay` read the file.")
+    record.add_argument("--team", default="sim", help="the team to record (default: sim)")
+    record.add_argument("--out", required=True, metavar="FILE", help="the recording to write")
     record.add_argument("--seconds", type=float, help="stop after this long (default: until Ctrl-C)")
     connection(record)
 
-    replay = sub.add_parser("replay", help="publish a recording back")
-    replay.add_argument("file", metavar="FILE")
+    replay = sub.add_parser("replay", help="publish a recording back",
+                            description="Publish a recording's samples back on the key space, at its pace "
+                                        "or one at a time.")
+    replay.add_argument("file", metavar="FILE", help="a recording made by `collective record`")
     pace = replay.add_mutually_exclusive_group()
     pace.add_argument("--speed", type=float, default=1.0, help="times the original pace (0: as fast as possible)")
     pace.add_argument("--step", action="store_true", help="one sample per Enter")
     connection(replay)
 
-    mapcmd = sub.add_parser("map", help="the map a recording knew, as text and a PNG")
-    mapcmd.add_argument("file", metavar="FILE")
-    mapcmd.add_argument("--png", metavar="OUT")
+    mapcmd = sub.add_parser("map", help="the map a recording knew, as text and a PNG",
+                            description="Draw what a recording's team knew at a moment, as text and a PNG.")
+    mapcmd.add_argument("file", metavar="FILE", help="a recording made by `collective record`")
+    mapcmd.add_argument("--png", metavar="OUT", help="also write the picture here")
     mapcmd.add_argument("--at", type=float, metavar="SECONDS", help="the moment to draw (default: the end)")
 
     from collective.certs import register as register_certs
@@ -148,11 +192,12 @@ def _parser(task: Task) -> argparse.ArgumentParser:
     register(sub)
     register_certs(sub)
 
-    bench = sub.add_parser("bench", help="measure performance figures (printed, never asserted)")
+    bench = sub.add_parser("bench", help="measure performance figures (printed, never asserted)",
+                           description="Measure performance figures; they are printed, never asserted.")
     bench_sub = bench.add_subparsers(dest="what", required=True)
     bsim = bench_sub.add_parser("sim", help="simulator robot-cycles/s and control-cycle time")
-    bsim.add_argument("--world", default="office")
-    bsim.add_argument("--robots", type=int, default=2)
+    bsim.add_argument("--world", default="office", help="a bundled world or a .world/.map file (default: office)")
+    bsim.add_argument("--robots", type=int, default=2, help="team size (default: 2)")
     bsim.add_argument("--seconds", type=float, default=3.0, help="how long to run missions for")
     _task_arguments(bsim, task)
     bring = bench_sub.add_parser("ring", help="token ring latency, rotation, recovery, bytes per hop, RSS")
@@ -167,9 +212,20 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     try:
         task = _chosen_task(argv)
-        args = _parser(task).parse_args(argv)
+        args, extra = _parser(task).parse_known_args(argv)
     except TaskError as err:
         print(f"collective: error: {err}", file=sys.stderr)
+        return 2
+    if extra:
+        where = f"collective {args.command}"
+        hint = ""
+        if hasattr(args, "task"):
+            from collective.tasks import known_tasks
+
+            takes = ", ".join(f"--{o.name}" for o in task.options) or "no options"
+            hint = f"; the {task.name} task takes {takes}; known tasks: {', '.join(known_tasks())}"
+        print(f"{where}: error: unrecognized arguments: {' '.join(extra)}{hint} (see `{where} --help`)",
+              file=sys.stderr)
         return 2
     args.task_object = task
     # SIGINT and SIGTERM: long-running commands (sim, world, router) stop at a safe point
@@ -197,7 +253,15 @@ def main(argv: list[str] | None = None) -> int:
                 config.body, config.port = "brainstem", args.port
             if args.task:
                 config.task = args.task
-            return run_robot(config)
+            args.signals.graceful = True
+            try:
+                return run_robot(config, args.signals)
+            except BodyError as err:
+                where = ", ".join(config.zenoh.connect) or config.zenoh.config_file or "its endpoints"
+                print(f"collective: error: {config.robot}'s body does not answer ({err}); for a simulated body, "
+                      f"is `collective world --team {config.team}` running and reachable at {where}?",
+                      file=sys.stderr)
+                return 2
         return _bench(args)
     except (WorldError, ConfigError, FaultError, RecordingError, TaskError, OptionError) as err:
         print(f"collective: error: {err}", file=sys.stderr)
@@ -219,6 +283,8 @@ def _sim(args: argparse.Namespace) -> int:
     if args.robots < 1 or args.max_steps < 1:
         print("collective: error: --robots and --max-steps must be at least 1", file=sys.stderr)
         return 2
+    if args.png:
+        _writable_file(args.png, "--png")
     world = load_world(args.world)
     options = SimOptions(world, args.robots, args.seed, args.noise, args.max_steps, args.arbiter,
                          args.task, task_options_given(args, args.task_object))
@@ -246,7 +312,8 @@ def _sim(args: argparse.Namespace) -> int:
         names = [f"r{i + 1}" for i in range(args.robots)]
         faults = [Fault.parse(action, spec, names)
                   for action in ("kill", "stop", "restart") for spec in getattr(args, action)]
-        team = ZenohTeam(options, args.listen, faults)
+        team = ZenohTeam(options, args.listen, faults, team=args.team,
+                         workdir=_writable_dir(args.logs) if args.logs else None, zenoh_config=args.zenoh_config)
     args.signals.graceful = True
     result = run_sim(team, world.name, args.seed, args.max_steps, args.json, args.png, stop=args.signals.event)
     return 130 if result["done"] == "interrupted" else 0
@@ -255,6 +322,9 @@ def _sim(args: argparse.Namespace) -> int:
 def _monitor(args: argparse.Namespace) -> int:
     from collective import monitor
 
+    for flag in ("png", "out"):
+        if getattr(args, flag, None):
+            _writable_file(getattr(args, flag), f"--{flag}")
     if args.command == "map":
         return monitor.render_map(_existing(args.file), Path(args.png) if args.png else None, args.at)
     settings = monitor.settings_for(args.connect, args.zenoh_config)
@@ -264,6 +334,30 @@ def _monitor(args: argparse.Namespace) -> int:
     if args.command == "record":
         return monitor.record(args.team, Path(args.out), settings, args.seconds)
     return monitor.replay(_existing(args.file), settings, args.speed, args.step)
+
+
+def _writable_file(path: str, what: str) -> str:
+    """``path`` if a file can be written there; a one-line error now, not after a whole run."""
+    target = Path(path)
+    parent = target.parent if str(target.parent) else Path(".")
+    if target.is_dir():
+        raise ConfigError(f"{what} {path}: is a directory")
+    if not parent.is_dir():
+        raise ConfigError(f"{what} {path}: no such directory {parent}")
+    if not os.access(parent, os.W_OK) or (target.exists() and not os.access(target, os.W_OK)):
+        raise ConfigError(f"{what} {path}: not writable")
+    return path
+
+
+def _writable_dir(path: str) -> str:
+    """``path`` as a folder to write into (made if missing); a one-line error if it cannot be."""
+    try:
+        Path(path).mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise ConfigError(f"--logs {path}: {err.strerror}") from None
+    if not os.access(path, os.W_OK):
+        raise ConfigError(f"--logs {path}: not writable")
+    return path
 
 
 def _existing(path: str) -> Path:
@@ -291,10 +385,11 @@ def _world(args: argparse.Namespace) -> int:
     starts = world.with_robots(args.robots, args.seed)
     names = [f"r{i + 1}" for i in range(len(starts))]
     service = WorldService(world, starts, names, NOISE[args.noise], args.seed)
-    with open_session(ZenohSettings(listen=[args.listen])) as session, \
-            BodyServer(session, TeamKeys(args.team), service.handle):
+    settings = ZenohSettings(config_file=args.zenoh_config) if args.zenoh_config else ZenohSettings(listen=[args.listen])
+    with open_session(settings) as session, BodyServer(session, TeamKeys(args.team), service.handle):
+        where = args.zenoh_config or args.listen
         return _serve_until_interrupted(
-            f"world {world.name} serving {', '.join(names)} of team {args.team} on {args.listen}", args.signals)
+            f"world {world.name} serving {', '.join(names)} of team {args.team} on {where}", args.signals)
 
 
 def _router(args: argparse.Namespace) -> int:

@@ -36,8 +36,10 @@ from collective.transport.keys import TeamKeys
 from collective.transport.link import Sample, TeamLink
 
 log = logging.getLogger(__name__)
-#: How long a starting robot waits to hear from a teammate before it goes on alone.
+#: How long a starting robot waits to hear from its teammates before it goes on with
+#: those it heard; once one has answered, the others get :data:`STRAGGLER_WAIT` more.
 PEER_WAIT = 3.0
+STRAGGLER_WAIT = 0.5
 #: Set by a parent (``collective sim``) to its pid: the robot stops when that parent is gone,
 #: so a killed sim leaves no robots behind.
 PARENT_ENV = "COLLECTIVE_PARENT_PID"
@@ -167,16 +169,19 @@ class RobotNode:
         return self.config.start
 
     async def _wait_for_peers(self, inbox: Inbox[Sample]) -> tuple[set[str], list[Sample]]:
-        """Declarations travel asynchronously: hear a teammate's liveliness before putting.
-        Returns who is alive and what else arrived meanwhile (kept for the member)."""
+        """Declarations travel asynchronously: hear the teammates' liveliness before putting,
+        so the board's ``team/alive`` starts with everyone who is up. Returns who is alive
+        and what else arrived meanwhile (kept for the member)."""
         alive: set[str] = set()
         early: list[Sample] = []
         deadline = time.monotonic() + PEER_WAIT
         others = set(self.config.members) - {self.config.robot}
-        while others and time.monotonic() < deadline and not (alive & others):
+        while time.monotonic() < deadline and alive != others:
             for s in await inbox.batch(timeout=0.05):
                 if s.kind == "alive":
                     robot = s.key.split("/")[2] if s.key.count("/") >= 3 else ""
+                    if robot in others and not alive:
+                        deadline = min(deadline, time.monotonic() + STRAGGLER_WAIT)
                     if robot in others:
                         alive.add(robot)
                 elif s.kind != "gone":
@@ -310,8 +315,12 @@ def _arbiter(name: str) -> Any:
     return ARBITERS[name]()
 
 
-def run_robot(config: RobotConfig) -> int:
-    """``collective run``: compose the robot (task, session, body) and run until SIGTERM or Ctrl-C."""
+def run_robot(config: RobotConfig, stopping: Any = None) -> int:
+    """``collective run``: compose the robot (task, session, body) and run until SIGTERM or Ctrl-C.
+
+    ``stopping`` (a :class:`collective.stopping.Stop`) carries a signal that came while
+    the robot was still being composed (opening its session, waiting for its world).
+    """
     import signal
 
     from collective.bodies import body_spec, open_body
@@ -327,7 +336,11 @@ def run_robot(config: RobotConfig) -> int:
         loop = asyncio.get_running_loop()
         for sig in (signal.SIGTERM, signal.SIGINT):
             loop.add_signal_handler(sig, stop.set)
+        if stopping is not None and stopping.is_set():
+            return 0
         return await RobotNode(config, task, options, body, spec, session).run(stop)
 
-    with open_session(config.zenoh) as session, open_body(config, session) as body:
+    with open_session(config.zenoh) as session, open_body(config, session, stopping) as body:
+        if stopping is not None and stopping.is_set():
+            return 0
         return asyncio.run(main(body, body_spec(config, body), session))

@@ -17,6 +17,25 @@ The runtime (robot processes, the simulated teams, the world process, the observ
 Tasks are found by name through the entry-point group ``collective.tasks``, or as
 ``package.module:attr`` (see :mod:`collective.tasks`). The README's "Write your own
 task" section walks through a complete example.
+
+Conventions a task relies on:
+
+* Cells are ``(x, y)`` in the team's frame: x grows east, y grows south (north is
+  ``y - 1``). ``Heading`` (``NORTH``, ``EAST``, ``SOUTH``, ``WEST``) has ``dx``/``dy``,
+  ``right()``, ``left()`` and ``relative(side)``; ``step(cell, heading)`` is the
+  neighbouring cell. ``SIDES`` are the body's ``front``, ``right``, ``back``, ``left``.
+* A board is written with ``board.blackboard.put(path, value, writer)`` (replace),
+  ``update`` (only if changed), ``take`` (remove and return) and read with ``read(path,
+  owner=None)``. Values must be msgpack-able (numbers, strings, lists, maps, bytes).
+* The body only moves; the task's actuator tells the board where the robot now is with
+  ``board.set_pose(x, y, heading)`` after a motion that succeeded. ``forward(None)`` is a
+  dead-reckoned step; ``forward("front")`` measures it on the front sonar.
+* Attention is a number of 0 or more; when every behavior rates 0 nobody acts that cycle.
+* A robot runs cycles until :meth:`Task.done` gives a reason; it is asked again while
+  the robot waits, and a robot whose ``done`` turns ``None`` again works again.
+* ``team/alive`` (and so :meth:`~collective.taskboard.TaskBoard.teammates`) holds the
+  teammates this robot has heard alive: a robot starting waits briefly for all of them,
+  but a done rule about "everyone" should look at ``board.members`` too.
 """
 
 from __future__ import annotations
@@ -30,11 +49,11 @@ from collective.arbiter import Arbiter, Cycle
 from collective.behavior import Behavior, Manager
 from collective.blackboard import Blackboard, Entry
 from collective.body import Body, BodyError, BodySpec
-from collective.heading import Heading
+from collective.heading import SIDES, Heading, step
 
 __all__ = ["Behavior", "Manager", "Cycle", "Arbiter", "Body", "BodyError", "BodySpec", "Option", "OptionError",
            "BoardPath", "Schema", "CORE_SCHEMA", "RobotSetup", "TaskRobot", "TeamView", "Drawing", "Task",
-           "BaseTask", "Board", "Pose", "Cell", "TRACK_CHUNK", "resolve_options"]
+           "BaseTask", "Board", "Pose", "Cell", "TRACK_CHUNK", "resolve_options", "Heading", "SIDES", "step"]
 
 Pose = tuple[int, int, Heading]
 Cell = tuple[int, int]

@@ -70,6 +70,10 @@ def test_garbage_on_the_key_space_is_rejected_reported_and_harmless():
     assert all(isinstance(v, int) for v in pose)
     assert all(not p.startswith("map/900000") for p in final.section("map", owner="r1"))
     said = " | ".join(str(entry.get("msg")) for entry in logs)
-    for reason in ("not msgpack", "entry must be a map", "claims owner", "not [x, y, heading]", "over the", "beyond the bound",
+    for reason in ("not msgpack", "entry must be a map", "claims owner", "not [x, y, heading]", "over the",
                    "not a member", "old epoch", "from 'r2' on 'r1''s key"):
         assert reason in said, reason
+    # The owner calls every well-formed entry under its name a forgery and writes over it
+    # (a teammate that hears the out-of-range tile before r1's answer also rejects it).
+    assert "an entry under my name that I did not write: map/900000/0" in said, said
+    assert "an entry under my name that I did not write: pose" in said, said

@@ -146,9 +146,10 @@ class RemoteBody:
         x, y, h = self._ask("pose")
         return int(x), int(y), Heading(int(h))
 
-    def wait_for_world(self, patience: float = 10.0) -> BodySpec:
+    def wait_for_world(self, patience: float = 10.0, stopping: Any = None) -> BodySpec | None:
         """Ask for this body's spec until the world answers (it may start after us, and its
-        queryable reaches us a moment after the link does); raises :class:`BodyTimeout`."""
+        queryable reaches us a moment after the link does); raises :class:`BodyTimeout`.
+        ``None`` if ``stopping`` (an event) is set meanwhile."""
         deadline = time.monotonic() + patience
         while True:
             try:
@@ -157,7 +158,10 @@ class RemoteBody:
                 if time.monotonic() >= deadline:
                     raise
                 log.info("%s: waiting for the world to serve its body", self.robot)
-                time.sleep(0.1)
+                if stopping is not None and stopping.wait(0.1):
+                    return None
+                if stopping is None:
+                    time.sleep(0.1)
 
     def spec(self) -> BodySpec:
         """What the world says this body is (cell size, sonar and light reach)."""

@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import json
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import zenoh
 
 MODES = ("peer", "client", "router")
+#: A zenoh endpoint: ``<protocol>/<address>[?<metadata>][#<config>]``.
+ENDPOINT = re.compile(r"[a-z][a-z0-9+-]*/[^\s/?#][^\s]*")
 #: A killed robot vanishes within milliseconds; a hung one only when its lease runs out.
 DEFAULT_LEASE_MS = 1000
 
@@ -35,6 +38,10 @@ class ZenohSettings:
             raise ConfigError(f"zenoh mode {self.mode!r} is not one of {', '.join(MODES)}")
         if self.lease_ms <= 0:
             raise ConfigError("zenoh lease_ms must be positive")
+        for kind, endpoints in (("listen", self.listen), ("connect", self.connect)):
+            for e in endpoints:
+                if not isinstance(e, str) or not ENDPOINT.fullmatch(e):
+                    raise ConfigError(f"{kind} endpoint {e!r} is not <protocol>/<address>, e.g. tcp/127.0.0.1:7447")
 
     @classmethod
     def from_dict(cls, table: dict) -> ZenohSettings:

@@ -29,6 +29,14 @@ class TransportError(RuntimeError):
     """Zenoh could not start or reach the team (a taken port, a bad endpoint or config)."""
 
 
+def zenoh_message(text: str) -> str:
+    """The part of a zenoh error a person can act on: zenoh wraps it in Rust debug output
+    (``Json5Err(Message { msg: "..." ...})``) and appends source paths (``at /root/...``)."""
+    if 'msg: "' in text:
+        text = text.split('msg: "', 1)[1].split('"', 1)[0]
+    return text.split(" at /")[0].split(": [")[0].strip().rstrip(":.") or "no reason given"
+
+
 @contextlib.contextmanager
 def open_session(settings: ZenohSettings) -> Iterator[zenoh.Session]:
     """A Zenoh session for ``settings``, closed on every way out.
@@ -39,8 +47,8 @@ def open_session(settings: ZenohSettings) -> Iterator[zenoh.Session]:
     try:
         session = zenoh.open(settings.to_config())
     except zenoh.ZError as err:
-        first = str(err).split(" at /")[0].split(": [")[0].split("Json5Err")[0].strip().rstrip(":")
-        raise TransportError(f"zenoh could not start (check --listen/--connect and the config): {first}") from None
+        raise TransportError(f"zenoh could not start (check --listen/--connect and the config): "
+                             f"{zenoh_message(str(err))}") from None
     try:
         yield session
     finally:

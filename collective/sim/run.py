@@ -75,7 +75,10 @@ def run_sim(team: SimTeam, world_name: str, seed: int, max_steps: int, as_json: 
     for fault in result.get("faults_not_done", []):  # type: ignore[union-attr]
         err.write(f"warning: fault {fault} never happened (the mission ended first)\n")
     if png:
-        out.write(f"map written to {to_png(drawing, Path(png))}\n")
+        try:
+            out.write(f"map written to {to_png(drawing, Path(png))}\n")
+        except OSError as e:  # checked before the run; the disk can still change its mind
+            err.write(f"collective: error: could not write the map to {png}: {e.strerror}\n")
     if as_json:
         out.write(json.dumps(result) + "\n")
     return result

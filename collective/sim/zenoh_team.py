@@ -130,8 +130,13 @@ class ZenohTeam:
 
     def __init__(self, options: SimOptions, listen: str = "tcp/127.0.0.1:7447",
                  faults: list[Fault] | None = None, team: str = "sim", workdir: str | None = None,
-                 idle_hold: float = IDLE_HOLD, before_robots: Callable[[], None] | None = None) -> None:
+                 idle_hold: float = IDLE_HOLD, before_robots: Callable[[], None] | None = None,
+                 zenoh_config: str | None = None) -> None:
         self.options, self.listen, self.faults = options, listen, list(faults or [])
+        # With a zenoh config (say `collective certs`' world/zenoh.json5), the world joins
+        # with it and robot rN with its sibling rN/zenoh.json5 where there is one: a TLS
+        # team with access control, each process under its own identity.
+        self.zenoh_config = zenoh_config
         self.task, self.task_values = options.load()
         self.idle_hold = idle_hold
         self._before_robots = before_robots  # e.g. a recorder that must not miss the start
@@ -164,12 +169,19 @@ class ZenohTeam:
         world = self.options.world
         # The body's spec is not written: the robot asks the world, as one started by hand does.
         config = RobotConfig(name, self.keys.team, self.names, (x, y, h),
-                             ZenohSettings(listen=["tcp/127.0.0.1:0"], connect=[self.listen]),
+                             self._robot_zenoh(name),
                              arbiter=self.options.arbiter, task=self.options.task,
                              task_options=dict(self.options.task_options), idle_hold=self.idle_hold)
         path = self.workdir / f"{name}.toml"
         path.write_text(robot_toml(config))
         return path
+
+    def _robot_zenoh(self, name: str) -> ZenohSettings:
+        if self.zenoh_config:
+            own = Path(self.zenoh_config).resolve().parent.parent / name / "zenoh.json5"
+            if own.is_file():
+                return ZenohSettings(config_file=str(own))
+        return ZenohSettings(listen=["tcp/127.0.0.1:0"], connect=[self.listen])
 
     def _spawn(self, name: str) -> None:
         # A fresh interpreter per robot (never fork a process holding a Zenoh session).
@@ -280,7 +292,9 @@ class ZenohTeam:
         self._intake = Intake(self.keys, self.names)
         # A router: it forwards between robots that have not (yet) linked to each other
         # directly, so a late gossip never splits the team's view of who is alive.
-        with open_session(ZenohSettings(mode="router", listen=[self.listen])) as session:
+        settings = ZenohSettings(config_file=self.zenoh_config) if self.zenoh_config else \
+            ZenohSettings(mode="router", listen=[self.listen])
+        with open_session(settings) as session:
             world = self.world = WorldService(opts.world, self.starts, self.names, NOISE[opts.noise], opts.seed,
                                               self._on_cycle)
             try:
