@@ -150,6 +150,11 @@ class MemberStats:
     forged: int = 0
 
 
+#: Rejections said on the log key per second, at most: a flood of garbage must not make a
+#: robot flood its log key in turn. The rest are counted and said as a number.
+SAY_PER_SECOND = 20
+
+
 class Member:
     """One robot's side of the team protocol over its (task's) board.
 
@@ -161,6 +166,8 @@ class Member:
         self.keys, self.robot, self.board, self.ring = keys, robot, board, ring
         self.intake = Intake(keys, ring.order)
         self.stats = MemberStats()
+        self._said_in: tuple[int, int] = (0, 0)  # (second, rejections said in it)
+        self._unsaid = 0
 
     @property
     def bb(self):  # noqa: ANN201 (a Blackboard; typed loosely to keep tasks' boards duck-typed)
@@ -186,9 +193,23 @@ class Member:
                 out.append(Say(e.message, "ring"))
         return out
 
-    def _rejected(self) -> list[Output]:
+    def _rejected(self, now: float) -> list[Output]:
+        """What intake rejected since last asked, as log lines (at most :data:`SAY_PER_SECOND`)."""
         fresh = self.intake.fresh
-        out: list[Output] = [Say(f"rejected {why}", "rejected") for why in fresh]
+        out: list[Output] = []
+        second, said = self._said_in
+        if int(now) != second:
+            second, said = int(now), 0
+            if self._unsaid:
+                out.append(Say(f"rejected {self._unsaid} more samples (not each said: too many)", "rejected"))
+                self._unsaid = 0
+        for why in fresh:
+            if said < SAY_PER_SECOND:
+                out.append(Say(f"rejected {why}", "rejected"))
+                said += 1
+            else:
+                self._unsaid += 1
+        self._said_in = (second, said)
         fresh.clear()
         return out
 
@@ -211,7 +232,7 @@ class Member:
                     self.intake.reject(f"{key}: {why}")
         elif isinstance(heard, HeardRing):
             out = self._ring(self.ring.receive(heard.message, now, bb.version_vector(), bb.seq))
-        return self._rejected() + out
+        return self._rejected(now) + out
 
     def _own_echo(self, e: Entry) -> list[Output]:
         """An entry under our own name: our publication coming back, or somebody forging it.
@@ -237,7 +258,7 @@ class Member:
         bb = self.bb
         for _, why in bb.merge(got).rejected:
             self.intake.reject(f"fetch: {why}")
-        return self._rejected() + self._ring(self.ring.fetched(now, bb.version_vector(), bb.seq))
+        return self._rejected(now) + self._ring(self.ring.fetched(now, bb.version_vector(), bb.seq))
 
     # -- answers and timing ---------------------------------------------------------------------
     def answer(self, selector: str) -> list[tuple[str, bytes]]:
