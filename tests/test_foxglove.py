@@ -396,6 +396,7 @@ def test_bad_files_are_one_line_errors(tmp_path):
     for args, message in ((("plot", str(junk)), "not a collective recording"),
                           (("export", str(tmp_path / "missing.rec"), str(tmp_path / "x.mcap")), "no such recording"),
                           (("map", str(other)), "not a collective recording"),
+                          (("export", str(other), str(tmp_path / "no" / "x.mcap")), "no such directory"),
                           (("plot", str(other)), "not a collective recording")):
         done = collective(*args)
         assert done.returncode == 2 and done.stderr.count("\n") == 1 and message in done.stderr, (args, done.stderr)

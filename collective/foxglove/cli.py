@@ -38,10 +38,10 @@ def register(sub: argparse._SubParsersAction, connection: Callable[[argparse.Arg
 
 
 def _export(args: argparse.Namespace) -> int:
-    from collective.cli import _existing
+    from collective.cli import _existing, _writable_file
     from collective.foxglove.mcap_file import export
 
-    count = export(_existing(args.source), Path(args.out))
+    count = export(_existing(args.source), Path(_writable_file(args.out, "RUN.mcap")))
     print(f"{count} samples of {args.source} written to {args.out}")
     return 0
 
@@ -57,13 +57,13 @@ def _bridge(args: argparse.Namespace) -> int:
 
 
 def _plot(args: argparse.Namespace) -> int:
-    from collective.cli import _existing
+    from collective.cli import _existing, _writable_file
     from collective.foxglove.plot import PlotError, draw, timeline
 
     path = _existing(args.file)
+    png = Path(_writable_file(args.png or str(path.with_suffix(".png")), "--png"))
     try:
-        print(draw(timeline(path), Path(args.png) if args.png else path.with_suffix(".png"), args.robot,
-                   path.name))
+        print(draw(timeline(path), png, args.robot, path.name))
     except PlotError as err:
         print(f"collective: error: {err}", file=sys.stderr)
         return 2

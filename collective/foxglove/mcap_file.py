@@ -45,8 +45,6 @@ class McapRecorder:
         self.path = Path(path)
         self._clock = clock
         self.started = clock() if started is None else started
-        if not self.path.parent.is_dir():
-            raise RecordingError(f"{self.path}: no such directory to record into")
         context = foxglove.Context()
         self._writer = foxglove.open_mcap(self.path, allow_overwrite=True, context=context)
         self._writer.write_metadata(METADATA, {"format": FORMAT, "version": str(VERSION), "team": team,
