@@ -108,6 +108,8 @@ class TeamObserver:
     def _note(self, e: Entry) -> None:
         view = self.robot(e.owner)
         if e.deleted:
+            if e.path in ("done", "fault"):  # taken back: working again, or the body answers again
+                setattr(view, e.path, None)
             return
         v = e.value
         if e.path == "pose":

@@ -42,8 +42,8 @@ def test_watch_draws_the_team_in_a_terminal():
         # Ctrl-C, as a person would: the view stops and leaves its picture behind.
         subprocess.run(["tmux", "send-keys", "-t", name, "C-c"], check=True)
         deadline = time.monotonic() + 15
-        while not png.exists() and time.monotonic() < deadline:
-            time.sleep(0.2)
+        while not (png.exists() and png.stat().st_size > 500) and time.monotonic() < deadline:
+            time.sleep(0.2)  # (written as the view leaves: wait for the whole file)
     finally:
         subprocess.run(["tmux", "kill-session", "-t", name], capture_output=True)
         runner.join(timeout=120)

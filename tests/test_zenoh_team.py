@@ -134,7 +134,7 @@ def test_a_motion_asked_for_twice_moves_the_robot_once():
             open_session(ZenohSettings(connect=[endpoint])) as robot_session:
         server = BodyServer(server_session, TeamKeys("t"), service.handle)
         body = RemoteBody(robot_session, TeamKeys("t"), "r1")
-        assert body.wait_for_world().sonar_range_inches == world.sonar_range_inches  # the world says what the body is
+        assert body.wait_for_world(patience=30).sonar_range_inches == world.sonar_range_inches  # the world says what the body is
         assert body.turn(1).ok  # from west to north, into the open hall
         start = physics.cells[0]
         assert body.forward(None).ok

@@ -146,18 +146,24 @@ class RemoteBody:
         x, y, h = self._ask("pose")
         return int(x), int(y), Heading(int(h))
 
-    def wait_for_world(self, patience: float = 10.0, stopping: Any = None) -> BodySpec | None:
-        """Ask for this body's spec until the world answers (it may start after us, and its
-        queryable reaches us a moment after the link does); raises :class:`BodyTimeout`.
-        ``None`` if ``stopping`` (an event) is set meanwhile."""
-        deadline = time.monotonic() + patience
+    def wait_for_world(self, patience: float | None = None, stopping: Any = None) -> BodySpec | None:
+        """Ask for this body's spec until the world answers: it may start after us, and its
+        queryable reaches us a moment after the link does. Says once that it is waiting.
+        Raises :class:`BodyTimeout` after ``patience`` seconds (default: never); ``None``
+        if ``stopping`` (an event) is set meanwhile."""
+        start = time.monotonic()
+        said = False
         while True:
             try:
                 return self.spec()
             except BodyTimeout:
-                if time.monotonic() >= deadline:
+                waited = time.monotonic() - start
+                if patience is not None and waited >= patience:
                     raise
-                log.info("%s: waiting for the world to serve its body", self.robot)
+                if waited > 2.0 and not said:
+                    log.warning("%s: waiting for a world to serve its body (collective world --team %s)",
+                                self.robot, self.keys.team)
+                    said = True
                 if stopping is not None and stopping.wait(0.1):
                     return None
                 if stopping is None:

@@ -307,10 +307,13 @@ class ZenohTeam:
                     for name in self.names:
                         self._spawn(name)
                     self.started.set()
-                    done = self._wait(world, progress, hold)
-                    if not self._stop.is_set():
+                    while True:
+                        done = self._wait(world, progress, hold)
+                        if self._stop.is_set():
+                            return "interrupted"
                         self.final = self._collect_unless_stopped()
-                    return "interrupted" if self._stop.is_set() else done
+                        if done in ("max_steps", "held") or self._confirmed():
+                            return "interrupted" if self._stop.is_set() else done
             finally:
                 self._shutdown()
 
@@ -344,6 +347,20 @@ class ZenohTeam:
                               self.workdir / f"{name}.log")
                     self.dead.add(name)
         return "max_steps"
+
+    def _confirmed(self) -> bool:
+        """Whether every running robot's own board still says it is done: a task may take its
+        word back (a teammate died), and the key space may have shown an older state."""
+        if self.final is None:
+            return False
+        running = self._running()
+        if all(self.final.value(n, "done") is not None for n in running):
+            return True
+        with self._lock:  # watch again from what the boards now say
+            for n in running:
+                self.watcher.robots[n].done = self.final.value(n, "done")
+        self.final = None
+        return False
 
     def _running(self) -> list[str]:
         return [n for n in self.names if n not in self.dead and n not in self.stopped]

@@ -16,6 +16,8 @@ import sys
 import time
 from pathlib import Path
 
+import zenoh
+
 from collective.sim.zenoh_team import free_endpoint
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -86,9 +88,23 @@ def test_the_one_machine_tls_team_of_the_guide_runs_and_an_impostor_is_refused(t
         real_r3.wait(timeout=10)
         toml = (ROOT / "deploy" / "robots" / "onebox" / "r3.toml").read_text().replace("lab-certs/r3/", "lab-certs/r1/")
         (work / "impostor.toml").write_text(toml)
-        impostor = subprocess.run([sys.executable, "-m", "collective", "run", "--config", "impostor.toml"], cwd=work,
-                                  capture_output=True, text=True, timeout=60, start_new_session=True)
-        # Its body queries are refused (r1 may query only r1's body): it never gets going.
-        assert impostor.returncode != 0 and "body does not answer" in impostor.stderr, impostor
+        with open(logs / "impostor.log", "w") as log:
+            impostor = subprocess.Popen([sys.executable, "-m", "collective", "run", "--config", "impostor.toml"],
+                                        cwd=work, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+        background.append(impostor)
+        monitor = zenoh.open(zenoh.Config.from_file(str(work / "lab-certs" / "monitor" / "zenoh.json5")))
+        try:
+            deadline = time.monotonic() + 8
+            seen: set[str] = set()
+            while time.monotonic() < deadline:
+                seen |= {str(r.ok.key_expr).split("/")[2] for r in monitor.liveliness().get("collective/lab/*/alive",
+                                                                                             timeout=1) if r.ok}
+                time.sleep(0.3)
+        finally:
+            monitor.close()
+        # Its token and its body queries are refused (r1 may speak only for r1): the team
+        # never hears of an r3, and the impostor waits for a world that never answers it.
+        assert seen == {"r1", "r2"}, seen
+        assert impostor.poll() is None and "waiting for a world" in (logs / "impostor.log").read_text()
     finally:
         _stop(background)
