@@ -28,7 +28,8 @@ from collective.transport.config import ConfigError
 from collective.transport.link import TransportError
 
 DESCRIPTION = ("A team of small robots acting as one mind: simulate a team (sim), run one robot (run), serve a "
-               "simulated world (world), watch, record and replay a team, and measure (bench). "
+               "simulated world (world), watch, record and replay a team, open it in Foxglove (foxglove, "
+               "export, plot), and measure (bench). "
                "`collective COMMAND --help` tells more.")
 
 
@@ -50,6 +51,12 @@ def _task_arguments(p: argparse.ArgumentParser, task: Task) -> None:
                                    help=f"{o.help} (default: {o.default})")
         except argparse.ArgumentError:
             raise TaskError(f"task {task.name!r}: option {flag} clashes with one of the command's own") from None
+
+
+def _task_flag(p: argparse.ArgumentParser) -> None:
+    """``--task`` for a command that only looks at a team: how to read and draw its board."""
+    p.add_argument("--task", default=DEFAULT_TASK, metavar="NAME",
+                   help=f"the team's task, to read and draw its board (default: {DEFAULT_TASK})")
 
 
 def _positive(text: str) -> float:
@@ -150,6 +157,7 @@ def _parser(task: Task) -> argparse.ArgumentParser:
     router.add_argument("--config", metavar="PATH", help="a zenoh JSON5 config (deploy/zenoh/), used as it is")
 
     def connection(p: argparse.ArgumentParser) -> None:
+        _task_flag(p)
         p.add_argument("--connect", action="append", metavar="ENDPOINT",
                        help="where the team is (repeatable; default tcp/127.0.0.1:7447, a running sim)")
         p.add_argument("--zenoh-config", metavar="PATH", help="a zenoh JSON5 config, used as it is")
@@ -185,6 +193,7 @@ def _parser(task: Task) -> argparse.ArgumentParser:
     mapcmd.add_argument("file", metavar="FILE", help="a recording made by `collective record`")
     mapcmd.add_argument("--png", metavar="OUT", help="also write the picture here")
     mapcmd.add_argument("--at", type=float, metavar="SECONDS", help="the moment to draw (default: the end)")
+    _task_flag(mapcmd)
 
     from collective.certs import register as register_certs
     from collective.drivers.cli import register
@@ -328,13 +337,14 @@ def _monitor(args: argparse.Namespace) -> int:
         if getattr(args, flag, None):
             _writable_file(getattr(args, flag), f"--{flag}")
     if args.command == "map":
-        return monitor.render_map(_existing(args.file), Path(args.png) if args.png else None, args.at)
+        return monitor.render_map(_existing(args.file), Path(args.png) if args.png else None, args.at,
+                                  task=args.task_object)
     settings = monitor.settings_for(args.connect, args.zenoh_config)
     if args.command == "watch":
-        return monitor.watch(args.team, settings, max(args.rate, 0.1), args.seconds,
-                             Path(args.png) if args.png else None)
+        return monitor.watch(args.team, settings, args.rate, args.seconds, Path(args.png) if args.png else None,
+                             task=args.task_object)
     if args.command == "record":
-        return monitor.record(args.team, Path(args.out), settings, args.seconds)
+        return monitor.record(args.team, Path(args.out), settings, args.seconds, task=args.task_object)
     return monitor.replay(_existing(args.file), settings, args.speed, args.step)
 
 

@@ -9,26 +9,22 @@ when its file ends in ``.mcap``; ``map`` and ``replay`` read both kinds.
 
 from __future__ import annotations
 
-import json
 import logging
 import signal
 import sys
 import threading
 import time
 from pathlib import Path
-from typing import Callable, TextIO
+from typing import Any, TextIO
 
-import zenoh
-
-from collective.foxglove.mcap_file import McapRecorder, read_recording
 from collective.observer import TeamObserver
-from collective.recording import Recorder
 from collective.render import to_png, to_text
 from collective.transport.config import ZenohSettings
-from collective.transport.keys import TeamKeys
 
 log = logging.getLogger(__name__)
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+#: Without a terminal, ``record`` says how far it is this often (seconds).
+PROGRESS_PERIOD = 5.0
 
 
 def settings_for(connect: list[str] | None, config: str | None) -> ZenohSettings:
@@ -36,96 +32,62 @@ def settings_for(connect: list[str] | None, config: str | None) -> ZenohSettings
     return ZenohSettings(mode="client", connect=connect or [DEFAULT_ENDPOINT], config_file=config)
 
 
-def _stop_on_signals() -> threading.Event:
+def stop_on_signals() -> threading.Event:
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     return stop
 
 
-def open_session(settings: ZenohSettings, stop: threading.Event, err: TextIO = sys.stderr,
-                 until: float | None = None, retry: float = 0.5) -> zenoh.Session | None:
-    """A client session once the team answers. Until then it tries again every ``retry``
-    seconds, having said once that it waits and where; ``None`` if ``stop`` is set or the
-    monotonic time ``until`` passes first. Monitors may so start before the team."""
-    waiting = False
-    while not stop.is_set() and (until is None or time.monotonic() < until):
-        config = settings.to_config()
-        try:
-            return zenoh.open(config)
-        except zenoh.ZError as error:
-            if "Unable to connect" not in str(error):
-                raise
-        if not waiting:
-            where = ", ".join(json.loads(config.get_json("connect/endpoints"))) or settings.config_file
-            err.write(f"waiting for the team at {where} (nothing answers there yet); Ctrl-C to stop\n")
-            err.flush()
-            waiting = True
-        stop.wait(retry)
-    return None
-
-
-def _subscribe(session: zenoh.Session, keys: TeamKeys, sink: Callable[[str, str, bytes], None]) -> list:
-    """Every sample of the team and its liveliness changes, as ``sink(kind, key, payload)``."""
-    def on_sample(s: zenoh.Sample) -> None:
-        sink("delete" if s.kind == zenoh.SampleKind.DELETE else "put", str(s.key_expr), s.payload.to_bytes())
-
-    def on_alive(s: zenoh.Sample) -> None:
-        sink("gone" if s.kind == zenoh.SampleKind.DELETE else "alive", str(s.key_expr), b"")
-
-    return [session.declare_subscriber(keys.everything(), on_sample),
-            session.liveliness().declare_subscriber(keys.alive(), on_alive, history=True)]
-
-
 # -- record ------------------------------------------------------------------------------
-def record(team: str, out: Path, settings: ZenohSettings, seconds: float | None, err: TextIO = sys.stderr) -> int:
+def record(team: str, out: Path, settings: ZenohSettings, seconds: float | None, err: TextIO = sys.stderr,
+           task: Any = None) -> int:
     """Record everything under ``collective/<team>/**`` until interrupted (or ``seconds``),
-    as MCAP if ``out`` ends in ``.mcap``."""
-    stop = _stop_on_signals()
+    as MCAP if ``out`` ends in ``.mcap``. Joining late, it starts from what the team holds."""
+    from collective.foxglove.mcap_file import McapRecorder
+    from collective.recording import Recorder
+    from collective.transport.monitoring import joined
+
+    stop = stop_on_signals()
     deadline = None if seconds is None else time.monotonic() + seconds
-    recorder = (McapRecorder if out.suffix == ".mcap" else Recorder)(out, team)
-    session = None
+    recorder = McapRecorder(out, team, task=task) if out.suffix == ".mcap" else Recorder(out, team)
+    live = err.isatty()
     try:
-        session = open_session(settings, stop, err, deadline)
-        if session is not None:  # else stopped before the team came: the file holds no sample
-            subs = _subscribe(session, TeamKeys(team), lambda k, key, p: recorder.write(k, key, p))
-            err.write(f"recording team {team} to {out}; Ctrl-C to stop\n")
-            while not stop.wait(0.5) and (deadline is None or time.monotonic() < deadline):
-                recorder.tick()
-                err.write(f"\r{recorder.count} samples")
-                err.flush()
-            for sub in subs:
-                sub.undeclare()
+        with joined(settings, team, lambda k, key, p: recorder.write(k, key, p), stop, err, deadline) as up:
+            if up:
+                err.write(f"recording team {team} to {out}; Ctrl-C to stop\n")
+                last = time.monotonic()
+                while not stop.wait(0.5) and (deadline is None or time.monotonic() < deadline):
+                    recorder.tick()
+                    # On a terminal, one line counting in place; elsewhere a line each period.
+                    if live:
+                        err.write(f"\r{recorder.count} samples")
+                    elif time.monotonic() - last >= PROGRESS_PERIOD:
+                        last = time.monotonic()
+                        err.write(f"{recorder.count} samples\n")
+                    err.flush()
     finally:
-        if session is not None:
-            session.close()
         recorder.close()
-    err.write(f"\n{recorder.count} samples written to {out}\n")
+    err.write(f"{chr(10) if live else ''}{recorder.count} samples written to {out}\n")
     return 0
 
 
 # -- replay ------------------------------------------------------------------------------
-def _wait_for_peer(session: zenoh.Session, timeout: float = 10.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        info = session.info
-        if list(info.routers_zid()) or list(info.peers_zid()):
-            time.sleep(0.3)  # declarations travel after the link: give them a moment
-            return True
-        time.sleep(0.05)
-    return False
-
-
 def replay(path: Path, settings: ZenohSettings, speed: float, step: bool,
            stdin: TextIO = sys.stdin, err: TextIO = sys.stderr) -> int:
     """Publish a recording's samples back, at ``speed`` times the original pace or one
     Enter at a time; liveliness changes are not replayed (they were other sessions')."""
+    from collective.foxglove.mcap_file import read_recording
+    from collective.transport.link import open_session
+    from collective.transport.monitoring import replay_sample, wait_for_peer
+
     header, records = read_recording(path)
-    stop = _stop_on_signals()
-    session = zenoh.open(settings.to_config())
+    stop = stop_on_signals()
     sent = 0
-    try:
-        if not _wait_for_peer(session):
+    with open_session(settings) as session:
+        if not wait_for_peer(session, stop):
+            if stop.is_set():
+                return 0
             err.write("collective: error: replay: nobody to replay to (no peer or router reached)\n")
             return 2
         start = time.monotonic()
@@ -143,23 +105,20 @@ def replay(path: Path, settings: ZenohSettings, speed: float, step: bool,
                 delay = start + r.t / speed - time.monotonic()
                 if delay > 0 and stop.wait(delay):
                     break
-            if r.kind == "put":
-                session.put(r.key, r.payload, encoding=zenoh.Encoding("application/msgpack"))
-            else:
-                session.delete(r.key)
+            replay_sample(session, r.kind, r.key, r.payload)
             sent += 1
-        time.sleep(0.2)  # let the last puts leave before the session closes
-    finally:
-        session.close()
+        stop.wait(0.2)  # let the last puts leave before the session closes
     err.write(f"replayed {sent} samples of team {header.team} from {path}\n")
     return 0
 
 
 # -- map -----------------------------------------------------------------------------------
-def map_of(path: Path, at: float | None) -> TeamObserver:
+def map_of(path: Path, at: float | None, task: Any = None) -> TeamObserver:
     """The team as a recording knew it at ``at`` seconds (default: its end)."""
+    from collective.foxglove.mcap_file import read_recording
+
     header, records = read_recording(path)
-    observer = TeamObserver(header.team)
+    observer = TeamObserver(header.team, task=task)
     for r in records:
         if at is not None and r.t > at:
             break
@@ -167,8 +126,8 @@ def map_of(path: Path, at: float | None) -> TeamObserver:
     return observer
 
 
-def render_map(path: Path, png: Path | None, at: float | None, out: TextIO = sys.stdout) -> int:
-    observer = map_of(path, at)
+def render_map(path: Path, png: Path | None, at: float | None, out: TextIO = sys.stdout, task: Any = None) -> int:
+    observer = map_of(path, at, task)
     when = "its end" if at is None else f"{at:g} s"
     picture = observer.picture(f"{path.name} at {when}: {len(observer.robots)} robots")
     out.write(to_text(picture) + "\n")
@@ -194,11 +153,14 @@ def view_text(observer: TeamObserver) -> str:
 
 
 def watch(team: str, settings: ZenohSettings, rate: float, seconds: float | None, png: Path | None = None,
-          out: TextIO = sys.stdout) -> int:
+          out: TextIO = sys.stdout, task: Any = None) -> int:
     """Redraw the team's state ``rate`` times a second, in place, until interrupted; with
-    ``png``, the picture of the map as it was at the end is written there too."""
-    stop = _stop_on_signals()
-    observer = TeamObserver(team)
+    ``png``, the picture of the map as it was at the end is written there too. Joining
+    late (even after the mission), it starts from what the team holds."""
+    from collective.transport.monitoring import joined
+
+    stop = stop_on_signals()
+    observer = TeamObserver(team, task=task)
     lock = threading.Lock()
 
     def sink(kind: str, key: str, payload: bytes) -> None:
@@ -206,11 +168,9 @@ def watch(team: str, settings: ZenohSettings, rate: float, seconds: float | None
             observer.take(key, payload, kind)
 
     deadline = None if seconds is None else time.monotonic() + seconds
-    session = open_session(settings, stop, sys.stderr, deadline)
-    if session is None:
-        return 0
-    try:
-        subs = _subscribe(session, TeamKeys(team), sink)
+    with joined(settings, team, sink, stop, sys.stderr, deadline) as up:
+        if not up:
+            return 0
         out.write("\x1b[2J")
         while not stop.is_set() and (deadline is None or time.monotonic() < deadline):
             with lock:
@@ -220,10 +180,6 @@ def watch(team: str, settings: ZenohSettings, rate: float, seconds: float | None
             out.write("\x1b[H" + frame.replace("\n", "\x1b[K\n") + "\x1b[K\n\x1b[J")
             out.flush()
             stop.wait(1.0 / rate)
-        for sub in subs:
-            sub.undeclare()
-    finally:
-        session.close()
     if png is not None:
         with lock:
             picture = observer.picture(f"team {team}, live: {len(observer.robots)} robots")

@@ -32,7 +32,8 @@ from websockets.sync.client import connect
 from collective.foxglove.channels import TeamChannels, jsonable, sample_from_message, sample_message, sample_topic
 from collective.foxglove.plot import PlotError, draw, timeline
 from collective.grid import FULL, UNKNOWN
-from collective.monitor import _subscribe, _wait_for_peer, map_of
+from collective.monitor import map_of
+from collective.transport.monitoring import hear_team, wait_for_peer
 from collective.recording import Recorder, read
 from collective.render import ROBOT_COLOURS
 from collective.sim.team import SimOptions
@@ -198,8 +199,8 @@ def run(tmp_path_factory):
             for name, line in (("record", "recording team"), ("cut", "recording team"), ("bridge", "bridging team")):
                 wait_for(folder / f"{name}.err", line)
             held["session"] = zenoh.open(ZenohSettings(mode="client", connect=[endpoint]).to_config())
-            held["subs"] = _subscribe(held["session"], TeamKeys("sim"), recorder.write)
-            assert _wait_for_peer(held["session"])
+            held["subs"] = hear_team(held["session"], TeamKeys("sim"), recorder.write)
+            assert wait_for_peer(held["session"], threading.Event())
 
         killed: dict[str, int] = {}
 

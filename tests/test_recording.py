@@ -3,6 +3,7 @@
 import logging
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -12,7 +13,8 @@ import pytest
 import zenoh
 from PIL import Image
 
-from collective.monitor import _subscribe, _wait_for_peer, map_of
+from collective.monitor import map_of
+from collective.transport.monitoring import hear_team, wait_for_peer
 from collective.recording import Recorder, RecordingError, read
 from collective.render import COLOURS, MapPicture, to_png
 from collective.sim.team import SimOptions
@@ -38,8 +40,8 @@ def recorded(tmp_path_factory) -> tuple[Path, ZenohTeam]:
     def start_recording() -> None:
         session = zenoh.open(ZenohSettings(mode="client", connect=[endpoint]).to_config())
         held["session"] = session
-        held["subs"] = _subscribe(session, TeamKeys("sim"), recorder.write)
-        assert _wait_for_peer(session)
+        held["subs"] = hear_team(session, TeamKeys("sim"), recorder.write)
+        assert wait_for_peer(session, threading.Event())
 
     team = ZenohTeam(SimOptions(load_world("tabletop"), 2, 1, "none"), endpoint, before_robots=start_recording)
     team.run()

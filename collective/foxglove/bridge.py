@@ -19,9 +19,10 @@ from foxglove.websocket import ChannelView, Client, ServerListener
 
 from collective.foxglove.channels import TeamChannels
 from collective.foxglove.sink import ChannelSink
-from collective.monitor import _stop_on_signals, _subscribe, open_session
+from collective.monitor import stop_on_signals
+from collective.task import Task
 from collective.transport.config import ZenohSettings
-from collective.transport.keys import TeamKeys
+from collective.transport.monitoring import joined
 
 #: How often the bridge sends due grids and last messages to newcomers (seconds).
 TICK = 0.2
@@ -45,10 +46,10 @@ class _Newcomers(ServerListener):
 
 
 def serve(team: str, settings: ZenohSettings, host: str, port: int, seconds: float | None = None,
-          err: TextIO = sys.stderr) -> int:
+          err: TextIO = sys.stderr, task: Task | None = None) -> int:
     """Serve the team on ``ws://host:port`` until interrupted (or ``seconds``); 2 if the
     server cannot start there."""
-    stop = _stop_on_signals()
+    stop = stop_on_signals()
     deadline = None if seconds is None else time.monotonic() + seconds
     context = foxglove.Context()
     newcomers = _Newcomers()
@@ -62,30 +63,24 @@ def serve(team: str, settings: ZenohSettings, host: str, port: int, seconds: flo
     err.write(f"serving team {team} to Foxglove on ws://{host}:{server.port}; Ctrl-C to stop\n")
     err.flush()
     sink = ChannelSink(context)
-    channels = TeamChannels(team, time.time())
+    channels = TeamChannels(team, time.time(), task)
     lock = threading.Lock()
 
     def take(kind: str, key: str, payload: bytes) -> None:
         with lock:
             sink.log_all(channels.take(time.time() - channels.started, kind, key, payload))
 
-    session = None
     try:
-        session = open_session(settings, stop, err, deadline)
-        if session is not None:
-            subs = _subscribe(session, TeamKeys(team), take)
-            err.write(f"bridging team {team}\n")
-            err.flush()
-            while not stop.wait(TICK) and (deadline is None or time.monotonic() < deadline):
+        with joined(settings, team, take, stop, err, deadline) as up:
+            if up:
+                err.write(f"bridging team {team}\n")
+                err.flush()
+            while up and not stop.wait(TICK) and (deadline is None or time.monotonic() < deadline):
                 with lock:
                     sink.log_all(channels.due(time.time() - channels.started))
                     for topic in newcomers.take():
                         if topic in channels.latest:
                             sink.log(channels.latest[topic])
-            for sub in subs:
-                sub.undeclare()
     finally:
-        if session is not None:
-            session.close()
         server.stop()
     return 0

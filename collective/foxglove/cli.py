@@ -53,7 +53,8 @@ def _bridge(args: argparse.Namespace) -> int:
     if not 0 <= args.port <= 65535:
         print(f"collective: error: --port {args.port} is not a port", file=sys.stderr)
         return 2
-    return serve(args.team, settings_for(args.connect, args.zenoh_config), args.host, args.port, args.seconds)
+    return serve(args.team, settings_for(args.connect, args.zenoh_config), args.host, args.port, args.seconds,
+                 task=args.task_object)
 
 
 def _plot(args: argparse.Namespace) -> int:

@@ -23,6 +23,7 @@ import foxglove
 from mcap.records import Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
+from collective.task import Task
 from collective.foxglove.channels import SAMPLE, TeamChannels, sample_from_message
 from collective.foxglove.sink import ChannelSink
 from collective.recording import FORMAT, VERSION, Header, Record, RecordingError
@@ -41,7 +42,7 @@ class McapRecorder:
     interface; thread-safe for Zenoh's callbacks (one lock)."""
 
     def __init__(self, path: str | Path, team: str, clock: Callable[[], float] = time.time,
-                 started: float | None = None) -> None:
+                 started: float | None = None, task: Task | None = None) -> None:
         self.path = Path(path)
         self._clock = clock
         self.started = clock() if started is None else started
@@ -50,7 +51,7 @@ class McapRecorder:
         self._writer.write_metadata(METADATA, {"format": FORMAT, "version": str(VERSION), "team": team,
                                                "started": repr(self.started)})
         self._sink = ChannelSink(context)
-        self.channels = TeamChannels(team, self.started)
+        self.channels = TeamChannels(team, self.started, task)
         self._lock = threading.Lock()
         self._last_flush = time.monotonic()
         self._closed = False
