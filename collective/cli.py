@@ -221,12 +221,16 @@ def _parser(task: Task) -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit code (2 for bad input)."""
     argv = sys.argv[1:] if argv is None else argv
+    # First thing: a signal while the task and the parser load must not print a traceback.
+    signals = Stop.install()
     try:
         task = _chosen_task(argv)
         args, extra = _parser(task).parse_known_args(argv)
     except TaskError as err:
         print(f"collective: error: {err}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        return 130
     if extra:
         where = f"collective {args.command}"
         hint = ""
@@ -241,7 +245,7 @@ def main(argv: list[str] | None = None) -> int:
     args.task_object = task
     # SIGINT and SIGTERM: long-running commands (sim, world, router) stop at a safe point
     # and clean up within their bounds; the others unwind with KeyboardInterrupt.
-    args.signals = Stop.install()
+    args.signals = signals
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(levelname)s %(name)s: %(message)s")
     try:

@@ -442,3 +442,13 @@ def test_a_robot_turning_moves_its_frame_a_quarter_turn_per_heading():
         assert outs[0].log_time == int((1000.0 + seq) * 1e9)
     # The team frame's z points down: east is no turn, south a quarter turn from east towards +y.
     assert poses == {1: (0.0, 1.0), 2: (0.707, 0.707), 3: (1.0, 0.0), 0: (-0.707, 0.707)}
+
+
+def test_a_recording_started_before_the_team_holds_its_first_step(run):
+    from collective.foxglove.mcap_file import read_recording
+    from collective.transport.codec import decode
+
+    _, records = read_recording(run["folder"] / "run.mcap")
+    first = next(r for r in records if r.key == "collective/sim/r1/bb/pose")
+    x, y, h = run["team"].starts[0]
+    assert decode(first.payload)["v"] == [x, y, int(h)]  # where r1 stood before its first step

@@ -1,6 +1,7 @@
 """Record a real team, replay it into a fresh session, draw its map; bad recordings."""
 
 import logging
+import os
 import subprocess
 import sys
 import threading
@@ -20,6 +21,8 @@ from collective.render import COLOURS, MapPicture, to_png
 from collective.sim.team import SimOptions
 from collective.sim.world import load_world
 from collective.sim.zenoh_team import ZenohTeam, free_endpoint
+
+MOVINGAI = Path(os.environ["COLLECTIVE_MOVINGAI"])  # found by conftest.py
 from collective.transport.config import ZenohSettings
 from collective.transport.keys import TeamKeys
 
@@ -135,3 +138,35 @@ def test_a_file_that_is_not_a_recording_is_a_clear_error(tmp_path):
         run = collective(*args)
         assert run.returncode == 2 and run.stderr.count("\n") == 1, run.stderr
         assert "not a collective recording" in run.stderr or "no such recording" in run.stderr
+
+
+def test_a_recorder_that_joins_late_starts_from_what_the_team_holds(tmp_path):
+    """Started mid-run, it asks the robots' queryables first: its map is the whole final map."""
+    endpoint = free_endpoint()
+    team = ZenohTeam(SimOptions(load_world(str(MOVINGAI / "room-32-32-4.map")), 2, 1, "realistic"), endpoint)
+    runner = threading.Thread(target=team.run)
+    runner.start()
+    late = tmp_path / "late.rec"
+    log = tmp_path / "record.err"
+    proc = None
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and team.rotations < 10:
+            time.sleep(0.05)
+        assert team.rotations >= 10, "the team never got going"
+        with open(log, "w") as out:
+            proc = subprocess.Popen([sys.executable, "-m", "collective", "record", "--connect", endpoint,
+                                     "--out", str(late)], stderr=out, start_new_session=True)
+        while time.monotonic() < deadline + 60 and "recording team" not in log.read_text():
+            time.sleep(0.05)
+        assert runner.is_alive(), "the team ended before the recorder joined: nothing was tested"
+        runner.join(timeout=120)
+    finally:
+        if proc is not None:
+            proc.send_signal(2)
+            proc.wait(timeout=20)
+    assert "recording team sim" in log.read_text()
+    observer = map_of(late, None)
+    cells, x0, y0 = observer.grid()
+    final = team.task.draw(team.view()).window(x0, y0, cells.shape[1], cells.shape[0])
+    assert np.array_equal(cells, final)
