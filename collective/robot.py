@@ -18,6 +18,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import os
+import signal
 import threading
 import time
 from dataclasses import dataclass
@@ -28,7 +29,7 @@ from collective.body import Body, BodyError, BodySpec
 from collective.heading import Heading
 from collective.member import Ask, Intake, Member, Output, Put, Say
 from collective.ring import Ring
-from collective.robot_config import RobotConfig
+from collective.robot_config import PARENT_ENV, RobotConfig
 from collective.task import RobotSetup, Task
 from collective.transport.bridge import Inbox
 from collective.transport.codec import encode_entry
@@ -40,9 +41,6 @@ log = logging.getLogger(__name__)
 #: those it heard; once one has answered, the others get :data:`STRAGGLER_WAIT` more.
 PEER_WAIT = 3.0
 STRAGGLER_WAIT = 0.5
-#: Set by a parent (``collective sim``) to its pid: the robot stops when that parent is gone,
-#: so a killed sim leaves no robots behind.
-PARENT_ENV = "COLLECTIVE_PARENT_PID"
 #: Failed cycles in a row before a robot gives its body up as faulted.
 BODY_RETRIES = 2
 #: How long stopping waits for the control thread (a body call is interrupted, not awaited).
@@ -260,8 +258,6 @@ class RobotNode:
         member = self.member
         assert member is not None
         pending = early
-        parent = int(os.environ.get(PARENT_ENV, "0") or 0)
-        checked = time.monotonic()
         async def wake_on_stop() -> None:
             await stop.wait()
             inbox.push(_WAKE)
@@ -269,12 +265,6 @@ class RobotNode:
         stopping = asyncio.ensure_future(wake_on_stop())
         try:
             while not stop.is_set():
-                if parent and time.monotonic() - checked > 0.5:
-                    checked = time.monotonic()
-                    if os.getppid() != parent:
-                        log.warning("%s: the process that started it (%d) is gone; stopping", self.config.robot,
-                                    parent)
-                        return
                 now = time.time()
                 with self.lock:
                     wait = min(member.next_deadline(now) - now, 0.5)
@@ -309,6 +299,23 @@ class RobotNode:
             await self._carry_out(link, more)
 
 
+def _follow_parent(robot: str) -> None:
+    """A robot started by ``collective sim`` (its pid in :data:`PARENT_ENV`) stops itself,
+    with a SIGTERM as a service manager would send, once that process is gone: a SIGKILLed
+    sim leaves no robots behind, whatever they were doing (even waiting for their world)."""
+    parent = int(os.environ.get(PARENT_ENV, "0") or 0)
+    if not parent:
+        return
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(0.5)
+        log.warning("%s: the process that started it (%d) is gone; stopping", robot, parent)
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    threading.Thread(target=watch, name="parent-watch", daemon=True).start()
+
+
 def _arbiter(name: str) -> Any:
     from collective.arbiter import ARBITERS
 
@@ -321,8 +328,6 @@ def run_robot(config: RobotConfig, stopping: Any = None) -> int:
     ``stopping`` (a :class:`collective.stopping.Stop`) carries a signal that came while
     the robot was still being composed (opening its session, waiting for its world).
     """
-    import signal
-
     from collective.bodies import body_spec, open_body
     from collective.task import resolve_options
     from collective.tasks import load_task
@@ -330,6 +335,7 @@ def run_robot(config: RobotConfig, stopping: Any = None) -> int:
 
     task = load_task(config.task)
     options = resolve_options(task.options, config.task_options, task.name)
+    _follow_parent(config.robot)
 
     async def main(body: Body, spec: BodySpec, session: Any) -> int:
         stop = asyncio.Event()

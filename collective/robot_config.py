@@ -18,6 +18,9 @@ from collective.tasks import DEFAULT_TASK
 from collective.transport.config import ConfigError, ZenohSettings
 
 BODIES = ("sim", "brainstem")
+#: Set by a parent (``collective sim``) to its pid: the robot stops when that parent is gone,
+#: so a killed sim leaves no robots behind.
+PARENT_ENV = "COLLECTIVE_PARENT_PID"
 
 
 @dataclass

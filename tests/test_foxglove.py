@@ -302,7 +302,8 @@ def test_a_recorder_killed_mid_run_leaves_a_file_read_up_to_the_cut(run, tmp_pat
         assert any(c.topic == "/r1/bb/pose" for _, c, _ in read)
         shown = collective("map", str(path), "--png", str(tmp_path / f"{path.stem}.png"))
         assert shown.returncode == 0, shown.stderr
-        assert "cut short" in shown.stderr and shown.stdout.count("#") > 10
+        drawn = shown.stdout.split("map written")[0]
+        assert "cut short" in shown.stderr and drawn.count("#") + drawn.count(".") > 10, shown.stdout
         assert (tmp_path / f"{path.stem}.png").stat().st_size > 500
 
 

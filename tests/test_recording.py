@@ -143,7 +143,8 @@ def test_a_file_that_is_not_a_recording_is_a_clear_error(tmp_path):
 def test_a_recorder_that_joins_late_starts_from_what_the_team_holds(tmp_path):
     """Started mid-run, it asks the robots' queryables first: its map is the whole final map."""
     endpoint = free_endpoint()
-    team = ZenohTeam(SimOptions(load_world(str(MOVINGAI / "room-32-32-4.map")), 2, 1, "realistic"), endpoint)
+    # One robot on a room map: long enough a run for a recorder to start in the middle of it.
+    team = ZenohTeam(SimOptions(load_world(str(MOVINGAI / "room-32-32-4.map")), 1, 1, "realistic"), endpoint)
     runner = threading.Thread(target=team.run)
     runner.start()
     late = tmp_path / "late.rec"
@@ -151,9 +152,9 @@ def test_a_recorder_that_joins_late_starts_from_what_the_team_holds(tmp_path):
     proc = None
     try:
         deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and team.rotations < 10:
+        while time.monotonic() < deadline and (not team.started.is_set() or team.team_steps() < 50):
             time.sleep(0.05)
-        assert team.rotations >= 10, "the team never got going"
+        assert team.team_steps() >= 50, "the team never got going"
         with open(log, "w") as out:
             proc = subprocess.Popen([sys.executable, "-m", "collective", "record", "--connect", endpoint,
                                      "--out", str(late)], stderr=out, start_new_session=True)

@@ -27,7 +27,7 @@ from collective.member import HeardRing, Intake
 from collective.observer import TeamObserver
 from collective.render import MapPicture
 from collective.ring import IDLE_HOLD, Taken, Token
-from collective.robot_config import RobotConfig, robot_toml
+from collective.robot_config import PARENT_ENV, RobotConfig, robot_toml
 from collective.sim.models import NOISE
 from collective.sim.report import build_report, picture
 from collective.sim.service import WorldService
@@ -40,8 +40,6 @@ from collective.transport.keys import TeamKeys
 from collective.transport.link import Sample, TeamLink, open_session
 
 log = logging.getLogger(__name__)
-#: Set for a robot process to the pid of the sim that started it (see collective.robot).
-PARENT_ENV = "COLLECTIVE_PARENT_PID"
 FAULTS = ("kill", "stop", "restart")
 #: Wall-clock guard for a whole run, on top of --max-steps.
 RUN_TIMEOUT = 600.0
