@@ -4,9 +4,9 @@ A :class:`TeamObserver` is fed raw samples (key, payload, kind) from a live
 subscription or a recording. Samples go through the same :class:`~collective.member.Intake`
 a robot uses, entries are validated by the team's task schema and merged into one
 board, and per robot it keeps the pose, track, last arbitration, whether it is done and
-whether it is alive, plus who holds the token. What the map or marks look like is the
-task's business (:meth:`collective.task.Task.draw`). It never writes to the team. Pure:
-no Zenoh here, so live views and recordings share it.
+whether it is alive, how much it reported rejecting, plus who holds the token. What the
+map or marks look like is the task's business (:meth:`collective.task.Task.draw`). It
+never writes to the team. Pure: no Zenoh here, so live views and recordings share it.
 """
 
 from __future__ import annotations
@@ -18,10 +18,11 @@ import numpy as np
 from collective.blackboard import Blackboard, Entry
 from collective.grid import UNKNOWN
 from collective.heading import Heading
-from collective.member import Heard, HeardAlive, HeardEntry, HeardRing, Intake
+from collective.member import Heard, HeardAlive, HeardEntry, HeardOther, HeardRing, Intake
 from collective.render import MapPicture
 from collective.ring import Taken
 from collective.task import CORE_SCHEMA, Drawing, Task, TeamView
+from collective.transport.codec import CodecError, decode
 from collective.transport.keys import TeamKeys
 
 Pose = tuple[int, int, Heading]
@@ -40,6 +41,7 @@ class RobotView:
     done: str | None = None
     fault: str | None = None
     alive: bool = False
+    rejections: int = 0   # what the robot said it rejected, on its log key
 
     def route(self) -> list[tuple[int, int]]:
         """The cells the robot went through, in order: its track (every first visit; a
@@ -95,6 +97,13 @@ class TeamObserver:
                 self.epoch = message.epoch
                 if isinstance(message, Taken):
                     self.holder = message.by
+        elif isinstance(heard, HeardOther) and heard.kind == "log":
+            try:
+                event = decode(payload)
+            except CodecError:
+                event = None
+            if isinstance(event, dict) and event.get("kind") == "rejected":
+                self.robot(heard.robot).rejections += 1
         return heard
 
     def merge(self, entries: list[Entry]) -> None:
@@ -108,6 +117,8 @@ class TeamObserver:
     def _note(self, e: Entry) -> None:
         view = self.robot(e.owner)
         if e.deleted:
+            if e.path in ("done", "fault"):  # taken back: working again, or the body answers again
+                setattr(view, e.path, None)
             return
         v = e.value
         if e.path == "pose":

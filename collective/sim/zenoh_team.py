@@ -27,7 +27,7 @@ from collective.member import HeardRing, Intake
 from collective.observer import TeamObserver
 from collective.render import MapPicture
 from collective.ring import IDLE_HOLD, Taken, Token
-from collective.robot_config import RobotConfig, robot_toml
+from collective.robot_config import PARENT_ENV, RobotConfig, robot_toml
 from collective.sim.models import NOISE
 from collective.sim.report import build_report, picture
 from collective.sim.service import WorldService
@@ -40,8 +40,6 @@ from collective.transport.keys import TeamKeys
 from collective.transport.link import Sample, TeamLink, open_session
 
 log = logging.getLogger(__name__)
-#: Set for a robot process to the pid of the sim that started it (see collective.robot).
-PARENT_ENV = "COLLECTIVE_PARENT_PID"
 FAULTS = ("kill", "stop", "restart")
 #: Wall-clock guard for a whole run, on top of --max-steps.
 RUN_TIMEOUT = 600.0
@@ -130,8 +128,13 @@ class ZenohTeam:
 
     def __init__(self, options: SimOptions, listen: str = "tcp/127.0.0.1:7447",
                  faults: list[Fault] | None = None, team: str = "sim", workdir: str | None = None,
-                 idle_hold: float = IDLE_HOLD, before_robots: Callable[[], None] | None = None) -> None:
+                 idle_hold: float = IDLE_HOLD, before_robots: Callable[[], None] | None = None,
+                 zenoh_config: str | None = None) -> None:
         self.options, self.listen, self.faults = options, listen, list(faults or [])
+        # With a zenoh config (say `collective certs`' world/zenoh.json5), the world joins
+        # with it and robot rN with its sibling rN/zenoh.json5 where there is one: a TLS
+        # team with access control, each process under its own identity.
+        self.zenoh_config = zenoh_config
         self.task, self.task_values = options.load()
         self.idle_hold = idle_hold
         self._before_robots = before_robots  # e.g. a recorder that must not miss the start
@@ -164,12 +167,19 @@ class ZenohTeam:
         world = self.options.world
         # The body's spec is not written: the robot asks the world, as one started by hand does.
         config = RobotConfig(name, self.keys.team, self.names, (x, y, h),
-                             ZenohSettings(listen=["tcp/127.0.0.1:0"], connect=[self.listen]),
+                             self._robot_zenoh(name),
                              arbiter=self.options.arbiter, task=self.options.task,
                              task_options=dict(self.options.task_options), idle_hold=self.idle_hold)
         path = self.workdir / f"{name}.toml"
         path.write_text(robot_toml(config))
         return path
+
+    def _robot_zenoh(self, name: str) -> ZenohSettings:
+        if self.zenoh_config:
+            own = Path(self.zenoh_config).resolve().parent.parent / name / "zenoh.json5"
+            if own.is_file():
+                return ZenohSettings(config_file=str(own))
+        return ZenohSettings(listen=["tcp/127.0.0.1:0"], connect=[self.listen])
 
     def _spawn(self, name: str) -> None:
         # A fresh interpreter per robot (never fork a process holding a Zenoh session).
@@ -280,7 +290,9 @@ class ZenohTeam:
         self._intake = Intake(self.keys, self.names)
         # A router: it forwards between robots that have not (yet) linked to each other
         # directly, so a late gossip never splits the team's view of who is alive.
-        with open_session(ZenohSettings(mode="router", listen=[self.listen])) as session:
+        settings = ZenohSettings(config_file=self.zenoh_config) if self.zenoh_config else \
+            ZenohSettings(mode="router", listen=[self.listen])
+        with open_session(settings) as session:
             world = self.world = WorldService(opts.world, self.starts, self.names, NOISE[opts.noise], opts.seed,
                                               self._on_cycle)
             try:
@@ -293,10 +305,13 @@ class ZenohTeam:
                     for name in self.names:
                         self._spawn(name)
                     self.started.set()
-                    done = self._wait(world, progress, hold)
-                    if not self._stop.is_set():
+                    while True:
+                        done = self._wait(world, progress, hold)
+                        if self._stop.is_set():
+                            return "interrupted"
                         self.final = self._collect_unless_stopped()
-                    return "interrupted" if self._stop.is_set() else done
+                        if done in ("max_steps", "held") or self._confirmed():
+                            return "interrupted" if self._stop.is_set() else done
             finally:
                 self._shutdown()
 
@@ -330,6 +345,20 @@ class ZenohTeam:
                               self.workdir / f"{name}.log")
                     self.dead.add(name)
         return "max_steps"
+
+    def _confirmed(self) -> bool:
+        """Whether every running robot's own board still says it is done: a task may take its
+        word back (a teammate died), and the key space may have shown an older state."""
+        if self.final is None:
+            return False
+        running = self._running()
+        if all(self.final.value(n, "done") is not None for n in running):
+            return True
+        with self._lock:  # watch again from what the boards now say
+            for n in running:
+                self.watcher.robots[n].done = self.final.value(n, "done")
+        self.final = None
+        return False
 
     def _running(self) -> list[str]:
         return [n for n in self.names if n not in self.dead and n not in self.stopped]
