@@ -63,9 +63,11 @@ def test_an_option_a_task_does_not_declare_is_refused_naming_its_options():
 
 
 def test_no_runtime_module_imports_the_mapping_task():
+    # Tasks may build on one another (the search task maps as it goes); the runtime may not.
+    tasks = ("collective/mapping/", "collective/search/")
     hits = subprocess.run(["grep", "-rln", "collective.mapping", "collective", "transport", "drivers"],
                           capture_output=True, text=True, cwd=ROOT).stdout.split()
-    assert hits and all(h.startswith("collective/mapping/") for h in hits), hits
+    assert hits and all(h.startswith(tasks) for h in hits), hits
 
 
 def test_a_task_from_outside_the_package_runs_locally_by_module_and_attr(example_on_path):
