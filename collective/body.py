@@ -12,6 +12,10 @@ from dataclasses import dataclass
 from typing import Protocol
 
 
+class BodyError(RuntimeError):
+    """A body could not sense or move: its hardware (or its link to it) failed, or it was stopped."""
+
+
 @dataclass(frozen=True, slots=True)
 class MoveResult:
     """How a motion went: whether it completed, how many drive pulses it took, and why not."""

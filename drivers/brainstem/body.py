@@ -16,8 +16,15 @@ Three things differ, each because the thesis's robots suffered from it:
   :class:`MoveResult`, and a stem that stops answering raises the link's typed error
   (:class:`LinkDownError`, :class:`ReplyTimeoutError`, :class:`NotFoundError`).
 
+A forward's result says whether the robot is now in the next cell, since that is what
+the mapping task believes of it: one that gives up (no progress, out of pulses) within
+half a cell of its goal has crossed into the next cell and succeeds, off its middle; one
+that chains on the last goal does so only if the anchor still reads that goal, for an
+anchor that moved meanwhile (a teammate) would send the robot cells past the next.
+
 Pulses sleep on the link's clock: real time on hardware, and on an emulated stem its
 virtual time, so that a pulse lasts exactly as long as asked however busy the host is.
+:meth:`BrainStemBody.interrupt` ends any of them, and any reply wait, from another thread.
 """
 
 from __future__ import annotations
@@ -25,6 +32,7 @@ from __future__ import annotations
 import logging
 
 from collective.body import MoveResult
+from collective.drivers.brainstem import codec
 from collective.drivers.brainstem.calibration import SIDES, Calibration
 from collective.drivers.brainstem.devices import Cmps03, Ranging, Servo, Srf08, Units
 from collective.drivers.brainstem.errors import BadReplyError, ParameterError
@@ -77,6 +85,7 @@ class BrainStemBody:
 
     def light(self, side: str) -> int:
         """The light sensor on ``side``, from its sonar's last ranging at this pose."""
+        self.link.check_interrupted()   # a kept reading is not handed out after an interrupt either
         if self._light_at.get(side) != self.motions:
             self._ranging(side)
         return self._light[side]
@@ -133,13 +142,27 @@ class BrainStemBody:
         right, left = positions
         self.right.set(right)
         self.left.set(left)
-        self.link.clock.sleep(seconds)
-        self.stop()
+        try:
+            self.link.sleep(seconds)
+        finally:
+            if not self.link.interrupted:   # interrupt() has stopped the treads itself
+                self.stop()
 
     def stop(self) -> None:
         """Both drive servos to the stop position."""
         self.right.set(self.cal.stop)
         self.left.set(self.cal.stop)
+
+    def interrupt(self) -> None:
+        """Stop the body from any thread, at any moment: it drives and waits no more.
+
+        Whatever the body is doing (waiting for a reply, a ranging or a drive pulse)
+        raises :class:`BodyStopped` at once, and so does every later call; both drives
+        are then sent to the stop position once, after anything the body was sending,
+        with the wait for the line bounded (:meth:`Link.interrupt`).
+        """
+        self.link.interrupt([codec.servo_abs(servo.module, servo.index, self.cal.stop)
+                             for servo in (self.right, self.left)])
 
     def _pulse(self, remaining: float, rate: float) -> float:
         return min(max(remaining / rate, self.cal.min_pulse_s), self.cal.max_pulse_s)
@@ -178,31 +201,38 @@ class BrainStemBody:
             return MoveResult(False, 0, f"the cell ahead is occupied ({reading} in on the front sonar)")
         sign = 1 if anchor == "front" else -1   # a front reading shrinks as we go, a back one grows
         last = self._last_goal
-        if last is not None and last[:2] == (self.motions - 1, anchor):
+        if (last is not None and last[:2] == (self.motions - 1, anchor)
+                and abs(reading - last[2]) <= self.cal.cell_inches / 2):
             goal = last[2] - sign * self.cal.cell_inches
         else:
             goal = self._goal(reading, anchor)
         pulses = stalls = 0
-        while pulses < self.cal.max_pulses:
-            remaining = sign * (reading - goal)
-            if remaining <= self.cal.anchor_tolerance_inches:
-                self._last_goal = (self.motions, anchor, goal)
-                self._hold_heading()
-                return MoveResult(True, max(pulses, 1))
+        while (remaining := sign * (reading - goal)) > self.cal.anchor_tolerance_inches:
+            if pulses >= self.cal.max_pulses:
+                return self._short(remaining, pulses, f"still {remaining:.0f} in short after {pulses} pulses")
             seconds = self._pulse(remaining, self._speed)
             self._drive(self.cal.forward, seconds)
             pulses += 1
             now = self._steady_range(anchor, reading)
             moved = sign * (reading - now)
+            reading = now
             if moved >= 1:
                 stalls = 0
                 self._speed = 0.5 * self._speed + 0.5 * moved / seconds
             else:
                 stalls += 1
                 if stalls >= STALL_PULSES:
-                    return MoveResult(False, pulses, f"no progress on the {anchor} sonar ({now} in)")
-            reading = now
-        return MoveResult(False, pulses, f"still {sign * (reading - goal):.0f} in short after {pulses} pulses")
+                    return self._short(sign * (reading - goal), pulses, f"no progress on the {anchor} sonar ({now} in)")
+        self._last_goal = (self.motions, anchor, goal)
+        self._hold_heading()
+        return MoveResult(True, max(pulses, 1))
+
+    def _short(self, remaining: float, pulses: int, why: str) -> MoveResult:
+        """A forward that gave up ``remaining`` inches short: done if that is inside the next cell."""
+        if remaining >= self.cal.cell_inches / 2:
+            return MoveResult(False, pulses, why)
+        self._hold_heading()
+        return MoveResult(True, pulses, f"{why}: stopped inside the next cell, {remaining:.0f} in short of its middle")
 
     def _dead_reckon(self) -> MoveResult:
         left, pulses = float(self.cal.cell_inches), 0

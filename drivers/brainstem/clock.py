@@ -13,6 +13,10 @@ time, bounded) for its :class:`FarEnd` to report that everything sent either way
 been taken in and acted on; then it steps to the earlier of the sleep's end and the
 emulator's next event (a heartbeat), so the host can answer each event before the
 next one falls due, as it would in real time.
+
+Every sleep takes a ``cancel`` event: a robot that is stopping sets it, and a sleep in
+progress (a drive pulse, a ranging, a handshake waiting for the emulator) ends at once
+with :class:`~collective.drivers.brainstem.errors.BodyStopped`, as does every later one.
 """
 
 from __future__ import annotations
@@ -22,12 +26,14 @@ import threading
 import time
 from typing import Protocol
 
-from collective.drivers.brainstem.errors import LinkDownError
+from collective.drivers.brainstem.errors import BodyStopped, LinkDownError
 
 #: Longest the clock waits in wall time for the far end to catch up before giving up.
 HANDSHAKE_S = 10.0
 #: The handshake polls the far end this often at most (it starts faster).
 POLL_S = 0.002
+#: How often a sleeper waiting for the lock (another thread is sleeping) looks at its cancel event.
+CANCEL_POLL_S = 0.05
 #: Steps one sleep may take (each step is one emulator event, a heartbeat at most every
 #: second of emulated time, so even a very long sleep needs few).
 MAX_STEPS = 100_000
@@ -40,9 +46,14 @@ class Clock(Protocol):
         """Seconds, from an arbitrary origin."""
         ...
 
-    def sleep(self, seconds: float) -> None:
-        """Let ``seconds`` pass."""
+    def sleep(self, seconds: float, cancel: threading.Event | None = None) -> None:
+        """Let ``seconds`` pass; raise :class:`BodyStopped` as soon as ``cancel`` is set."""
         ...
+
+
+def _stopped(cancel: threading.Event | None) -> None:
+    if cancel is not None and cancel.is_set():
+        raise BodyStopped("the body was interrupted")
 
 
 class RealTime:
@@ -51,8 +62,11 @@ class RealTime:
     def now(self) -> float:
         return time.monotonic()
 
-    def sleep(self, seconds: float) -> None:
-        time.sleep(max(seconds, 0.0))
+    def sleep(self, seconds: float, cancel: threading.Event | None = None) -> None:
+        if cancel is None:
+            time.sleep(max(seconds, 0.0))
+        elif cancel.wait(max(seconds, 0.0)):
+            _stopped(cancel)
 
 
 REAL_TIME = RealTime()
@@ -96,16 +110,19 @@ class VirtualClock:
     def now(self) -> float:
         return self._now
 
-    def sleep(self, seconds: float) -> None:
+    def sleep(self, seconds: float, cancel: threading.Event | None = None) -> None:
         """Let ``seconds`` of emulated time pass, event by event, each after the far end caught up.
 
         Raises :class:`LinkDownError` if the far end does not catch up within the
-        handshake's wall-time bound (the emulator is gone or wedged).
+        handshake's wall-time bound (the emulator is gone or wedged), and
+        :class:`BodyStopped` once ``cancel`` is set (time then stops where it was).
         """
-        with self._lock:
+        while not self._lock.acquire(timeout=CANCEL_POLL_S):
+            _stopped(cancel)
+        try:
             target = self._now + max(seconds, 0.0)
             for _ in range(MAX_STEPS):
-                self._catch_up()
+                self._catch_up(cancel)
                 if self._now >= target:
                     return
                 upcoming = self._far.next_event() if self._far else math.inf
@@ -115,8 +132,11 @@ class VirtualClock:
                 if self._far:
                     self._far.wake()
             raise LinkDownError(f"{MAX_STEPS} emulator events within one sleep of {seconds} s")
+        finally:
+            self._lock.release()
 
-    def _catch_up(self) -> None:
+    def _catch_up(self, cancel: threading.Event | None) -> None:
+        _stopped(cancel)
         far = self._far
         if far is None:
             return
@@ -125,5 +145,8 @@ class VirtualClock:
         while not far.caught_up(self._now):
             if time.monotonic() > deadline:
                 raise LinkDownError(f"the emulated stem did not catch up within {self._handshake_s} s")
-            time.sleep(pause)
+            if cancel is None:
+                time.sleep(pause)
+            elif cancel.wait(pause):
+                _stopped(cancel)
             pause = min(POLL_S, pause * 2 or 0.0001)

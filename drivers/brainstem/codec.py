@@ -3,18 +3,20 @@
 A packet on the serial link is ``[address][length][data...]`` with at most eight data
 bytes, no start byte and no checksum; ``data[0]`` is the command. Addresses are even
 (modules are 2..254; IIC devices such as the SRF08 at 0xE0 are addressed the same way
-and the router forwards such packets as bus writes). 16-bit values are big-endian.
+and the router forwards such packets as bus writes). 16-bit values are big-endian. The
+one odd address is the magic 0xAD, which only a host sends: ``AD 00`` is the module
+probe, and the module on the serial line answers ``[its address] 00``.
 
 Because nothing marks where a packet starts, framing rests on two things: a header is
 only accepted when its address and length are plausible (anything else is dropped byte
 by byte as :class:`Garbage`), and a quiet line ends whatever was half received
 (:meth:`Decoder.idle` turns it into :class:`Truncated`). The link uses the second for
-the resync procedure of DESIGN.md 8: flush for 250 ms, send two zero-length packets,
-expect two back.
+the resync procedure (README, "BrainStem bytes"): flush for 250 ms, send two magic
+probes, expect the router's two answers.
 
-Command codes are the ones DESIGN.md 8 lists from Acroname's legacy reference; the
-reference pages for cmdHB, cmdSRV_REL, cmdSRV_LMT, cmdIIC_RD and cmdVAL_GET
-(acroname.com/brainstem/ref/h/Commands/) give the packet layouts used here.
+Command codes are those of Acroname's legacy reference (acroname.com/brainstem/ref/h/
+Commands/); its pages for cmdHB, cmdSRV_REL, cmdSRV_LMT, cmdIIC_RD, cmdVAL_GET and cmdVAL
+give the packet layouts used here.
 """
 
 from __future__ import annotations
@@ -43,6 +45,7 @@ class Cmd(IntEnum):
     SRV_REL = 34     # relative servo move
     IIC_RD = 37      # IIC master read
     MSG = 0x80       # message from a module (errors)
+    VAL = 0x82       # a module's reply to cmdVAL_GET: [id][value...]
 
 
 class Heartbeat(IntEnum):
@@ -64,6 +67,10 @@ IIC_DEVICE_ID = 0x34
 MSG_IIC_NOACK = 0x00
 #: Most bytes one cmdIIC_RD may ask for.
 IIC_RD_MAX = 6
+#: The magic address of the resync and module probe: the only odd address, host to module.
+MAGIC = 0xAD
+#: Every address a module may see at the head of a host's packet.
+HOST_TARGETS = frozenset(range(2, 255, 2)) | {MAGIC}
 
 
 class ValParam(IntEnum):
@@ -99,7 +106,8 @@ class Packet:
     data: bytes = b""
 
     def __post_init__(self) -> None:
-        check_address(self.address)
+        if self.address != MAGIC:
+            check_address(self.address)
         if len(self.data) > MAX_DATA:
             raise ParameterError(f"a packet carries at most {MAX_DATA} data bytes, not {len(self.data)}")
 
@@ -155,10 +163,13 @@ class Decoder:
     _buffer: bytearray = field(default_factory=bytearray, repr=False)
     _garbage: bytearray = field(default_factory=bytearray, repr=False)
 
+    def _plausible_address(self, address: int) -> bool:
+        if self.sources is None:
+            return address % 2 == 0 and 2 <= address <= 254
+        return address in self.sources
+
     def _plausible(self, address: int, length: int) -> bool:
-        if length > MAX_DATA or address % 2 or not 2 <= address <= 254:
-            return False
-        return self.sources is None or address in self.sources
+        return length <= MAX_DATA and self._plausible_address(address)
 
     def feed(self, data: bytes) -> list[Event]:
         """Every event the new bytes complete, in order."""
@@ -175,8 +186,7 @@ class Decoder:
             self._flush_garbage(events)
             events.append(Packet(address, bytes(buf[2:2 + length])))
             del buf[:2 + length]
-        if len(buf) == 1 and not (buf[0] % 2 == 0 and 2 <= buf[0] <= 254
-                                  and (self.sources is None or buf[0] in self.sources)):
+        if len(buf) == 1 and not self._plausible_address(buf[0]):
             self._garbage.append(buf.pop(0))
         return events
 
@@ -200,7 +210,7 @@ class Decoder:
         return len(self._buffer)
 
 
-# -- packet builders: the command set of DESIGN.md 8 -------------------------------------
+# -- packet builders ---------------------------------------------------------------------
 def be16(high: int, low: int) -> int:
     """A big-endian 16-bit value from its two bytes."""
     return (high << 8) | low
@@ -212,9 +222,14 @@ def to_be16(value: int) -> tuple[int, int]:
     return value >> 8, value & 0xFF
 
 
-def sync(router: int) -> Packet:
-    """A zero-length packet: the resync probe; the router answers with its own."""
-    return Packet(router, b"")
+def module_probe() -> Packet:
+    """``AD 00``: the module probe (sent twice, the resync); the router answers ``[its address] 00``."""
+    return Packet(MAGIC, b"")
+
+
+def probe_answer(module: int) -> Packet:
+    """A module's answer to the probe: ``[its address] 00``."""
+    return Packet(module, b"")
 
 
 def heartbeat_reply(router: int, kind: int) -> Packet:
@@ -287,6 +302,14 @@ def val_get(module: int, param: int) -> Packet:
     """Ask module ``module`` for system parameter ``param``."""
     _check_byte("parameter id", param)
     return packet(module, Cmd.VAL_GET, param)
+
+
+def val_reply(module: int, param: int, value: bytes) -> Packet:
+    """A module's cmdVAL reply to cmdVAL_GET: ``[m] n+2 82 id value...`` (one or two value bytes)."""
+    _check_byte("parameter id", param)
+    if not 1 <= len(value) <= 2:
+        raise ParameterError(f"a cmdVAL reply carries one or two value bytes, not {len(value)}")
+    return Packet(module, bytes((Cmd.VAL, param)) + value)
 
 
 def val_set(module: int, param: int, *value: int) -> Packet:

@@ -3,7 +3,7 @@
 IIC devices are reached through the router: a packet addressed to the device is a bus
 write (register pointer first), and ``cmdIIC_RD`` on the router reads from the pointer.
 Register maps are the parts' data sheets (Devantech SRF08, CMPS03); the packet layouts are
-DESIGN.md 8 and Acroname's cmdIIC_RD / cmdSRV_* reference pages. Every driver checks
+Acroname's cmdIIC_RD / cmdSRV_* / cmdVAL_GET reference pages (README, "BrainStem bytes"). Every driver checks
 its parameters first and raises :class:`ParameterError` before anything is sent.
 """
 
@@ -15,7 +15,8 @@ from enum import IntEnum
 
 from collective.drivers.brainstem import codec
 from collective.drivers.brainstem.codec import Cmd, Packet
-from collective.drivers.brainstem.errors import BadReplyError, BrainStemError, NotFoundError, ParameterError
+from collective.drivers.brainstem.errors import (BadReplyError, BodyStopped, BrainStemError, NotFoundError,
+                                                 ParameterError)
 from collective.drivers.brainstem.link import Link
 
 log = logging.getLogger(__name__)
@@ -76,7 +77,7 @@ class Srf08:
             except NotFoundError:
                 if attempt == polls - 1:
                     raise
-                self.link.clock.sleep(self.ranging_s / 4)
+                self.link.sleep(self.ranging_s / 4)
                 continue
             value = codec.be16(high, low)
             if value == 0xFFFF:
@@ -222,11 +223,11 @@ class Found:
 
 
 def module_value(link: Link, module: int, param: int, count: int) -> bytes:
-    """System parameter ``param`` of ``module`` (cmdVAL_GET)."""
+    """System parameter ``param`` of ``module``: cmdVAL_GET ``[m] 02 11 id``, answered by cmdVAL ``[m] n+2 82 id v...``."""
     def parse(p: Packet) -> bytes | None:
-        if p.address != module or p.command != Cmd.VAL_GET:
+        if p.address != module or p.command != Cmd.VAL:
             return None
-        return codec.reply_data(p, Cmd.VAL_GET, param, count)
+        return codec.reply_data(p, Cmd.VAL, param, count)
 
     return link.request([codec.val_get(module, param)], parse, retries=0, noack=False)
 
@@ -238,6 +239,8 @@ def probe(link: Link, modules: tuple[int, ...] = (2, 4), srf08s: tuple[int, ...]
     for module in modules:
         try:
             major, minor = module_value(link, module, codec.ValParam.FIRMWARE_VERSION, 2)
+        except BodyStopped:
+            raise
         except BrainStemError as err:
             log.info("no module at %d: %s", module, err)
             continue
@@ -246,6 +249,8 @@ def probe(link: Link, modules: tuple[int, ...] = (2, 4), srf08s: tuple[int, ...]
         for address in addresses:
             try:
                 rev = _read_iic(link, address, 0, 1)[0]
+            except BodyStopped:
+                raise
             except BrainStemError as err:
                 log.info("no %s at %#x: %s", kind, address, err)
                 continue

@@ -25,8 +25,13 @@ What it models, and why:
   light), and the compass reads the continuous yaw with the noise model's error. An
   SRF08 does not answer on the bus while it is ranging (65 ms), and a read of a silent
   device returns 0xFF bytes, as the cmdIIC_RD reference describes.
+* The probe and system values as the modules speak them (README, "BrainStem bytes"):
+  ``AD 00`` (the magic address) is answered ``[router] 00`` by the router, the module on
+  the serial line; a zero-length packet to a module's own address is not a probe and
+  gets nothing. cmdVAL_GET ``[m] 02 11 id`` is answered by cmdVAL ``[m] n+2 82 id v...``.
 * Faults on demand (:class:`Faults`): devices that do not ack, garbled or truncated
-  replies, dropped heartbeats, zero sonar misreads and a dead link.
+  replies, dropped heartbeats, zero sonar misreads, a dead link, and a stem that falls
+  silent after a number of commands.
 
 Time is the caller's clock times ``time_scale``: on the wall clock a scale of 20 runs
 the robot, the ranging and the heartbeats twenty times faster than life. On a
@@ -46,8 +51,9 @@ import math
 import random
 from dataclasses import dataclass, field
 
-from collective.drivers.brainstem.codec import (IIC_DEVICE_ID, MSG_IIC_NOACK, Cmd, Decoder, Heartbeat,
-                                                Packet, ValParam, heartbeat_of)
+from collective.drivers.brainstem.codec import (HOST_TARGETS, IIC_DEVICE_ID, MAGIC, MSG_IIC_NOACK, Cmd, Decoder,
+                                                Heartbeat, Packet, ValParam, heartbeat_of, probe_answer,
+                                                val_reply)
 from collective.heading import Heading, step
 from collective.sim.body import Physics, SimBody
 from collective.sim.models import NoiseModel
@@ -116,6 +122,9 @@ class Faults:
     drop_heartbeats: int = 0                         # next n heartbeats never sent
     sonar_zero: dict[int, int] = field(default_factory=dict)  # address -> next n rangings read 0
     dead: bool = False                               # the stem neither hears nor speaks
+    #: After this many host commands (heartbeat echoes not counted) the stem says nothing
+    #: more, heartbeats included, but still hears and obeys: a stem whose voice is gone.
+    mute_after: int | None = None
 
 
 class _Srf08:
@@ -214,7 +223,8 @@ class EmulatedStem:
         self.servos = [_Servo() for _ in range(4)]
         self.iic_baud = 0
         self.yaw = physics.headings[index].degrees
-        self._decoder = Decoder()
+        # A module hears every even address (the router forwards IIC ones) and the magic one.
+        self._decoder = Decoder(HOST_TARGETS)
         self._byte_s = 10.0 / self.config.baud if self.config.baud else 0.0
         t = self._t(now)
         self._moved_at = t
@@ -233,6 +243,8 @@ class EmulatedStem:
         self.bumped = False
         #: Bytes that reached the stem's line (heard or not), for a virtual clock's handshake.
         self.bytes_received = 0
+        #: Host packets heard, heartbeat echoes not counted (what ``Faults.mute_after`` counts).
+        self.commands_heard = 0
 
     # -- time ---------------------------------------------------------------------------
     def _t(self, now: float) -> float:
@@ -271,6 +283,8 @@ class EmulatedStem:
                 self._last_rx = at
                 for event in self._decoder.feed(data):
                     if isinstance(event, Packet):
+                        if heartbeat_of(event) is None:
+                            self.commands_heard += 1
                         self._advance(at)
                         self._handle(event, at)
                     else:
@@ -286,8 +300,14 @@ class EmulatedStem:
             out += self._tx.pop(0)[1]
         return bytes(out) if not self.faults.dead else b""
 
+    @property
+    def muted(self) -> bool:
+        """Whether the stem has fallen silent (``Faults.mute_after``)."""
+        after = self.faults.mute_after
+        return after is not None and self.commands_heard > after
+
     def _send(self, p: Packet, t: float, reply: bool = True) -> None:
-        if self.faults.dead:
+        if self.faults.dead or self.muted:
             return
         wire = bytearray(p.encode())
         if reply and self.faults.garble > 0 and p.data:
@@ -307,6 +327,8 @@ class EmulatedStem:
                 for idx in (self.config.drive.right_servo, self.config.drive.left_servo):
                     self._set_position(idx, 128)
         self._hb_kind = Heartbeat.S2H_UP if self._hb_kind == Heartbeat.S2H_DOWN else Heartbeat.S2H_DOWN
+        if self.muted:
+            return   # a silent stem expects no echo of what it did not say
         if self.faults.drop_heartbeats > 0:
             self.faults.drop_heartbeats -= 1
             return
@@ -317,7 +339,13 @@ class EmulatedStem:
     # -- the modules --------------------------------------------------------------------
     def _handle(self, p: Packet, t: float) -> None:
         cfg = self.config
-        if p.address == cfg.router:
+        if p.address == MAGIC:
+            # Only the router is on the host's serial line, so only its answer comes back.
+            if p.data:
+                log.info("stem %d ignores %s", self.index, p)
+            else:
+                self._send(probe_answer(cfg.router), t)
+        elif p.address == cfg.router:
             self._gp(p, t)
         elif p.address == cfg.moto:
             self._moto(p, t)
@@ -327,7 +355,7 @@ class EmulatedStem:
     def _gp(self, p: Packet, t: float) -> None:
         router, d = self.config.router, p.data
         if not d:
-            self._send(Packet(router), t)   # resync: a zero-length packet answers one
+            log.info("GP ignores a zero-length packet (the probe goes to 0x%02X)", MAGIC)
             return
         cmd = d[0]
         kind = heartbeat_of(p)
@@ -342,7 +370,7 @@ class EmulatedStem:
         if cmd == Cmd.VAL_GET and len(d) == 2:
             value = self._value(d[1], router)
             if value is not None:
-                self._send(Packet(router, bytes((Cmd.VAL_GET, d[1], *value))), t)
+                self._send(val_reply(router, d[1], value), t)
         elif cmd == Cmd.VAL_SET and len(d) >= 3:
             if d[1] == ValParam.IIC_BAUD:
                 self.iic_baud = d[2]
@@ -369,7 +397,7 @@ class EmulatedStem:
         if len(d) == 2 and d[0] == Cmd.VAL_GET:
             value = self._value(d[1], self.config.moto)
             if value is not None:
-                self._send(Packet(self.config.moto, bytes((Cmd.VAL_GET, d[1], *value))), t)
+                self._send(val_reply(self.config.moto, d[1], value), t)
         else:
             log.info("Moto ignores %s", p)
 

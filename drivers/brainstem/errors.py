@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+from collective.body import BodyError
 
-class BrainStemError(Exception):
+
+class BrainStemError(BodyError):
     """Anything that went wrong talking to a BrainStem network."""
 
 
@@ -33,3 +35,7 @@ class LinkDownError(BrainStemError):
 
 class MotionError(BrainStemError):
     """A motion made no progress the sensors could see, within its bounded number of pulses."""
+
+
+class BodyStopped(BrainStemError):
+    """The body was interrupted (the robot is stopping): nothing more is sent or waited for."""

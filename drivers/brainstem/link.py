@@ -13,11 +13,15 @@ the router reported an IIC no-ack, :class:`BadLengthError` if replies came back 
 ``link_down_s``, else :class:`ReplyTimeoutError`.
 
 Waits that stand for time passing at the robot (an SRF08's ranging, the resync's quiet
-flush, and through :attr:`Link.clock` the body's drive pulses) go through the link's
+flush, the body's drive pulses) go through :meth:`Link.sleep` on the link's
 :class:`~collective.drivers.brainstem.clock.Clock`: real time by default, an emulated
 stem's virtual time when it has one. Reply timeouts and the link-down silence stay on
 the wall clock even then: they bound how long the host waits for bytes, and bytes
 arrive in wall time.
+
+:meth:`Link.interrupt`, callable from any thread, ends every wait in progress and
+refuses every later send, wait and request with :class:`BodyStopped`; the packets it is
+given (a body's drive stop) are written once, after the last byte anybody else sent.
 """
 
 from __future__ import annotations
@@ -35,7 +39,7 @@ import serial
 from collective.drivers.brainstem import codec
 from collective.drivers.brainstem.clock import REAL_TIME, Clock
 from collective.drivers.brainstem.codec import Decoder, Garbage, Packet, Truncated
-from collective.drivers.brainstem.errors import (BadLengthError, BrainStemError, LinkDownError,
+from collective.drivers.brainstem.errors import (BadLengthError, BodyStopped, BrainStemError, LinkDownError,
                                                  NotFoundError, ReplyTimeoutError)
 
 log = logging.getLogger(__name__)
@@ -58,6 +62,8 @@ class LinkConfig:
     flush_quiet_s: float = 0.25
     #: Silence after which the stem is taken for gone.
     link_down_s: float = 3.0
+    #: Longest a write may wait for a line that takes no bytes (nobody reads the far end).
+    write_timeout_s: float = 1.0
 
 
 @dataclass
@@ -98,9 +104,11 @@ class Link:
         self._write_lock = threading.Lock()
         self._request_lock = threading.Lock()
         self._stop = threading.Event()
+        self._interrupted = threading.Event()
         self._failure: BaseException | None = None
         self.last_rx = time.monotonic()
         self.port.timeout = self.config.idle_gap_s
+        self.port.write_timeout = self.config.write_timeout_s
         self._thread = threading.Thread(target=self._read_loop, name="brainstem-link", daemon=True)
         self._thread.start()
 
@@ -111,7 +119,8 @@ class Link:
 
         register()
         config = config or LinkConfig()
-        port = serial.serial_for_url(url, baudrate=config.baud, timeout=config.idle_gap_s)
+        port = serial.serial_for_url(url, baudrate=config.baud, timeout=config.idle_gap_s,
+                                     write_timeout=config.write_timeout_s)
         return cls(port, config, clock)
 
     def __enter__(self) -> Link:
@@ -142,7 +151,7 @@ class Link:
                 for event in events:
                     self._event(event)
                 self.stats.bytes_in += len(data)
-        except (OSError, serial.SerialException) as err:
+        except (OSError, serial.SerialException, LinkDownError) as err:
             if not self._stop.is_set():
                 log.error("link reader stopped: %s", err)
                 self._failure = err
@@ -163,19 +172,69 @@ class Link:
             kind = codec.heartbeat_of(event)
             if kind in (codec.Heartbeat.S2H_UP, codec.Heartbeat.S2H_DOWN) and event.address == self.config.router:
                 self.stats.heartbeats += 1
-                self._write(codec.heartbeat_reply(event.address, kind))
+                self._write(codec.heartbeat_reply(event.address, kind), interruptible=False)
                 return
         with self._inbox.ready:
             self._inbox.items.append(event)
             self._inbox.ready.notify_all()
 
     # -- sending ------------------------------------------------------------------------
-    def _write(self, p: Packet) -> None:
+    def _write(self, p: Packet, interruptible: bool = True) -> None:
         wire = p.encode()
         with self._write_lock:
+            # Checked under the lock: once interrupt() holds it, nothing else goes out after its stop.
+            if interruptible:
+                self.check_interrupted()
+            self._write_locked(wire)
+
+    def _write_locked(self, wire: bytes) -> None:
+        try:
             self.port.write(wire)
+        except (OSError, serial.SerialException) as err:
+            raise LinkDownError(f"the serial port took no bytes: {err}") from err
         self.stats.sent += 1
         self.stats.bytes_out += len(wire)
+
+    def interrupt(self, last: Iterable[Packet] = (), lock_wait_s: float = 0.5) -> None:
+        """From any thread: end every wait in progress and refuse every later one with :class:`BodyStopped`.
+
+        The packets ``last`` are written once, on the first call, after whatever another
+        thread was writing; if the line stays busy for ``lock_wait_s`` (a write stuck on
+        a line that takes no bytes) they are given up, and so is a write that fails.
+        """
+        if self._interrupted.is_set():
+            return
+        self._interrupted.set()
+        with self._inbox.ready:
+            self._inbox.ready.notify_all()
+        packets = [p.encode() for p in last]
+        if not packets:
+            return
+        if not self._write_lock.acquire(timeout=lock_wait_s):
+            log.warning("the line stayed busy for %.1f s: %d last packets not sent", lock_wait_s, len(packets))
+            return
+        try:
+            for wire in packets:
+                self._write_locked(wire)
+        except LinkDownError as err:
+            log.warning("the last packets were not sent: %s", err)
+        finally:
+            self._write_lock.release()
+
+    @property
+    def interrupted(self) -> bool:
+        """Whether :meth:`interrupt` was called."""
+        return self._interrupted.is_set()
+
+    def check_interrupted(self) -> None:
+        """Raise :class:`BodyStopped` if :meth:`interrupt` was called."""
+        if self._interrupted.is_set():
+            raise BodyStopped("the body was interrupted")
+
+    def sleep(self, seconds: float) -> None:
+        """Let ``seconds`` pass on the robot's clock; :meth:`interrupt` ends it with :class:`BodyStopped`."""
+        self.check_interrupted()
+        self.clock.sleep(seconds, self._interrupted)
 
     def send(self, *packets: Packet) -> None:
         """Send packets that expect no reply."""
@@ -196,6 +255,7 @@ class Link:
         """The next received item, or None at the deadline."""
         with self._inbox.ready:
             while not self._inbox.items:
+                self.check_interrupted()
                 left = deadline - time.monotonic()
                 if left <= 0 or self._failure is not None:
                     return None
@@ -256,7 +316,7 @@ class Link:
 
     def settle(self, seconds: float, noack_of: Packet | None = None) -> None:
         """Let ``seconds`` pass on the robot (e.g. an SRF08's ranging); a no-ack that arrived meanwhile raises NotFoundError."""
-        self.clock.sleep(seconds)
+        self.sleep(seconds)
         with self._inbox.ready:
             items = list(self._inbox.items)
             self._inbox.items.clear()
@@ -266,30 +326,31 @@ class Link:
         self._check_alive()
 
     def resync(self) -> None:
-        """The resync procedure: flush until the line is quiet, then sync packets both ways.
+        """The resync procedure: flush until the line is quiet, send ``AD 00 AD 00``, expect ``[A] 00 [A] 00``.
 
-        Raises :class:`LinkDownError` if the router does not answer the sync packets.
+        0xAD is the magic address every module answers with its own (README,
+        "BrainStem bytes"); ``A`` is the configured router. Raises
+        :class:`LinkDownError` if the router does not answer both probes.
         """
         started = time.monotonic()
         limit = started + max(self.config.link_down_s, 4 * self.config.flush_quiet_s)
         # Heartbeats are answered and never queued, so "quiet" means nothing else arrived.
         while time.monotonic() < limit:
             self._clear()
-            self.clock.sleep(self.config.flush_quiet_s)
+            self.sleep(self.config.flush_quiet_s)
             if not self._inbox.items:
                 break
         router = self.config.router
-        got = 0
+        answered = 0
 
-        def sync_reply(p: Packet) -> bool | None:
-            nonlocal got
-            if p.address == router and not p.data:
-                got += 1
-                return True if got == 2 else None
-            return None
+        def probe_answer(p: Packet) -> bool | None:
+            nonlocal answered
+            if p == codec.probe_answer(router):
+                answered += 1
+            return True if answered >= 2 else None
 
         try:
-            self.request([codec.sync(router), codec.sync(router)], sync_reply, noack=False)
+            self.request([codec.module_probe(), codec.module_probe()], probe_answer, noack=False)
         except ReplyTimeoutError as err:
             raise LinkDownError(f"the router at {router} did not answer the resync: {err}") from err
         log.info("link resynchronised in %.2f s", time.monotonic() - started)

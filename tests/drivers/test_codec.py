@@ -80,11 +80,13 @@ def test_implausible_headers_are_dropped_byte_by_byte() -> None:
     assert events == [Garbage(bytes([0xFF, 0x02, 0x09])), Packet(2, bytes([0, 0]))]
 
 
-def test_builders_produce_the_bytes_of_design_section_8() -> None:
+def test_builders_produce_the_bytes_of_the_protocol() -> None:
     assert codec.servo_abs(2, 0, 128).encode() == bytes.fromhex("0203210080")
     assert codec.iic_read(2, 0xE0, 2).encode() == bytes.fromhex("02042580E102")
     assert codec.iic_write(0xE0, 0x00, 0x51).encode() == bytes.fromhex("E0020051")
-    assert codec.sync(2).encode() + codec.sync(2).encode() == bytes.fromhex("02000200")
+    assert codec.module_probe().encode() + codec.module_probe().encode() == bytes.fromhex("AD00AD00")
+    assert codec.probe_answer(2).encode() == bytes.fromhex("0200")
+    assert codec.val_reply(2, codec.ValParam.ROUTER_ADDRESS, b"\x02").encode() == bytes.fromhex("0203820102")
     assert codec.heartbeat_reply(2, codec.Heartbeat.S2H_UP).encode() == bytes.fromhex("02020002")
     assert codec.heartbeat_reply(2, codec.Heartbeat.S2H_DOWN).encode() == bytes.fromhex("02020003")
     assert codec.servo_rel(2, 1, -5).encode() == bytes.fromhex("0204220105" "00")
@@ -114,7 +116,15 @@ def test_replies_parse_big_endian_and_reject_wrong_lengths() -> None:
     lambda: codec.servo_lmt(2, 0, 0, 0), lambda: codec.iic_read(2, 0xE0, 7),
     lambda: codec.iic_read(2, 0xE1, 1), lambda: codec.iic_write(0xE0),
     lambda: codec.heartbeat_reply(2, 2), lambda: codec.to_be16(70000),
+    lambda: Packet(0xAB, b""), lambda: codec.val_reply(2, 8, b""), lambda: codec.val_reply(2, 8, bytes(3)),
 ])
 def test_bad_parameters_are_rejected_with_a_clear_error(build) -> None:
     with pytest.raises(ParameterError):
         build()
+
+
+def test_a_module_hears_the_magic_probe_and_a_host_does_not() -> None:
+    probe = bytes.fromhex("AD00AD00")
+    assert decode_all(probe, sources=codec.HOST_TARGETS) == [Packet(codec.MAGIC), Packet(codec.MAGIC)]
+    # From a module, 0xAD (odd) cannot start a packet: the host drops it as garbage.
+    assert decode_all(probe + bytes.fromhex("0200")) == [Garbage(bytes.fromhex("AD00AD00")), Packet(2)]
