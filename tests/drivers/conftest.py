@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import pytest
@@ -42,45 +43,48 @@ class Rig:
         return self.stems[0]
 
 
-def open_rig(world: str = "tabletop", noise: str = "none", scale: float = SCALE) -> Rig:
+def open_rig(world: str = "tabletop", noise: str = "none", scale: float = SCALE,
+             calibration: Calibration | None = None) -> Rig:
     """Robot 1's stem of ``world`` on the wall clock, ``scale`` times faster than life."""
     physics = world_physics(load_world(world))
     stems = team_stems(physics, NOISE[noise], 7, EmulatorConfig(time_scale=scale), time.monotonic())
     server = PtyServer(stems).start()
-    cal = Calibration().scaled(scale)
+    cal = (calibration or Calibration()).scaled(scale)
     link = Link.open(server.paths[0], cal.link_config())
     link.resync()
     return Rig(physics, stems, server, link, cal)
 
 
-def open_virtual_rig(world: str = "tabletop", noise: str = "none") -> Rig:
+def open_virtual_rig(world: str = "tabletop", noise: str = "none", calibration: Calibration | None = None) -> Rig:
     """Robot 1's stem of ``world`` on virtual time, as ``collective sim --body brainstem`` runs it."""
     physics = world_physics(load_world(world))
     clocks = [VirtualClock() for _ in physics.cells]
     stems = team_stems(physics, NOISE[noise], 7, EmulatorConfig(baud=None))
     server = PtyServer(stems, clocks).start()
-    cal = Calibration()
+    cal = calibration or Calibration()
     link = Link.open(server.paths[0], cal.link_config(), clocks[0])
     clocks[0].bind(server.far_end(0, link.stats))
     link.resync()
     return Rig(physics, stems, server, link, cal)
 
 
-@pytest.fixture
-def rig() -> Iterator[Rig]:
-    r = open_rig()
+@contextmanager
+def rig_open(r: Rig) -> Iterator[Rig]:
+    """``r``, closed (link, then server) on every way out."""
     try:
         yield r
     finally:
         r.link.close()
         r.server.close()
+
+
+@pytest.fixture
+def rig() -> Iterator[Rig]:
+    with rig_open(open_rig()) as r:
+        yield r
 
 
 @pytest.fixture
 def virtual_rig() -> Iterator[Rig]:
-    r = open_virtual_rig()
-    try:
+    with rig_open(open_virtual_rig()) as r:
         yield r
-    finally:
-        r.link.close()
-        r.server.close()
