@@ -96,7 +96,7 @@ def _office_run(seed: int) -> tuple[object, ...]:
     options = SimOptions(load_world("office"), robots=2, seed=seed, noise="realistic", max_steps=1000)
     with brainstem_team(options) as team:
         done = team.run()
-        maps = [(layer.origin, layer.cells.tobytes()) for layer in team.layers()]
+        maps = [(own.origin, own.cells.tobytes()) for own in (r.board.map.own for r in team.robots)]
         return done, team.rotations, [r.board.pose for r in team.robots], maps
 
 
