@@ -53,6 +53,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     emulate.add_argument("--seed", type=int, default=1)
     emulate.add_argument("--time-scale", type=float, default=1.0,
                          help="run the robot this many times faster than life (default 1)")
+    emulate.add_argument("--mute-after", type=int, default=None, metavar="N",
+                         help="fall silent after N host commands (heartbeat echoes not counted): no more "
+                              "replies or heartbeats, though the robot still obeys; default: never")
     emulate.set_defaults(func=_emulate)
 
 
@@ -82,13 +85,21 @@ def _emulate(args: argparse.Namespace) -> int:
     except WorldError as err:
         print(f"collective: error: {err}", file=sys.stderr)
         return 2
+    if args.mute_after is not None and args.mute_after < 0:
+        print(f"collective: error: --mute-after must be 0 or more, not {args.mute_after}", file=sys.stderr)
+        return 2
+    if not args.time_scale > 0:
+        print(f"collective: error: --time-scale must be positive, not {args.time_scale}", file=sys.stderr)
+        return 2
     physics = world_physics(world, max(args.robot, len(world.starts)), args.seed)
     if not 1 <= args.robot <= len(physics.cells):
         print(f"collective: error: {world.name} has no robot {args.robot}", file=sys.stderr)
         return 2
     stems = team_stems(physics, NOISE[args.noise], args.seed, EmulatorConfig(time_scale=args.time_scale),
                        time.monotonic())
-    server = PtyServer([stems[args.robot - 1]])
+    stem = stems[args.robot - 1]
+    stem.faults.mute_after = args.mute_after
+    server = PtyServer([stem])
     print(server.paths[0], flush=True)
     try:
         server.serve_forever()

@@ -285,6 +285,9 @@ class EmulatedStem:
                     if isinstance(event, Packet):
                         if heartbeat_of(event) is None:
                             self.commands_heard += 1
+                            if self.commands_heard - 1 == self.faults.mute_after:
+                                log.warning("stem %d falls silent after %d commands", self.index,
+                                            self.faults.mute_after)
                         self._advance(at)
                         self._handle(event, at)
                     else:

@@ -7,7 +7,8 @@
 ``robot`` (1), ``noise`` (none | realistic, default none), ``seed`` (1), ``scale`` (time
 scale, 1), ``baud`` (9600, 0 = unpaced), ``heartbeat`` (seconds, 1.0, 0 = none),
 ``ranging`` (seconds, 0.065), and faults: ``noack=E6,C0`` (hex IIC addresses),
-``garble=N``, ``truncate=N``, ``drop_hb=N``, ``zero=E6:N``, ``dead=1``.
+``garble=N``, ``truncate=N``, ``drop_hb=N``, ``zero=E6:N``, ``dead=1``, ``mute_after=N``
+(silent after N commands).
 
 The stem runs on the caller's threads: every read and write first brings it up to the
 present, and a read sleeps only until the stem's next event or the read timeout.
@@ -60,6 +61,8 @@ def stem_from_url(url: str, now: float) -> EmulatedStem:
         faults = Faults(no_ack=_hex_set(query.pop("noack", "")), garble=int(query.pop("garble", "0")),
                         truncate=int(query.pop("truncate", "0")), drop_heartbeats=int(query.pop("drop_hb", "0")),
                         dead=query.pop("dead", "0") not in ("0", ""))
+        if "mute_after" in query:
+            faults.mute_after = int(query.pop("mute_after"))
         for item in filter(None, query.pop("zero", "").split(",")):
             address, _, count = item.partition(":")
             faults.sonar_zero[int(address, 16)] = int(count or "1")

@@ -9,9 +9,10 @@ robot, so that where it ends up never depends on the machine's load.
 from __future__ import annotations
 
 import time
-from collections.abc import Iterator
-from contextlib import contextmanager
+from collections.abc import Callable, Iterator
+from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass
+from typing import Any
 
 import pytest
 
@@ -88,3 +89,13 @@ def rig() -> Iterator[Rig]:
 def virtual_rig() -> Iterator[Rig]:
     with rig_open(open_virtual_rig()) as r:
         yield r
+
+
+@pytest.fixture
+def make_rig() -> Iterator[Callable[..., Rig]]:
+    """Opens rigs with options (``virtual=True`` for :func:`open_virtual_rig`); all closed afterwards."""
+    with ExitStack() as stack:
+        def make(virtual: bool = False, **options: Any) -> Rig:
+            return stack.enter_context(rig_open((open_virtual_rig if virtual else open_rig)(**options)))
+
+        yield make
