@@ -232,7 +232,7 @@ class BrainStemBody:
         if remaining >= self.cal.cell_inches / 2:
             return MoveResult(False, pulses, why)
         self._hold_heading()
-        return MoveResult(True, pulses, f"{why}: stopped inside the next cell, {remaining:.0f} in short of its middle")
+        return MoveResult(True, pulses, f"{why}, but inside the next cell")
 
     def _dead_reckon(self) -> MoveResult:
         left, pulses = float(self.cal.cell_inches), 0

@@ -5,13 +5,18 @@ Every test here runs on virtual time, so positions are exact, whatever the machi
 
 from __future__ import annotations
 
+import random
+
 import pytest
 
 from collective.drivers.brainstem.body import BrainStemBody, signed_angle
+from collective.drivers.brainstem.calibration import Calibration
 from collective.drivers.brainstem.devices import Servo, ServoConfig
 from collective.drivers.brainstem.emulator import Drive
 from collective.drivers.brainstem.errors import ParameterError
 from collective.heading import Heading
+from collective.sim.body import SimBody
+from collective.sim.models import NOISE
 
 
 def test_a_pulse_on_virtual_time_lasts_exactly_as_long_as_the_host_slept(virtual_rig) -> None:
@@ -61,6 +66,31 @@ def test_forward_on_the_back_anchor_and_without_one(virtual_rig) -> None:
     assert virtual_rig.physics.cells[0] == (3, 2)
     assert body.forward(None).ok               # picks whichever anchor is in range
     assert virtual_rig.physics.cells[0] == (3, 1)
+
+
+@pytest.mark.parametrize("max_pulses", [3, 5, 6, 8, 9, 12])
+def test_a_forward_succeeds_exactly_when_the_robot_ends_in_the_next_cell(make_rig, max_pulses: int) -> None:
+    # 1.5 in per pulse: the robot crosses into the next cell after six pulses and reaches
+    # its middle after ten, so a forward cut short at six to nine pulses has left its cell.
+    # The mapping task moves the robot's pose exactly when the forward succeeds.
+    cal = Calibration(max_pulse_s=0.25, max_pulses=max_pulses)
+    rig = make_rig(virtual=True, calibration=cal)
+    result = BrainStemBody(rig.link, cal).forward("front")
+    assert result.ok == (rig.physics.cells[0] == (2, 3)), (result, rig.physics.offsets[0])
+    assert rig.physics.cells[0] in ((3, 3), (2, 3))
+
+
+def test_a_forward_after_a_forward_does_not_chain_on_an_anchor_that_moved(virtual_rig) -> None:
+    # Robot 1 anchors on its teammate behind it, which then follows it by a cell: chaining
+    # on the last goal would aim two cells on, into the wall, and fail a cell further on.
+    physics = virtual_rig.physics
+    body = BrainStemBody(virtual_rig.link, virtual_rig.calibration)
+    assert body.forward("back").ok and physics.cells[0] == (2, 3)
+    mate = SimBody(physics, 1, NOISE["none"], random.Random(1))
+    assert mate.turn(1).ok and mate.turn(1).ok and mate.forward("front").ok
+    assert physics.cells[1] == (3, 3) and body.sonar("back") == 8
+    result = body.forward("back")
+    assert result.ok and physics.cells[0] == (1, 3), (result, physics.cells[0], physics.offsets[0])
 
 
 def test_a_robot_facing_a_wall_refuses_to_drive(virtual_rig) -> None:
