@@ -174,26 +174,35 @@ class BrainStemBody:
         cells = round((middle - half) / cell) + (-1 if anchor == "front" else 1)
         return cells * cell + half - self.cal.sonar_offset_inches
 
-    def _pick_anchor(self) -> tuple[str | None, int]:
-        for side in ("front", "back"):
-            r = self._steady_range(side)
-            if 0 < r <= self.cal.sonar_range_inches:
-                return side, r
-        return None, 0
+    def _near_edge(self, anchor: str, reading: int) -> bool:
+        """Whether ``anchor`` reads within a cell of the sonar's range at some point of a forward.
+
+        There echoes from past the range read as nothing and the rest bias the median
+        short, by more than the half cell a forward's goal may be off.
+        """
+        farthest = reading + (self.cal.cell_inches if anchor == "back" else 0)
+        return farthest > self.cal.sonar_range_inches - self.cal.cell_inches
+
+    def _pick_anchor(self, asked: str | None, reading: int) -> tuple[str | None, int]:
+        """The anchor to measure a forward on, when ``asked`` read nothing or near the edge of the range.
+
+        The first of the asked one, front and back that is well inside the range; else
+        the nearest that reads anything; else none (dead reckoning).
+        """
+        readings = [(asked, reading)] if asked and reading else []
+        readings += [(side, self._steady_range(side)) for side in ("front", "back") if side != asked]
+        inside = [(side, r) for side, r in readings if r and not self._near_edge(side, r)]
+        if inside:
+            return inside[0]
+        return min(((side, r) for side, r in readings if r), key=lambda c: c[1], default=(None, 0))
 
     def forward(self, anchor: str | None) -> MoveResult:
         """Drive one cell forward, measured on ``anchor`` (``front``/``back``) or dead-reckoned."""
         if anchor not in (None, "front", "back"):
             raise ParameterError(f"an anchor is 'front', 'back' or None, not {anchor!r}")
         reading = self._steady_range(anchor) if anchor else 0
-        if not reading:
-            anchor, reading = self._pick_anchor()
-        elif anchor == "back" and reading + self.cal.cell_inches > self.cal.sonar_range_inches - self.cal.cell_inches / 2:
-            # Driving away from it would take the back anchor to the edge of the sonar's
-            # range, where echoes past the edge read as nothing and the rest bias it short.
-            ahead = self._steady_range("front")
-            if 0 < ahead < reading:
-                anchor, reading = "front", ahead
+        if not reading or self._near_edge(anchor, reading):  # type: ignore[arg-type]
+            anchor, reading = self._pick_anchor(anchor, reading)
         self.motions += 1
         if anchor is None:
             return self._dead_reckon()

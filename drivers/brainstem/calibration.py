@@ -51,9 +51,12 @@ class Calibration:
     sonar_range_inches: int = 240
     ranging_s: float = 0.070
     zero_retries: int = 2
-    #: Anchor ranges beyond this are the median of ``far_readings`` rangings.
+    #: Anchor ranges beyond this are the median of ``far_readings`` rangings. Five, not
+    #: three: an SRF08 reading 200 in away is a few inches off (README, "Simulation"), and
+    #: a forward starting a few inches off its cell's middle then snaps to the wrong
+    #: middle often enough to leave the robot a cell from where the team believes it.
     far_inches: int = 80
-    far_readings: int = 3
+    far_readings: int = 5
     reply_timeout_s: float = 0.25
     retries: int = 2
     link_down_s: float = 3.0

@@ -56,11 +56,12 @@ def open_rig(world: str = "tabletop", noise: str = "none", scale: float = SCALE,
     return Rig(physics, stems, server, link, cal)
 
 
-def open_virtual_rig(world: str = "tabletop", noise: str = "none", calibration: Calibration | None = None) -> Rig:
+def open_virtual_rig(world: str = "tabletop", noise: str = "none", calibration: Calibration | None = None,
+                     seed: int = 7) -> Rig:
     """Robot 1's stem of ``world`` on virtual time, as ``collective sim --body brainstem`` runs it."""
     physics = world_physics(load_world(world))
     clocks = [VirtualClock() for _ in physics.cells]
-    stems = team_stems(physics, NOISE[noise], 7, EmulatorConfig(baud=None))
+    stems = team_stems(physics, NOISE[noise], seed, EmulatorConfig(baud=None))
     server = PtyServer(stems, clocks).start()
     cal = calibration or Calibration()
     link = Link.open(server.paths[0], cal.link_config(), clocks[0])

@@ -14,7 +14,7 @@ from collective.drivers.brainstem.calibration import Calibration
 from collective.drivers.brainstem.devices import Servo, ServoConfig
 from collective.drivers.brainstem.emulator import Drive
 from collective.drivers.brainstem.errors import ParameterError
-from collective.heading import Heading
+from collective.heading import Heading, step
 from collective.sim.body import SimBody
 from collective.sim.models import NOISE
 
@@ -91,6 +91,30 @@ def test_a_forward_after_a_forward_does_not_chain_on_an_anchor_that_moved(virtua
     assert physics.cells[1] == (3, 3) and body.sonar("back") == 8
     result = body.forward("back")
     assert result.ok and physics.cells[0] == (1, 3), (result, physics.cells[0], physics.offsets[0])
+
+
+@pytest.mark.parametrize("seed", [6, 11, 19, 29])
+def test_driving_up_and_down_the_office_hallway_every_forward_result_tells_where_the_robot_is(make_rig,
+                                                                                             seed: int) -> None:
+    # Realistic noise, a 28-cell hallway: anchors far down it read a few inches off, and
+    # near the sonar's 240 in they read short (what lies past the edge reads as nothing).
+    # The seeds are among the first 40 whose runs, before anchors near the edge were
+    # avoided and far ones read five times, ended a forward two cells on or none.
+    rig = make_rig(virtual=True, world="office", noise="realistic", seed=seed,
+                   calibration=Calibration(reply_timeout_s=1.0))
+    physics, body, choices = rig.physics, BrainStemBody(rig.link, rig.calibration), random.Random(seed)
+    assert body.turn(1).ok and physics.headings[0] is Heading.EAST
+    wrong = []
+    for _ in range(60):
+        cell, heading = physics.cells[0], physics.headings[0]
+        if physics.world.is_blocked(*step(cell, heading)) or choices.random() < 0.15:
+            body.turn(1)
+            body.turn(1)
+            continue
+        result = body.forward(choices.choice(["front", "back", None]))
+        if physics.cells[0] != (step(cell, heading) if result.ok else cell):
+            wrong.append((cell, physics.cells[0], result))
+    assert not wrong
 
 
 def test_a_robot_facing_a_wall_refuses_to_drive(virtual_rig) -> None:
