@@ -19,8 +19,9 @@ Three things differ, each because the thesis's robots suffered from it:
 A forward's result says whether the robot is now in the next cell, since that is what
 the mapping task believes of it: one that gives up (no progress, out of pulses) within
 half a cell of its goal has crossed into the next cell and succeeds, off its middle; one
-that chains on the last goal does so only if the anchor still reads that goal, for an
-anchor that moved meanwhile (a teammate) would send the robot cells past the next.
+that chains on the last goal does so only if the anchor still reads what it read when
+that forward stopped, for an anchor that moved meanwhile (a teammate) would send the
+robot cells past the next.
 
 Pulses sleep on the link's clock: real time on hardware, and on an emulated stem its
 virtual time, so that a pulse lasts exactly as long as asked however busy the host is.
@@ -67,8 +68,8 @@ class BrainStemBody:
         self.motions = 0
         self._light_at: dict[str, int] = {}
         self.misreads = 0
-        #: (motions, anchor, goal) of the last forward that reached its goal.
-        self._last_goal: tuple[int, str, float] | None = None
+        #: (motions, anchor, goal, last reading) of the last forward that reached its goal.
+        self._last_goal: tuple[int, str, float, int] | None = None
 
     # -- sensing ------------------------------------------------------------------------
     def _ranging(self, side: str) -> Ranging:
@@ -174,27 +175,30 @@ class BrainStemBody:
         cells = round((middle - half) / cell) + (-1 if anchor == "front" else 1)
         return cells * cell + half - self.cal.sonar_offset_inches
 
+    def _farthest(self, anchor: str, reading: int) -> int:
+        """The farthest ``anchor`` reads during a forward: a back anchor grows by a cell."""
+        return reading + (self.cal.cell_inches if anchor == "back" else 0)
+
     def _near_edge(self, anchor: str, reading: int) -> bool:
         """Whether ``anchor`` reads within a cell of the sonar's range at some point of a forward.
 
         There echoes from past the range read as nothing and the rest bias the median
         short, by more than the half cell a forward's goal may be off.
         """
-        farthest = reading + (self.cal.cell_inches if anchor == "back" else 0)
-        return farthest > self.cal.sonar_range_inches - self.cal.cell_inches
+        return self._farthest(anchor, reading) > self.cal.sonar_range_inches - self.cal.cell_inches
 
     def _pick_anchor(self, asked: str | None, reading: int) -> tuple[str | None, int]:
         """The anchor to measure a forward on, when ``asked`` read nothing or near the edge of the range.
 
         The first of the asked one, front and back that is well inside the range; else
-        the nearest that reads anything; else none (dead reckoning).
+        the one that stays farthest from the edge; else none (dead reckoning).
         """
         readings = [(asked, reading)] if asked and reading else []
         readings += [(side, self._steady_range(side)) for side in ("front", "back") if side != asked]
         inside = [(side, r) for side, r in readings if r and not self._near_edge(side, r)]
         if inside:
             return inside[0]
-        return min(((side, r) for side, r in readings if r), key=lambda c: c[1], default=(None, 0))
+        return min(((side, r) for side, r in readings if r), key=lambda c: self._farthest(*c), default=(None, 0))
 
     def forward(self, anchor: str | None) -> MoveResult:
         """Drive one cell forward, measured on ``anchor`` (``front``/``back``) or dead-reckoned."""
@@ -211,7 +215,7 @@ class BrainStemBody:
         sign = 1 if anchor == "front" else -1   # a front reading shrinks as we go, a back one grows
         last = self._last_goal
         if (last is not None and last[:2] == (self.motions - 1, anchor)
-                and abs(reading - last[2]) <= self.cal.cell_inches / 2):
+                and abs(reading - last[3]) <= self.cal.cell_inches / 2):
             goal = last[2] - sign * self.cal.cell_inches
         else:
             goal = self._goal(reading, anchor)
@@ -219,7 +223,8 @@ class BrainStemBody:
         while (remaining := sign * (reading - goal)) > self.cal.anchor_tolerance_inches:
             if pulses >= self.cal.max_pulses:
                 return self._short(remaining, pulses, f"still {remaining:.0f} in short after {pulses} pulses")
-            seconds = self._pulse(remaining, self._speed)
+            # Never slower than calibrated: a pulse that slipped must not make the next one overshoot.
+            seconds = self._pulse(remaining, max(self._speed, self.cal.forward_inches_per_s))
             self._drive(self.cal.forward, seconds)
             pulses += 1
             now = self._steady_range(anchor, reading)
@@ -232,7 +237,7 @@ class BrainStemBody:
                 stalls += 1
                 if stalls >= STALL_PULSES:
                     return self._short(sign * (reading - goal), pulses, f"no progress on the {anchor} sonar ({now} in)")
-        self._last_goal = (self.motions, anchor, goal)
+        self._last_goal = (self.motions, anchor, goal, reading)
         self._hold_heading()
         return MoveResult(True, max(pulses, 1))
 
