@@ -101,6 +101,12 @@ def _emulate(args: argparse.Namespace) -> int:
     stem.faults.mute_after = args.mute_after
     server = PtyServer([stem])
     print(server.paths[0], flush=True)
+    # A robot process believes its TOML's [start]: a start that differs puts its whole map
+    # and every pose it reports off by as much as the two differ (README, collective brainstem).
+    x, y = physics.cells[args.robot - 1]
+    heading = physics.headings[args.robot - 1].name.lower()
+    print(f"collective: robot {args.robot} of {world.name} stands at {x},{y} facing {heading}: "
+          f'its TOML needs [start] x = {x}, y = {y}, heading = "{heading}"', file=sys.stderr, flush=True)
     try:
         server.serve_forever()
     except KeyboardInterrupt:

@@ -205,7 +205,7 @@ class BrainStemBody:
         if anchor not in (None, "front", "back"):
             raise ParameterError(f"an anchor is 'front', 'back' or None, not {anchor!r}")
         reading = self._steady_range(anchor) if anchor else 0
-        if not reading or self._near_edge(anchor, reading):  # type: ignore[arg-type]
+        if anchor is None or not reading or self._near_edge(anchor, reading):
             anchor, reading = self._pick_anchor(anchor, reading)
         self.motions += 1
         if anchor is None:

@@ -223,7 +223,7 @@ class Found:
 
 
 def module_value(link: Link, module: int, param: int, count: int) -> bytes:
-    """System parameter ``param`` of ``module``: cmdVAL_GET ``[m] 02 11 id``, answered by cmdVAL ``[m] n+2 82 id v...``."""
+    """System parameter ``param`` of ``module``: cmdVAL_GET ``[m] 02 11 id``, answered ``[m] n+2 82 id v...``."""
     def parse(p: Packet) -> bytes | None:
         if p.address != module or p.command != Cmd.VAL:
             return None

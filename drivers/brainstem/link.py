@@ -105,6 +105,7 @@ class Link:
         self._request_lock = threading.Lock()
         self._stop = threading.Event()
         self._interrupted = threading.Event()
+        self._interrupt_lock = threading.Lock()
         self._failure: BaseException | None = None
         self.last_rx = time.monotonic()
         self.port.timeout = self.config.idle_gap_s
@@ -202,9 +203,10 @@ class Link:
         thread was writing; if the line stays busy for ``lock_wait_s`` (a write stuck on
         a line that takes no bytes) they are given up, and so is a write that fails.
         """
-        if self._interrupted.is_set():
-            return
-        self._interrupted.set()
+        with self._interrupt_lock:   # two threads interrupting at once send the last packets once
+            if self._interrupted.is_set():
+                return
+            self._interrupted.set()
         with self._inbox.ready:
             self._inbox.ready.notify_all()
         packets = [p.encode() for p in last]

@@ -195,7 +195,9 @@ def test_brainstem_emulate_falls_silent_after_the_commands_it_was_told() -> None
             assert link.stats.heartbeats == heartbeats
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(timeout=SOON_S) == 0
-        assert "falls silent after 3 commands" in proc.stderr.read()
+        said = proc.stderr.read()
+        assert 'stands at 3,3 facing west: its TOML needs [start] x = 3, y = 3, heading = "west"' in said
+        assert "falls silent after 3 commands" in said
     finally:
         if proc.poll() is None:
             proc.kill()
