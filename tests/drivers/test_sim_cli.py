@@ -14,9 +14,11 @@ from collective.drivers.brainstem.calibration import Calibration
 from collective.drivers.brainstem.devices import probe
 from collective.drivers.brainstem.errors import ParameterError
 from collective.drivers.brainstem.link import Link, LinkConfig
-from collective.drivers.brainstem.bodies import brainstem_team, run_brainstem_sim
+from collective.drivers.brainstem.bodies import brainstem_team, emulated_bodies, emulated_spec, run_brainstem_sim
 from collective.drivers.cli import register
-from collective.sim.team import SimOptions
+from collective.sim.body import team_bodies
+from collective.sim.models import NOISE
+from collective.sim.team import LocalTeam, SimOptions
 from collective.sim.world import load_world
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -27,6 +29,26 @@ def test_a_team_on_emulated_brainstems_maps_the_tabletop_with_realistic_noise() 
                                           max_steps=300))
     assert report["done"] == "met"
     assert report["coverage"] >= 0.97 and report["accuracy"] >= 0.95
+
+
+@pytest.mark.parametrize("seed", [1, 8])
+def test_every_pose_a_team_on_emulated_brainstems_reports_is_where_its_robot_is(seed: int) -> None:
+    # The issue's "pose on a wall": a robot reports the pose it believes, moved a cell per
+    # successful forward. Before forwards' results followed the cell the robot ended in,
+    # both of these runs had robots believing themselves cells off, some inside walls.
+    options = SimOptions(load_world("office"), robots=3, seed=seed, noise="realistic", max_steps=400)
+    world = options.world
+    starts = world.with_robots(options.robots, seed)
+    physics, _ = team_bodies(world, starts, [f"r{i + 1}" for i in range(len(starts))], NOISE["realistic"], seed)
+    wrong = []
+    with emulated_bodies(physics, NOISE["realistic"], seed) as bodies:
+        team = LocalTeam.build(options, bodies=[(b, emulated_spec(physics)) for b in bodies])
+        while team.rotations < options.max_steps and team.step():
+            for i, robot in enumerate(team.robots):
+                if robot.board.pose != (*physics.cells[i], physics.headings[i]):
+                    wrong.append((team.rotations, robot.name, robot.board.pose, physics.cells[i]))
+    assert not wrong[:3]
+    assert all(r.done for r in team.robots)
 
 
 def _parser() -> argparse.ArgumentParser:
