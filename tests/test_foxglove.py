@@ -32,7 +32,8 @@ from websockets.sync.client import connect
 from collective.foxglove.channels import TeamChannels, jsonable, sample_from_message, sample_message, sample_topic
 from collective.foxglove.plot import PlotError, draw, timeline
 from collective.grid import FULL, UNKNOWN
-from collective.monitor import _subscribe, _wait_for_peer, map_of
+from collective.monitor import map_of
+from collective.transport.monitoring import hear_team, wait_for_peer
 from collective.recording import Recorder, read
 from collective.render import ROBOT_COLOURS
 from collective.sim.team import SimOptions
@@ -198,8 +199,8 @@ def run(tmp_path_factory):
             for name, line in (("record", "recording team"), ("cut", "recording team"), ("bridge", "bridging team")):
                 wait_for(folder / f"{name}.err", line)
             held["session"] = zenoh.open(ZenohSettings(mode="client", connect=[endpoint]).to_config())
-            held["subs"] = _subscribe(held["session"], TeamKeys("sim"), recorder.write)
-            assert _wait_for_peer(held["session"])
+            held["subs"] = hear_team(held["session"], TeamKeys("sim"), recorder.write)
+            assert wait_for_peer(held["session"], threading.Event())
 
         killed: dict[str, int] = {}
 
@@ -301,7 +302,8 @@ def test_a_recorder_killed_mid_run_leaves_a_file_read_up_to_the_cut(run, tmp_pat
         assert any(c.topic == "/r1/bb/pose" for _, c, _ in read)
         shown = collective("map", str(path), "--png", str(tmp_path / f"{path.stem}.png"))
         assert shown.returncode == 0, shown.stderr
-        assert "cut short" in shown.stderr and shown.stdout.count("#") > 10
+        drawn = shown.stdout.split("map written")[0]
+        assert "cut short" in shown.stderr and drawn.count("#") + drawn.count(".") > 10, shown.stdout
         assert (tmp_path / f"{path.stem}.png").stat().st_size > 500
 
 
@@ -441,3 +443,13 @@ def test_a_robot_turning_moves_its_frame_a_quarter_turn_per_heading():
         assert outs[0].log_time == int((1000.0 + seq) * 1e9)
     # The team frame's z points down: east is no turn, south a quarter turn from east towards +y.
     assert poses == {1: (0.0, 1.0), 2: (0.707, 0.707), 3: (1.0, 0.0), 0: (-0.707, 0.707)}
+
+
+def test_a_recording_started_before_the_team_holds_its_first_step(run):
+    from collective.foxglove.mcap_file import read_recording
+    from collective.transport.codec import decode
+
+    _, records = read_recording(run["folder"] / "run.mcap")
+    first = next(r for r in records if r.key == "collective/sim/r1/bb/pose")
+    x, y, h = run["team"].starts[0]
+    assert decode(first.payload)["v"] == [x, y, int(h)]  # where r1 stood before its first step
