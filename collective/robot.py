@@ -322,11 +322,14 @@ def _arbiter(name: str) -> Any:
     return ARBITERS[name]()
 
 
-def run_robot(config: RobotConfig, stopping: Any = None) -> int:
+def run_robot(config: RobotConfig, stopping: Any) -> int:
     """``collective run``: compose the robot (task, session, body) and run until SIGTERM or Ctrl-C.
 
-    ``stopping`` (a :class:`collective.stopping.Stop`) carries a signal that came while
-    the robot was still being composed (opening its session, waiting for its world).
+    ``stopping`` (a graceful :class:`collective.stopping.Stop`) carries the signals, also
+    one that comes while the robot is still being composed (opening its session, waiting
+    for its world). A signal interrupts the body at once, from the signal handler itself:
+    the loop may be waiting for the board lock that a cycle in the middle of a drive
+    pulse holds, and stopping must not wait for a body.
     """
     from collective.bodies import body_spec, open_body
     from collective.task import resolve_options
@@ -340,13 +343,17 @@ def run_robot(config: RobotConfig, stopping: Any = None) -> int:
     async def main(body: Body, spec: BodySpec, session: Any) -> int:
         stop = asyncio.Event()
         loop = asyncio.get_running_loop()
-        for sig in (signal.SIGTERM, signal.SIGINT):
-            loop.add_signal_handler(sig, stop.set)
-        if stopping is not None and stopping.is_set():
-            return 0
+        interrupt = getattr(body, "interrupt", None)
+
+        def on_signal() -> None:
+            if interrupt is not None:
+                interrupt()
+            loop.call_soon_threadsafe(stop.set)
+
+        stopping.on_stop(on_signal)
         return await RobotNode(config, task, options, body, spec, session).run(stop)
 
     with open_session(config.zenoh) as session, open_body(config, session, stopping) as body:
-        if stopping is not None and stopping.is_set():
+        if stopping.is_set():
             return 0
         return asyncio.run(main(body, body_spec(config, body), session))

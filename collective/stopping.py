@@ -44,7 +44,8 @@ class Stop:
             callback()
 
     def on_stop(self, callback: Callable[[], None]) -> None:
-        """Call ``callback`` (from the signal handler: keep it to setting flags) when a signal comes."""
+        """Call ``callback`` when a signal comes, from the signal handler: keep it quick and
+        thread-safe (set flags, interrupt a body, hand work to a loop)."""
         self._callbacks.append(callback)
         if self.event.is_set():
             callback()

@@ -70,7 +70,7 @@ def test_sim_stops_within_its_bound_at_twenty_moments_around_the_end():
     assert not any(left for _, _, left in results), results
 
 
-@pytest.mark.parametrize("command", ["world", "router", "emulate", "run"])
+@pytest.mark.parametrize("command", ["world", "router", "emulate", "run", "run-brainstem"])
 def test_serving_commands_stop_on_sigterm(command, tmp_path):
     endpoint = free_endpoint()
     procs: list[subprocess.Popen] = []
@@ -80,6 +80,12 @@ def test_serving_commands_stop_on_sigterm(command, tmp_path):
         args = ["router", "--listen", endpoint]
     elif command == "emulate":
         args = ["brainstem", "emulate", "--world", "tabletop"]
+    elif command == "run-brainstem":  # a robot driving an emulated BrainStem at life's pace: slow replies
+        toml = tmp_path / "r1.toml"
+        toml.write_text('robot = "r1"\n[team]\nname = "stems"\nmembers = ["r1"]\n'
+                        f'[zenoh]\nlisten = ["{endpoint}"]\n'
+                        '[body]\nkind = "brainstem"\nport = "brainstem://office?robot=1&noise=realistic"\n')
+        args = ["run", "--config", str(toml)]
     else:  # a robot whose world is up and mapping with it
         procs.append(subprocess.Popen([sys.executable, "-m", "collective", "world", "--world", "tabletop",
                                        "--robots", "1", "--noise", "none", "--listen", endpoint],

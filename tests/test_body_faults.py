@@ -1,0 +1,95 @@
+"""A body that fails, in a real robot process: a BrainStem stem that stops answering.
+
+The robot drives an emulated stem through pyserial (a ``brainstem://`` URL) that falls
+silent after a number of commands. The body's errors are counted and logged; once the
+robot gives its body up it says so on its board and its log key and drops its
+liveliness, so its teammate skips it at once rather than after a hop timeout.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import msgpack
+
+from collective.sim.zenoh_team import free_endpoint
+from collective.transport.config import ZenohSettings
+from collective.transport.keys import TeamKeys
+from collective.transport.link import open_session
+from collective.transport.monitoring import hear_team
+
+KEYS = TeamKeys("stems")
+HOP_TIMEOUT_S = 0.25
+
+
+def _toml(name: str, port: str, listen: str, connect: str) -> str:
+    return (f'robot = "{name}"\n[team]\nname = "stems"\nmembers = ["r1", "r2"]\n'
+            f'[start]\nx = {1 if name == "r1" else 2}\ny = 1\nheading = "north"\n'
+            f'[zenoh]\nlisten = ["{listen}"]\nconnect = [{connect}]\n'
+            f'[body]\nkind = "brainstem"\nport = "{port}"\n'
+            f'[calibration]\ntime_scale = 20.0\nranging_s = 0.004\nreply_timeout_s = 0.2\n')
+
+
+def test_a_stem_that_stops_answering_leaves_the_ring_at_once_and_says_why(tmp_path):
+    a, b = free_endpoint(), free_endpoint()
+    robots = {
+        "r1": _toml("r1", "brainstem://tabletop?robot=1&scale=20&mute_after=60", a, ""),
+        "r2": _toml("r2", "brainstem://tabletop?robot=2&scale=20", b, f'"{a}"'),
+    }
+    events: list[tuple[float, str, str, bytes]] = []
+    lock = threading.Lock()
+
+    def heard(kind: str, key: str, payload: bytes) -> None:
+        with lock:
+            events.append((time.monotonic(), kind, key, payload))
+
+    procs = []
+    with open_session(ZenohSettings(mode="peer", connect=[a, b])) as watcher:
+        hear_team(watcher, KEYS, heard)
+        try:
+            for name, text in robots.items():
+                (tmp_path / f"{name}.toml").write_text(text)
+                with open(tmp_path / f"{name}.log", "w") as log:
+                    procs.append(subprocess.Popen([sys.executable, "-m", "collective", "run", "--config",
+                                                   str(tmp_path / f"{name}.toml")], stdout=log,
+                                                  stderr=subprocess.STDOUT, start_new_session=True))
+            deadline = time.monotonic() + 90
+
+            def fault_said() -> float | None:
+                with lock:
+                    return next((t for t, k, key, p in events if key == KEYS.log("r1") and
+                                 b"body faulted" in p), None)
+
+            while time.monotonic() < deadline and fault_said() is None:
+                time.sleep(0.05)
+            t_fault = fault_said()
+            assert t_fault is not None, (tmp_path / "r1.log").read_text()[-2000:]
+            # r2 keeps the ring going alone: it takes the token again after r1 left.
+            while time.monotonic() < t_fault + 5:
+                with lock:
+                    if sum(1 for t, k, key, p in events if key == KEYS.ring("r2") and t > t_fault) >= 3:
+                        break
+                time.sleep(0.05)
+        finally:
+            for p in procs:
+                if p.poll() is None:
+                    os.killpg(p.pid, signal.SIGTERM)
+            for p in procs:
+                p.wait(timeout=15)
+    with lock:
+        gone = next(t for t, k, key, _ in events if k == "gone" and key == KEYS.alive("r1"))
+        fault = [msgpack.unpackb(p) for t, k, key, p in events if key == KEYS.entry("r1", "fault")]
+        r2_turns = sum(1 for t, k, key, p in events if key == KEYS.ring("r2") and t > t_fault)
+    log = (tmp_path / "r1.log").read_text()
+    assert "body failure 1 in a row" in log and "body failure 3 in a row" in log, log[-2000:]
+    assert fault and fault[-1]["v"].split(":")[0] in ("ReplyTimeoutError", "LinkDownError"), fault
+    # Visible to the team within the ring's hop timeout of the robot giving its body up.
+    print(f"r1's fault said to its liveliness gone: {1000 * (gone - t_fault):.1f} ms")
+    assert gone - t_fault < HOP_TIMEOUT_S, (gone - t_fault)
+    assert r2_turns >= 3
+    assert procs[0].returncode == 0  # it kept serving its board until told to stop, then stopped cleanly
