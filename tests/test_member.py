@@ -23,6 +23,14 @@ def _member(name: str, members: list[str], now: float = 1000.0) -> Member:
     return Member(KEYS, name, board, Ring("t", name, members, now=now, eager=True))
 
 
+def _pair(now: float = 1000.0) -> tuple[Member, Member]:
+    """Two members that have heard each other's liveliness."""
+    r1, r2 = _member("r1", ["r1", "r2"], now), _member("r2", ["r1", "r2"], now)
+    for m, other in ((r1, "r2"), (r2, "r1")):
+        m.heard(KEYS.alive(other), b"", "alive", now)
+    return r1, r2
+
+
 def _bus(members: list[Member], sender: Member, outputs: list, now: float, drop=lambda key: False) -> None:
     """Carry every put to every other member (like Zenoh), and what that makes them say,
     until nothing more is put (bounded); ``drop`` loses puts on the keys it names."""
@@ -67,10 +75,8 @@ def test_intake_rejects_and_counts_what_is_not_the_teams():
 
 
 def test_two_members_take_turns_and_each_gets_the_others_entries():
-    r1, r2 = _member("r1", ["r1", "r2"]), _member("r2", ["r1", "r2"])
+    r1, r2 = _pair()
     now = 1000.0
-    for m, other in ((r1, "r2"), (r2, "r1")):
-        m.heard(KEYS.alive(other), b"", "alive", now)
     r1.board.blackboard.put("status", "hello from r1", "test")
     r2.board.blackboard.put("status", "hello from r2", "test")
     now = _settle([r1, r2], now)
@@ -101,10 +107,8 @@ def test_a_member_answers_queries_by_key_expression():
 
 
 def test_a_forged_entry_under_my_name_is_said_and_overwritten_above_the_forger():
-    r1, r2 = _member("r1", ["r1", "r2"]), _member("r2", ["r1", "r2"])
+    r1, r2 = _pair()
     now = 1000.0
-    for m, other in ((r1, "r2"), (r2, "r1")):
-        m.heard(KEYS.alive(other), b"", "alive", now)
     r1.board.blackboard.put("status", "the truth", "test")
     now = _settle([r1, r2], now)
     forged = encode({"v": "a lie", "o": "r1", "s": 10 ** 9, "t": now})
@@ -118,10 +122,8 @@ def test_a_forged_entry_under_my_name_is_said_and_overwritten_above_the_forger()
 
 
 def test_a_member_asks_for_what_the_token_says_it_lacks_and_merges_the_replies():
-    r1, r2 = _member("r1", ["r1", "r2"]), _member("r2", ["r1", "r2"])
+    r1, r2 = _pair()
     now = 1000.0
-    for m, other in ((r1, "r2"), (r2, "r1")):
-        m.heard(KEYS.alive(other), b"", "alive", now)
     r2.board.blackboard.put("status", "missed", "test")
     # r2's status never reaches r1 (a dropped sample): its token says what r1 lacks.
     _settle([r1, r2], now, drop=lambda key: key.endswith("r2/bb/status"))
