@@ -62,8 +62,9 @@ def test_same_seed_same_run_and_report_shape():
     timed = ("ring", "wall_s")  # measured durations: the only things allowed to differ
     assert {k: v for k, v in a.items() if k not in timed} == {k: v for k, v in b.items() if k not in timed}
     assert a["ring"]["rotations"] == b["ring"]["rotations"]
-    assert set(a) == {"world", "task", "robots", "seed", "done", "steps", "robot_steps", "coverage", "accuracy",
-                      "overlap", "ring", "wall_s", "transport", "faults", "survivors"}
+    assert set(a) == {"world", "task", "robots", "seed", "done", "steps", "robot_steps", "t90", "travel_overlap",
+                      "straggler", "coverage", "accuracy", "overlap", "ring", "wall_s", "transport", "faults",
+                      "survivors"}
     assert a["transport"] == "local" and a["faults"] == [] and a["survivors"] == ["r1", "r2"]
     assert a["steps"] == max(a["robot_steps"]) and len(a["robot_steps"]) == 2
     assert set(a["ring"]) == {"rotations", "hop_ms_p50", "hop_ms_p99"}

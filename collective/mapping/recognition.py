@@ -53,6 +53,11 @@ class ObjectRecognition:
         self.met: str | None = None
         self._last_cell: Cell | None = None
         self._through = False
+        #: Cells entered so far, and the perimeter pass's (cell, heading, action) choices
+        #: with the count when each was first made: making one again after moving is a
+        #: closed loop.
+        self._moves = 0
+        self._pass_states: dict[tuple[Cell, Heading, str], int] = {}
         #: Cells the map calls free where the sonar found something in the way.
         self.obstructed: set[Cell] = set()
 
@@ -62,6 +67,7 @@ class ObjectRecognition:
             self._begin_perimeter(board, first=True)
         if board.cell != self._last_cell:
             self._last_cell, self.turns_in_place, self._through = board.cell, 0, False
+            self._moves += 1
         self._action = self._decide(board)
         if self._action == "forward" and self._anchor_ok(board):
             return 0.0
@@ -99,6 +105,7 @@ class ObjectRecognition:
             # neighbours still go opposite ways.
             self.hand = ("left", "right")[board.config.team.index(board.robot) % 2]
         self.start = board.cell
+        self._pass_states = {}
         board.blackboard.put("hand", self.hand, self.name)
         self._set_mode(board, "perimeter")
         if first:
@@ -115,7 +122,23 @@ class ObjectRecognition:
         return "none"
 
     def _follow_wall(self, board: MappingBoard) -> str | None:
-        """The hand rule's next action, or ``None`` when the pass is over."""
+        """The hand rule's next action, or ``None`` when the pass is over.
+
+        Besides meeting a teammate's track and coming back to its start, a pass is over
+        when the robot makes, in the same cell and facing the same way, a choice it made
+        before in this pass, having moved since: it is going round a loop that does not
+        pass its start (a pillar, when it started away from any wall), which it would
+        otherwise follow for ever. (The same cell and heading with another choice is no
+        loop: the map has grown, say at a room's door on the way out.)
+        """
+        action = self._hand_rule(board)
+        if action is None:
+            return None
+        first = self._pass_states.setdefault((board.cell, board.heading, action), self._moves)
+        return None if first < self._moves else action
+
+    def _hand_rule(self, board: MappingBoard) -> str | None:
+        """Keep the wall on the hand side; ``None`` on meeting a teammate or closing the loop."""
         hand, other = self.hand, OTHER[self.hand]
         passable = {s: board.side_state(s) != "blocked" for s in ("front", hand, other)}
         if self._through and passable["front"]:

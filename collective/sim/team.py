@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Any, Callable
 
 from collective.arbiter import ARBITERS, Cycle
@@ -17,7 +18,7 @@ from collective.heading import Heading
 from collective.render import MapPicture
 from collective.sim.body import team_bodies
 from collective.sim.models import NOISE
-from collective.sim.report import build_report, picture
+from collective.sim.report import Timeline, build_report, picture
 from collective.sim.world import World
 from collective.task import RobotSetup, Task, TeamView
 from collective.tasks import DEFAULT_TASK, load_task
@@ -82,6 +83,8 @@ class LocalTeam:
     paths: dict[str, list[tuple[int, int]]] = field(default_factory=dict)
     #: When a list, each robot cycle's duration (cycle and publication) is appended.
     cycle_seconds: list[float] | None = None
+    #: Coverage over time and where every robot stood at every step (t90, travel overlap).
+    timeline: Timeline | None = None
 
     @classmethod
     def build(cls, options: SimOptions, clock: Callable[[], float] = time.time,
@@ -94,13 +97,19 @@ class LocalTeam:
         if bodies is None:
             _, sim = team_bodies(world, starts, names, NOISE[options.noise], options.seed)
             bodies = list(sim)
-        team = cls(options, task, starts=starts)
+        team = cls(options, task, starts=starts, timeline=Timeline(world, starts, names))
         for name, start, body in zip(names, starts, bodies):
             team.robots.append(build_robot(task, values, options.arbiter, name, names, start, body, clock))
+            team.robots[-1].board.blackboard.subscribe(partial(team._learn, name))
         for robot in team.robots:
             team.paths[robot.name] = [robot.board.cell]
             team._share(robot)
         return team
+
+    def _learn(self, robot: str, e: Any) -> None:
+        """A robot's board stored ``e``: the timeline takes what the robot wrote itself."""
+        if self.timeline is not None and e.owner == robot:
+            self.timeline.learn(e)
 
     def _share(self, sender: SimRobot) -> None:
         """Merge the sender's new own entries into every teammate's board."""
@@ -129,11 +138,15 @@ class LocalTeam:
             if self.cycle_seconds is not None:
                 self.cycle_seconds.append(time.perf_counter() - t0)
             robot.steps += 1
+            if self.timeline is not None:
+                self.timeline.stood(robot.name, robot.board.pose, self.rotations + 1)
             if robot.board.cell != self.paths[robot.name][-1]:
                 self.paths[robot.name].append(robot.board.cell)
             self._share(robot)
         if active:
             self.rotations += 1
+            if self.timeline is not None:
+                self.timeline.step_done(self.rotations)
         return active
 
     def run(self, progress: Callable[[LocalTeam], None] | None = None, every: int = 25) -> str:
@@ -165,6 +178,6 @@ class LocalTeam:
     def report(self, done: str, wall_s: float) -> dict[str, object]:
         result = build_report(self.options.world, self.options.seed, self.starts, [r.steps for r in self.robots],
                               done, self.rotations, self.hop_seconds, wall_s, self.task.name,
-                              self.task.figures(self.view()))
+                              self.task.figures(self.view()), self.timeline)
         result.update(transport="local", faults=[], survivors=[r.name for r in self.robots])
         return result
