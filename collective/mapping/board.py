@@ -16,6 +16,7 @@ from collective.blackboard import Entry
 from collective.body import BodySpec
 from collective.grid import DEFAULT_BOUND, FULL, Tile, TileError
 from collective.heading import Heading, step
+from collective.mapping.coordination import is_claim
 from collective.task import BoardPath, RobotSetup, Schema, is_pose, is_track
 from collective.taskboard import TaskBoard
 from collective.teammap import MAP_SECTION, MergeRule, TeamMap, parse_tile_path
@@ -32,7 +33,10 @@ SCHEMA = Schema((
     BoardPath("anchor", "the object that measures the robot's progress"),
     BoardPath("motion", "the motion behaviors ask actuator management for"),
     BoardPath("last_motion", "how the last motion went"),
-    BoardPath("target", "the cell exploration is heading for"),
+    BoardPath("claim", "the frontier stand exploration goes for and the steps still to go: [x, y, steps], "
+                       "or none (see collective.mapping.coordination)", is_claim),
+    BoardPath("make_room", "the teammate asked to step out of the way (or none)",
+              lambda v: None if v is None or isinstance(v, str) else f"{v!r} is not a robot name"),
     BoardPath("status", "a few words on what the robot is doing"),
     BoardPath("error", "the latest thing that went wrong"),
 ))

@@ -1,17 +1,22 @@
-"""Where the unknown is: frontier cells and the shortest way to the nearest one.
+"""Where the unknown is: frontier stands and how far each is, over known-empty cells.
 
 A frontier stand is a known-empty cell next to an unknown one: standing there, the
-sonars will learn something. Breadth-first search over known-empty cells finds the
-nearest, expanding ahead first, then to the sides, then back, so among equally near
-targets the robot keeps its heading and avoids going back the way it came.
+sonars will learn something. :func:`reach` measures the way from the robot to every
+cell within a distance, with a breadth-first search in C (scipy's ``csgraph``) over a
+box of the map just big enough for that distance: a robot looking for a frontier a few
+cells away pays for those cells only, and one whose nearest frontier is across the map
+pays for one search of it (README, "The mapping task"). Turns cost a cycle each, as
+moves do, so the search counts them.
 """
 
 from __future__ import annotations
 
-from collections import deque
-from typing import Callable, Collection
+from dataclasses import dataclass
+from typing import Collection
 
 import numpy as np
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
 
 from collective.grid import EMPTY, UNKNOWN, OccupancyGrid
 from collective.heading import Heading
@@ -21,54 +26,26 @@ Cell = tuple[int, int]
 
 def frontier_mask(view: OccupancyGrid) -> tuple[np.ndarray, int, int]:
     """A boolean array of frontier stands and the team-frame coordinate of its [0, 0]."""
-    padded = np.pad(view.cells, 1, constant_values=UNKNOWN)
-    unknown = padded == UNKNOWN
-    near_unknown = unknown[:-2, 1:-1] | unknown[2:, 1:-1] | unknown[1:-1, :-2] | unknown[1:-1, 2:]
     ox, oy = view.origin
-    return (view.cells == EMPTY) & near_unknown, ox, oy
+    h, w = view.cells.shape
+    return _stands(view, ox, oy, w, h), ox, oy
+
+
+def _stands(view: OccupancyGrid, x0: int, y0: int, w: int, h: int) -> np.ndarray:
+    """Frontier stands in the box of ``w`` x ``h`` cells at (x0, y0)."""
+    return _stands_of(view.window(x0 - 1, y0 - 1, w + 2, h + 2))
+
+
+def _stands_of(around: np.ndarray) -> np.ndarray:
+    """Frontier stands of a box, from its cells with a one-cell margin."""
+    unknown = around == UNKNOWN
+    near_unknown = unknown[:-2, 1:-1] | unknown[2:, 1:-1] | unknown[1:-1, :-2] | unknown[1:-1, 2:]
+    return (around[1:-1, 1:-1] == EMPTY) & near_unknown
 
 
 def has_frontier(view: OccupancyGrid) -> bool:
     """Whether any known-empty cell borders an unknown one (reachable or not)."""
     return bool(frontier_mask(view)[0].any())
-
-
-def plan_to_frontier(view: OccupancyGrid, start: Cell, heading: Heading,
-                     blocked: Collection[Cell] = (), accept: Callable[[Cell], bool] = lambda c: True,
-                     ) -> list[Cell] | None:
-    """The path (start excluded) to the nearest acceptable frontier stand, or ``None``.
-
-    The start cell is passable whatever the map says (the robot is standing on it);
-    ``blocked`` cells (teammates) are not.
-    """
-    stands, ox, oy = frontier_mask(view)
-    h, w = stands.shape
-    cells = view.cells
-    order = (heading, heading.left(), heading.right(), heading.back())
-    steps = [(d.dx, d.dy) for d in order]
-    came: dict[Cell, Cell | None] = {start: None}
-    queue = deque([start])
-    blocked = set(blocked)
-    while queue:
-        cur = queue.popleft()
-        cx, cy = cur
-        j, i = cx - ox, cy - oy
-        if cur != start and 0 <= i < h and 0 <= j < w and stands[i, j] and accept(cur):
-            path = []
-            node: Cell | None = cur
-            while node is not None and node != start:
-                path.append(node)
-                node = came[node]
-            return path[::-1]
-        for dx, dy in steps:
-            nxt = (cx + dx, cy + dy)
-            if nxt in came or nxt in blocked:
-                continue
-            nj, ni = nxt[0] - ox, nxt[1] - oy
-            if 0 <= ni < h and 0 <= nj < w and cells[ni, nj] == EMPTY:
-                came[nxt] = cur
-                queue.append(nxt)
-    return None
 
 
 def is_stand(view: OccupancyGrid, cell: Cell) -> bool:
@@ -77,3 +54,183 @@ def is_stand(view: OccupancyGrid, cell: Cell) -> bool:
     if view.get(x, y) != EMPTY:
         return False
     return any(view.get(x + dx, y + dy) == UNKNOWN for dx, dy in ((1, 0), (-1, 0), (0, 1), (0, -1)))
+
+
+@dataclass
+class Reach:
+    """How many cycles the robot needs to reach each cell of a box, over known-empty cells.
+
+    A cycle is one move forward or one quarter turn, so the search runs over (cell,
+    heading) states: the robot's real time, turns included. ``dist[i, j]`` is the
+    cycles to stand on cell ``(x0 + j, y0 + i)`` facing any way (``inf``: not within
+    ``limit``, or not reachable); ``stands`` marks the box's frontier stands.
+    ``complete`` says the box holds every known cell, so what is not reached is not
+    reachable at all.
+    """
+
+    start: Cell
+    x0: int
+    y0: int
+    dist: np.ndarray
+    #: Per state (cell index * 4 + heading): cycles.
+    state_dist: np.ndarray
+    stands: np.ndarray
+    limit: int
+    complete: bool
+
+    def reached_stands(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The frontier stands reached (start excluded): their x, y and cycles."""
+        ok = self.stands & np.isfinite(self.dist)
+        ok[self.start[1] - self.y0, self.start[0] - self.x0] = False
+        i, j = np.nonzero(ok)
+        return j + self.x0, i + self.y0, self.dist[i, j]
+
+    def path(self, target: Cell) -> list[Cell]:
+        """The cells of a quickest way to ``target`` (start excluded)."""
+        h, w = self.dist.shape
+        i, j = target[1] - self.y0, target[0] - self.x0
+        if not (0 <= i < h and 0 <= j < w) or not np.isfinite(self.dist[i, j]):
+            return []
+        # Walk back one cycle at a time: to the cell behind (it came forward) when that
+        # is a cycle nearer, else to a quarter turn that is.
+        states = self.state_dist.reshape(h, w, 4)
+        hd = int(np.argmin(states[i, j]))
+        back = [target]
+        while states[i, j, hd] > 0:
+            d = states[i, j, hd] - 1
+            heading = Heading(hd)
+            pi, pj = i - heading.dy, j - heading.dx
+            if 0 <= pi < h and 0 <= pj < w and states[pi, pj, hd] == d:
+                i, j = pi, pj
+                back.append((j + self.x0, i + self.y0))
+            else:
+                hd = (hd + 1) % 4 if states[i, j, (hd + 1) % 4] == d else (hd + 3) % 4
+        return back[::-1][1:]
+
+
+class Planner:
+    """Searches a robot's map; keeps the index arrays of the box shapes it searched last,
+    since a box of the same radius has the same shape wherever the robot is."""
+
+    KEPT = 8
+
+    def __init__(self) -> None:
+        self._shapes: dict[tuple[int, int], _Structure] = {}
+
+    def reach(self, view: OccupancyGrid, start: Cell, heading: Heading, limit: int,
+              blocked: Collection[Cell] = ()) -> Reach:
+        """Cycles from ``start`` facing ``heading`` to the cells within ``limit`` of them,
+        over known-empty cells (every cell, when the box of that radius holds the map).
+
+        The start is passable whatever the map says (the robot stands on it);
+        ``blocked`` cells (teammates, obstructions) are not.
+        """
+        ox, oy = view.origin
+        sh, sw = view.cells.shape
+        # No cell within ``limit`` cycles lies outside the box of that Manhattan radius,
+        # and none beyond the map's storage is known.
+        x0, y0 = max(start[0] - limit, ox), max(start[1] - limit, oy)
+        x1, y1 = min(start[0] + limit + 1, ox + sw), min(start[1] + limit + 1, oy + sh)
+        complete = (x0, y0, x1, y1) == (ox, oy, ox + sw, oy + sh)
+        if complete:
+            limit = 6 * sw * sh  # the whole map is in the box: search all of it
+        w, h = x1 - x0, y1 - y0
+        # One copy with a one-cell margin gives both the passable cells and the stands.
+        around = view.window(x0 - 1, y0 - 1, w + 2, h + 2)
+        stands = _stands_of(around)
+        passable = around[1:-1, 1:-1] == EMPTY
+        for bx, by in blocked:
+            if x0 <= bx < x0 + w and y0 <= by < y0 + h:
+                passable[by - y0, bx - x0] = False
+        si, sj = start[1] - y0, start[0] - x0
+        passable[si, sj] = True
+        structure = self._shapes.pop((h, w), None) or _Structure(h, w)
+        self._shapes[(h, w)] = structure  # most recent last
+        while len(self._shapes) > self.KEPT:
+            del self._shapes[next(iter(self._shapes))]
+        state_dist = dijkstra(structure.graph(passable), indices=(si * w + sj) * 4 + int(heading),
+                              unweighted=True, limit=limit)
+        dist = state_dist.reshape(h, w, 4).min(axis=2)
+        return Reach(start, x0, y0, dist, state_dist, stands, limit, complete)
+
+    def near(self, view: OccupancyGrid, start: Cell, heading: Heading, limit: int,
+             blocked: Collection[Cell] = ()) -> Reach:
+        """Like :meth:`reach`, for the nearest stands: a wave of numpy steps over a small
+        box that stops at the first cycle reaching a stand (its ``limit`` says which).
+
+        Most frontiers are a few cells away, and for them a handful of array steps
+        costs less than building a graph; :meth:`reach` takes the farther ones.
+        """
+        x0, y0, side = start[0] - limit, start[1] - limit, 2 * limit + 1
+        around = view.window(x0 - 1, y0 - 1, side + 2, side + 2)
+        stands = _stands_of(around)
+        passable = around[1:-1, 1:-1] == EMPTY
+        for bx, by in blocked:
+            if x0 <= bx < x0 + side and y0 <= by < y0 + side:
+                passable[by - y0, bx - x0] = False
+        passable[limit, limit] = True
+        open_ = np.repeat(passable[:, :, None], 4, axis=2)
+        dist = np.full((side, side, 4), np.inf)
+        front = np.zeros((side, side, 4), dtype=bool)
+        front[limit, limit, int(heading)] = True
+        dist[front] = 0
+        seen = front.copy()
+        level, died_out = 0, False
+        while level < limit:
+            level += 1
+            new = np.zeros_like(front)
+            new[:-1, :, 0] = front[1:, :, 0]  # forward, per heading: N, E, S, W
+            new[:, 1:, 1] = front[:, :-1, 1]
+            new[1:, :, 2] = front[:-1, :, 2]
+            new[:, :-1, 3] = front[:, 1:, 3]
+            new[:, :, 1:] |= front[:, :, :-1]  # a quarter turn right
+            new[:, :, 0] |= front[:, :, 3]
+            new[:, :, :-1] |= front[:, :, 1:]  # and left
+            new[:, :, 3] |= front[:, :, 0]
+            new &= open_ & ~seen
+            if not new.any():
+                died_out = True  # all the robot can reach is in the box, and found
+                break
+            dist[new] = level
+            seen |= new
+            front = new
+            if (stands & new.any(axis=2)).any():
+                break
+        return Reach(start, x0, y0, dist.min(axis=2), dist.reshape(-1), stands, level, died_out)
+
+
+class _Structure:
+    """The (cell, heading) graph of an ``h`` x ``w`` box with every cell passable: from
+    each state (cell index * 4 + heading), forward to the next cell and a quarter turn
+    either way. A search keeps the edges its passable cells allow, straight into CSR
+    form, row by row, with no sort."""
+
+    def __init__(self, h: int, w: int) -> None:
+        cells = np.arange(h * w, dtype=np.int32).reshape(h, w)
+        ahead = np.full((h, w, 4), -1, dtype=np.int32)  # the cell ahead, per heading, or -1
+        ahead[1:, :, 0] = cells[:-1]
+        ahead[:, :-1, 1] = cells[:, 1:]
+        ahead[:-1, :, 2] = cells[1:]
+        ahead[:, 1:, 3] = cells[:, :-1]
+        ahead = ahead.reshape(h * w, 4)
+        headings = np.arange(4, dtype=np.int32)
+        targets = np.empty((h * w, 4, 3), dtype=np.int32)
+        targets[:, :, 0] = ahead * 4 + headings
+        targets[:, :, 1] = cells.reshape(-1, 1) * 4 + (headings + 3) % 4
+        targets[:, :, 2] = cells.reshape(-1, 1) * 4 + (headings + 1) % 4
+        self.n = 4 * h * w
+        self._targets = targets.reshape(-1)
+        self._ahead, self._has_ahead = np.maximum(ahead, 0), ahead >= 0
+        self._ok = np.empty((h * w, 4, 3), dtype=bool)
+        self._ones = np.ones(12 * h * w)
+        self._indptr = np.zeros(self.n + 1, dtype=np.int32)
+
+    def graph(self, passable: np.ndarray) -> csr_matrix:
+        free = passable.reshape(-1)
+        ok = self._ok
+        ok[:, :, 0] = free[:, None] & self._has_ahead & free[self._ahead]
+        ok[:, :, 1:] = free[:, None, None]
+        indices = self._targets[ok.reshape(-1)]
+        indptr = self._indptr.copy()
+        np.cumsum(ok.reshape(-1, 3).sum(axis=1, dtype=np.int32), out=indptr[1:])
+        return csr_matrix((self._ones[:len(indices)], indices, indptr), shape=(self.n, self.n))

@@ -21,14 +21,19 @@ Where to go comes from the task's phases, all on the board as ``mode``:
 
 from __future__ import annotations
 
+import numpy as np
+
 from collective.grid import EMPTY, FULL
 from collective.heading import Heading, step
 from collective.mapping.board import MappingBoard
-from collective.mapping.frontier import has_frontier, is_stand, plan_to_frontier
+from collective.mapping.coordination import CLAIM_NEAR, Claim, choose, read_claim
+from collective.mapping.frontier import Planner, has_frontier, is_stand
 
 Cell = tuple[int, int]
-#: Targets closer than this (Manhattan) to a teammate's claimed target are its business.
-CLAIM_RADIUS = 4
+#: Cycles between looks at the map while standing by: when the claims have changed,
+#: and when they have not.
+STANDBY_AGAIN = 4
+STANDBY_LOOK = 16
 #: Cycles a robot waits for a teammate in its way before it steps aside.
 PATIENCE = 3
 #: Turns in a row, without moving, after which the robot is boxed in.
@@ -60,6 +65,10 @@ class ObjectRecognition:
         self._pass_states: dict[tuple[Cell, Heading, str], int] = {}
         #: Cells the map calls free where the sonar found something in the way.
         self.obstructed: set[Cell] = set()
+        #: Every reachable stand is a teammate's: hold still until the claims change.
+        self.standby = False
+        self._seen_claims: set[tuple[str, Cell]] = set()
+        self.planner = Planner()
 
     # -- the behavior protocol ------------------------------------------------------------
     def attention(self, board: MappingBoard) -> float:
@@ -176,21 +185,26 @@ class ObjectRecognition:
         here = board.cell
         if self.path and self.path[0] == here:
             self.path.pop(0)
+        if self.standby:
+            return self._stand_by(board)
         if not self.path or self.target is None or not is_stand(board.map.view, self.target) \
                 or board.teammate_at(self.path[0]) is not None \
-                or board.map.view.get(*self.path[0]) != EMPTY:
+                or board.map.view.get(*self.path[0]) != EMPTY or self._outbid(board):
             wall = _fresh_wall_side(board) if self.target is not None and here == self.target else None
             if wall is not None:
-                self.target, self.path = None, []
+                self._set_target(board, None, [])
                 self._begin_perimeter(board, wall)
                 action = self._follow_wall(board)
                 if action is not None:
                     return action
                 self._set_mode(board, "explore")
             self._replan(board)
+            if self.standby:
+                return self._stand_by(board)
         if not self.path:
             return self._no_target(board)
         self.waits = 0
+        board.blackboard.update("make_room", None, self.name)
         action = _turn_toward(board.heading, here, self.path[0])
         if action == "forward" and board.side_state("front") == "blocked":
             # The map says free, the sonar says not: something stands there that is not
@@ -198,44 +212,97 @@ class ObjectRecognition:
             self.obstructed.add(self.path[0])
             self._replan(board)
             if not self.path:
-                return self._no_target(board)
+                return self._stand_by(board) if self.standby else self._no_target(board)
             action = _turn_toward(board.heading, here, self.path[0])
+        self._set_target(board, self.target, self.path)
         return action
 
+    def _claims(self, board: MappingBoard) -> list[Claim]:
+        """The live teammates' claims (a dead or silent robot's lapse with its liveliness)."""
+        return [c for r in board.teammates()
+                if (c := read_claim(r, board.blackboard.read("claim", owner=r))) is not None]
+
+    def _blocked(self, board: MappingBoard) -> set[Cell]:
+        return {(x, y) for x, y, _ in board.teammates().values()} | self.obstructed
+
     def _replan(self, board: MappingBoard) -> None:
-        mates = board.teammates()
-        blocked = {(x, y) for x, y, _ in mates.values()} | self.obstructed
-        claims = [c for r in mates if (c := _claim(board, r)) is not None]
+        claims = self._claims(board)
+        choice = choose(self.planner, board.map.view, board.cell, board.heading, board.robot, claims, self._blocked(board))
+        self.standby = choice.standby
+        self._seen_claims = {(c.robot, c.cell) for c in claims}
+        self._set_target(board, choice.target, choice.path)
 
-        def unclaimed(cell: Cell) -> bool:
-            return all(abs(cell[0] - c[0]) + abs(cell[1] - c[1]) > CLAIM_RADIUS for c in claims)
+    def _set_target(self, board: MappingBoard, target: Cell | None, path: list[Cell]) -> None:
+        """Go for ``target``; the claim on the board says where, and how far it still is."""
+        self.target, self.path = target, path
+        claim = None if target is None else [target[0], target[1], len(path)]
+        board.blackboard.update("claim", claim, self.name)
 
-        view, here, heading = board.map.view, board.cell, board.heading
-        path = plan_to_frontier(view, here, heading, blocked, unclaimed) \
-            or plan_to_frontier(view, here, heading, blocked)
-        self.path = path or []
-        target = path[-1] if path else None
-        if target != self.target:
-            self.target = target
-            board.blackboard.put("target", None if target is None else list(target), self.name)
+    def _outbid(self, board: MappingBoard) -> bool:
+        """Whether a teammate's claim near our target comes first: the target is theirs."""
+        if self.target is None:
+            return False
+        steps = np.array([len(self.path)])
+        tx, ty = self.target
+        return any(abs(c.cell[0] - tx) + abs(c.cell[1] - ty) <= CLAIM_NEAR and c.beats(steps, board.robot)[0]
+                   for c in self._claims(board))
+
+    def _stand_by(self, board: MappingBoard) -> str:
+        """Hold still while every reachable stand is a teammate's; look again when the
+        claims change, and make room for a teammate that asks."""
+        claims = {(c.robot, c.cell) for c in self._claims(board)}
+        self.waits += 1
+        if (claims != self._seen_claims and self.waits % STANDBY_AGAIN == 0) or self.waits % STANDBY_LOOK == 0:
+            self._replan(board)
+            if not self.standby:
+                return self._explore(board)
+        if not has_frontier(board.map.view):
+            return self._finish(board)
+        asker = next((r for r in board.teammates() if board.blackboard.read("make_room", owner=r) == board.robot),
+                     None)
+        if asker is not None:
+            return self._step_aside(board, board.poses[asker][:2])
+        board.blackboard.update("status", "standing by", self.name)
+        return "wait"
+
+    def _finished(self, board: MappingBoard) -> set[Cell]:
+        """Cells no robot will leave again: teammates that are done, and obstructions."""
+        stopped = board.stopped_teammates()
+        return {(x, y) for r, (x, y, _) in board.teammates().items() if r in stopped} | self.obstructed
+
+    def _finish(self, board: MappingBoard) -> str:
+        self._set_target(board, None, [])
+        self.standby = False
+        self._set_mode(board, "done")
+        board.blackboard.put("status", "done", self.name)
+        board.blackboard.update("make_room", None, self.name)
+        return "none"
 
     def _no_target(self, board: MappingBoard) -> str:
         view, here = board.map.view, board.cell
-        stopped = board.stopped_teammates()
-        finished = {(x, y) for r, (x, y, _) in board.teammates().items() if r in stopped} | self.obstructed
-        if not has_frontier(view) or plan_to_frontier(view, here, board.heading, finished) is None:
-            self._set_mode(board, "done")
-            board.blackboard.put("status", "done", self.name)
-            return "none"
-        # The only way on is through a working teammate: wait a little, then make
-        # room; the lowest-numbered robot waits twice as long, so one of two moves first.
+        if not has_frontier(view):
+            return self._finish(board)
+        if self.waits % PATIENCE == 0:  # a whole-map search: not every cycle of a wait
+            through = choose(self.planner, view, here, board.heading, board.robot, [], self._finished(board)).path
+            if not through:
+                return self._finish(board)  # nothing reachable is unknown
+            # The only way on is through a working teammate: ask the first one in the way
+            # to make room, wait a little, then make room ourselves; the lowest-named
+            # robot waits twice as long, so one of two moves first.
+            in_way = next((r for c in through if (r := board.teammate_at(c)) is not None), None)
+            board.blackboard.update("make_room", in_way, self.name)
         self.waits += 1
         lowest = board.robot < min(board.teammates(), default=board.robot)
         if self.waits <= PATIENCE * (2 if lowest else 1):
             return "wait"
-        for side in ("left", "right", "front"):
-            if board.side_state(side) == "free":
-                return "forward" if side == "front" else side
+        return self._step_aside(board, None)
+
+    def _step_aside(self, board: MappingBoard, away_from: Cell | None) -> str:
+        """A move to a free neighbouring cell, not toward ``away_from``."""
+        for side in ("left", "right", "front", "back"):
+            nxt = step(board.cell, board.heading.relative(side))
+            if board.side_state(side) == "free" and nxt != away_from:
+                return {"front": "forward", "back": "right"}.get(side, side)
         return "wait"
 
     # -- anchorpoints ----------------------------------------------------------------------
@@ -244,13 +311,6 @@ class ObjectRecognition:
         if anchor is None:
             return _choose_anchor(board, "front") is None
         return _usable(board, anchor)
-
-
-def _claim(board: MappingBoard, robot: str) -> Cell | None:
-    value = board.blackboard.read("target", owner=robot)
-    if isinstance(value, list) and len(value) == 2 and all(type(v) is int for v in value):
-        return value[0], value[1]
-    return None
 
 
 def _fresh_wall_side(board: MappingBoard) -> str | None:

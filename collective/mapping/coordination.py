@@ -1,0 +1,115 @@
+"""Which frontier a robot goes for: utility minus cost, discounted near teammates' claims.
+
+After Burgard, Moors, Stachniss and Schneider (2005, "Coordinated multi-robot
+exploration"): every frontier stand is worth :data:`GAIN` steps of travel, less a
+discount for each teammate's claim near it; a robot takes the stand of highest worth
+minus its distance. A robot publishes what it goes for as its ``claim``:
+``[x, y, steps]``, the stand and the steps it still has to go, kept current as it
+drives. A claim only discounts stands for robots that would get there later than the
+claimant gets to its own (fewer steps wins, then the lower name): the nearest robot
+takes each pocket, and a farther one that had claimed it gives it up when it sees the
+nearer robot's claim. Only live teammates' claims count (``team/alive``), so the claims
+of a dead or silent robot lapse with its liveliness.
+
+When every reachable stand is somebody else's, the robot stands by: it holds still,
+not done, and looks again when the claims change (the end-game: the robot nearest each
+remaining pocket takes it and the others stop). README, "The mapping task".
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Collection, Sequence
+
+import numpy as np
+
+from collective.grid import OccupancyGrid
+from collective.heading import Heading
+from collective.mapping.frontier import Planner
+
+Cell = tuple[int, int]
+#: A stand this close (Manhattan) to a better claim is that claimant's business.
+CLAIM_NEAR = 3
+#: Beyond CLAIM_NEAR the discount falls linearly, to nothing at this distance.
+CLAIM_FAR = 10
+#: What an undiscounted stand is worth, in steps of travel.
+GAIN = 10
+#: The first search is a numpy wave this many cycles out, stopping at the first stand
+#: (most frontiers are a few cells away); then graph searches of a radius growing
+#: SEARCH_GROWTH-fold from SEARCH_FROM, until no farther stand can do better.
+NEAR = 6
+SEARCH_FROM = 18
+SEARCH_GROWTH = 3
+
+
+@dataclass(frozen=True)
+class Claim:
+    """A teammate's claim: the stand it is going for and the steps it still has to go."""
+
+    robot: str
+    cell: Cell
+    steps: int
+
+    def beats(self, steps: np.ndarray, robot: str) -> np.ndarray:
+        """Where this claim comes first against ``robot`` arriving in ``steps``."""
+        return (self.steps < steps) | ((self.steps == steps) & (self.robot < robot))
+
+
+def is_claim(value: Any, bound: int = 1 << 20) -> str | None:
+    """Why ``value`` is not a claim (``[x, y, steps]`` within ``±bound``, or ``None``)."""
+    if value is None:
+        return None
+    if isinstance(value, list) and len(value) == 3 and all(type(v) is int for v in value) \
+            and max(abs(value[0]), abs(value[1])) <= bound and 0 <= value[2] <= 16 * bound * bound:
+        return None
+    return f"{value!r} is not [x, y, steps] within ±{bound}"
+
+
+def read_claim(robot: str, value: Any) -> Claim | None:
+    """A teammate's ``claim`` entry as a :class:`Claim` (``None``: no claim or not one)."""
+    if value is None or is_claim(value) is not None:
+        return None
+    return Claim(robot, (value[0], value[1]), value[2])
+
+
+def worth(xs: np.ndarray, ys: np.ndarray, steps: np.ndarray, claims: Sequence[Claim], robot: str) -> np.ndarray:
+    """Each stand's utility in [0, 1] for ``robot``, which would get there in ``steps``."""
+    utility = np.ones(len(xs))
+    for c in claims:
+        d = np.abs(xs - c.cell[0]) + np.abs(ys - c.cell[1])
+        discount = np.clip((CLAIM_FAR - d) / (CLAIM_FAR - CLAIM_NEAR), 0.0, 1.0)
+        utility -= np.where(c.beats(steps, robot), discount, 0.0)
+    return utility
+
+
+@dataclass
+class Choice:
+    """What a robot should do: go for ``target`` along ``path``, stand by, or nothing is left."""
+
+    target: Cell | None
+    path: list[Cell]
+    #: Reachable stands exist but every one is a teammate's (the robot stands by).
+    standby: bool = False
+
+
+def choose(planner: Planner, view: OccupancyGrid, here: Cell, heading: Heading, robot: str,
+           claims: Sequence[Claim], blocked: Collection[Cell] = ()) -> Choice:
+    """The stand of highest worth minus distance, searching no farther than it must."""
+    limit = SEARCH_FROM
+    found = planner.near(view, here, heading, NEAR, blocked)
+    while True:
+        xs, ys, steps = found.reached_stands()
+        if len(xs):
+            utility = worth(xs, ys, steps, claims, robot)
+            value = np.where(utility > 0, GAIN * utility - steps, -np.inf)
+            best = int(np.argmax(value))
+            # A stand beyond the search radius is worth at most GAIN - limit.
+            if value[best] > -np.inf and (value[best] >= GAIN - found.limit or found.complete):
+                target = (int(xs[best]), int(ys[best]))
+                return Choice(target, found.path(target))
+            if found.complete:
+                return Choice(None, [], standby=True)
+        elif found.complete:
+            return Choice(None, [])
+        found = planner.reach(view, here, heading, limit, blocked)
+        limit *= SEARCH_GROWTH

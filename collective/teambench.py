@@ -1,0 +1,158 @@
+"""`collective bench team`: how mapping scales with the team, as figures (never assertions).
+
+For each world and team size it runs the mapping task with the local transport and
+reports the team's makespan, the steps x N ratio against one robot on the same world
+and seed (1.00 is the ideal: N robots take 1/N of one robot's steps), ``t90``,
+``travel_overlap``, ``straggler``, coverage and accuracy (README, "collective bench").
+
+Worlds are bundled names, `.world` / MovingAI `.map` paths, or generated ones written
+``rooms:SIDE:ROOM:SEED``, ``maze:SIDE:CORRIDOR:SEED`` or ``scatter:SIDE:PERCENT:SEED``
+(see :mod:`collective.sim.generate`).
+"""
+
+from __future__ import annotations
+
+import os
+import statistics
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Iterable, Sequence
+
+from collective.sim import generate
+from collective.sim.report import steps_x_n
+from collective.sim.team import LocalTeam, SimOptions
+from collective.sim.world import BUNDLED, World, WorldError, load_world
+
+SIZES = (1, 2, 4, 8, 16)
+#: Generated maps of the default set: three 64x64 room maps (like MovingAI's
+#: room-64-64-8), two random floors and a maze with three-cell corridors.
+GENERATED = ("rooms:64:7:1", "rooms:64:7:2", "rooms:64:7:3", "scatter:48:10:1", "scatter:64:15:2", "maze:64:3:1")
+_GENERATORS: dict[str, Callable[[int, int, int], World]] = {
+    "rooms": generate.rooms, "maze": generate.maze, "scatter": generate.scatter}
+
+
+def bench_world(spec: str) -> World:
+    """A bundled world, a world file, or a generated map spec (``rooms:64:7:1``)."""
+    kind, _, rest = spec.partition(":")
+    if kind in _GENERATORS and rest:
+        try:
+            side, size, seed = (int(p) for p in rest.split(":"))
+            return _GENERATORS[kind](side, size, seed)
+        except ValueError as err:
+            raise WorldError(spec, None, f"generated maps are {kind}:SIDE:SIZE:SEED with integers ({err})") from None
+    return load_world(spec)
+
+
+def default_worlds(movingai: Path | None = None) -> list[str]:
+    """The bundled worlds, every MovingAI map in ``movingai`` (or ``$COLLECTIVE_MOVINGAI``,
+    or ``../shared/worlds/movingai``), and :data:`GENERATED`."""
+    where = movingai or Path(os.environ.get("COLLECTIVE_MOVINGAI", "../shared/worlds/movingai"))
+    maps = sorted(str(p) for p in where.glob("*.map")) if where.is_dir() else []
+    return [*BUNDLED, *maps, *GENERATED]
+
+
+@dataclass
+class TeamRun:
+    """One run of ``bench team``."""
+
+    world: str
+    robots: int
+    steps: int
+    ratio: float
+    t90: int | None
+    travel_overlap: float
+    straggler: float
+    coverage: float
+    accuracy: float
+    done: str
+    wall_s: float
+
+
+def run_team(world: World, robots: int, seed: int = 1, noise: str = "none", max_steps: int = 20000) -> dict:
+    """The report of one local run."""
+    team = LocalTeam.build(SimOptions(world, robots, seed, noise, max_steps=max_steps))
+    t0 = time.perf_counter()
+    done = team.run()
+    return team.report(done, time.perf_counter() - t0)
+
+
+def bench_team(worlds: Iterable[str], sizes: Sequence[int] = SIZES, seed: int = 1, noise: str = "none",
+               on_run: Callable[[TeamRun], None] | None = None) -> list[TeamRun]:
+    """Every world at every size, each against a one-robot run of the same world and seed.
+
+    A size the world has no room to place is left out, with every larger one.
+    """
+    runs: list[TeamRun] = []
+    for spec in worlds:
+        world = bench_world(spec)
+        solo: int | None = None
+        for n in sorted(set(sizes) | {1}):
+            try:
+                r = run_team(world, n, seed, noise)
+            except WorldError:
+                break  # no room along the outer wall for this many robots, nor for more
+            if n == 1:
+                solo = int(r["steps"])
+            if n not in sizes:
+                continue
+            run = TeamRun(world.name, n, int(r["steps"]), steps_x_n(int(r["steps"]), n, solo or 1), r["t90"],
+                          r["travel_overlap"], r["straggler"], r["coverage"], r["accuracy"], str(r["done"]),
+                          r["wall_s"])
+            runs.append(run)
+            if on_run is not None:
+                on_run(run)
+    return runs
+
+
+HEADER = (f"{'world':24s} {'N':>3s} {'steps':>6s} {'steps*N':>8s} {'t90':>6s} {'travel':>7s} {'strag':>6s} "
+          f"{'cover':>6s} {'accur':>6s} {'done':>9s} {'wall s':>7s}")
+
+
+def row(run: TeamRun) -> str:
+    """One table row."""
+    t90 = "-" if run.t90 is None else str(run.t90)
+    return (f"{run.world[:24]:24s} {run.robots:3d} {run.steps:6d} {run.ratio:8.2f} {t90:>6s} "
+            f"{run.travel_overlap:7.3f} {run.straggler:6.3f} {run.coverage:6.3f} {run.accuracy:6.3f} "
+            f"{run.done:>9s} {run.wall_s:7.2f}")
+
+
+def summary(runs: Sequence[TeamRun]) -> list[str]:
+    """Per team size, the mean of each figure over the worlds."""
+    lines = []
+    for n in sorted({r.robots for r in runs}):
+        at = [r for r in runs if r.robots == n]
+        lines.append(f"mean over {len(at)} worlds, {n:2d} robots: steps*N {statistics.mean(r.ratio for r in at):.3f} "
+                     f"(worst {max(r.ratio for r in at):.2f}), travel overlap "
+                     f"{statistics.mean(r.travel_overlap for r in at):.3f}, straggler "
+                     f"{statistics.mean(r.straggler for r in at):.3f}, coverage {min(r.coverage for r in at):.3f} "
+                     f"min, accuracy {min(r.accuracy for r in at):.3f} min")
+    return lines
+
+
+def plot(runs: Sequence[TeamRun], out: Path) -> Path:
+    """A PNG of the steps x N ratio against team size: each world, their mean, and the ideal."""
+    import matplotlib
+
+    matplotlib.use("Agg")  # files only: no display needed
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.5), dpi=110)
+    sizes = sorted({r.robots for r in runs})
+    for world in dict.fromkeys(r.world for r in runs):
+        pts = sorted((r.robots, r.ratio) for r in runs if r.world == world)
+        ax.plot([p[0] for p in pts], [p[1] for p in pts], marker=".", linewidth=0.8, alpha=0.6, label=world)
+    means = [statistics.mean(r.ratio for r in runs if r.robots == n) for n in sizes]
+    ax.plot(sizes, means, color="black", linewidth=2.2, marker="o", label="mean")
+    ax.axhline(1.0, color="grey", linestyle="--", linewidth=1, label="ideal (1/N of one robot)")
+    ax.set_xscale("log", base=2)
+    ax.set_xticks(sizes, [str(n) for n in sizes])
+    ax.set_xlabel("robots")
+    ax.set_ylabel("team steps x N / one robot's steps")
+    ax.set_title("mapping: how the team scales")
+    ax.legend(fontsize=6, ncol=2)
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out)
+    plt.close(fig)
+    return out
