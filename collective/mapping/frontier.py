@@ -48,12 +48,44 @@ def has_frontier(view: OccupancyGrid) -> bool:
     return bool(frontier_mask(view)[0].any())
 
 
-def is_stand(view: OccupancyGrid, cell: Cell) -> bool:
-    """Whether ``cell`` is (still) a frontier stand."""
+def is_stand(view: OccupancyGrid, cell: Cell, sight: int = 1) -> bool:
+    """Whether ``cell`` is (still) a stand: known empty, with an unknown cell that one of
+    its four sonars would reach, ``sight`` cells or nearer over known-empty cells."""
     x, y = cell
     if view.get(x, y) != EMPTY:
         return False
-    return any(view.get(x + dx, y + dy) == UNKNOWN for dx, dy in ((1, 0), (-1, 0), (0, 1), (0, -1)))
+    for dx, dy in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+        for k in range(1, sight + 1):
+            v = view.get(x + dx * k, y + dy * k)
+            if v != EMPTY:
+                if v == UNKNOWN:
+                    return True
+                break
+    return False
+
+
+def _sight_stands(around: np.ndarray, sight: int) -> np.ndarray:
+    """Stands of a box, from its cells with a ``sight``-cell margin: known-empty cells
+    from which a sonar, along a row or a column, reaches an unknown cell ``sight`` cells
+    away or nearer over known-empty cells. Standing there the robot learns that cell, so
+    it need not drive up to every unknown wall cell it has seen the floor beside."""
+    empty = around == EMPTY
+    out = np.zeros(around.shape, dtype=bool)
+    for grid, flip in ((around, False), (around, True), (around.T, False), (around.T, True)):
+        g = grid[:, ::-1] if flip else grid
+        h, w = g.shape
+        col = np.arange(w)
+        # The first cell east of each cell (after it in its row) that is not empty.
+        stop = np.where(g != EMPTY, col, w)
+        first = np.minimum.accumulate(stop[:, ::-1], axis=1)[:, ::-1]
+        after = np.empty_like(first)
+        after[:, :-1], after[:, -1] = first[:, 1:], w
+        seen = np.take_along_axis(g, np.minimum(after, w - 1), axis=1)
+        sees = (after < w) & (after - col <= sight) & (seen == UNKNOWN)
+        sees = sees[:, ::-1] if flip else sees
+        out |= sees.T if grid is not around else sees
+    out &= empty
+    return out[sight:-sight, sight:-sight]
 
 
 @dataclass
@@ -114,7 +146,9 @@ class Planner:
 
     KEPT = 8
 
-    def __init__(self) -> None:
+    def __init__(self, sight: int = 1) -> None:
+        #: How far a stand may be from the unknown cell it would let the robot sense.
+        self.sight = max(sight, 1)
         self._shapes: dict[tuple[int, int], _Structure] = {}
 
     def reach(self, view: OccupancyGrid, start: Cell, heading: Heading, limit: int,
@@ -135,10 +169,11 @@ class Planner:
         if complete:
             limit = 6 * sw * sh  # the whole map is in the box: search all of it
         w, h = x1 - x0, y1 - y0
-        # One copy with a one-cell margin gives both the passable cells and the stands.
-        around = view.window(x0 - 1, y0 - 1, w + 2, h + 2)
-        stands = _stands_of(around)
-        passable = around[1:-1, 1:-1] == EMPTY
+        # One copy with the sight as margin gives both the passable cells and the stands.
+        m = self.sight
+        around = view.window(x0 - m, y0 - m, w + 2 * m, h + 2 * m)
+        stands = _sight_stands(around, m)
+        passable = around[m:-m, m:-m] == EMPTY
         for bx, by in blocked:
             if x0 <= bx < x0 + w and y0 <= by < y0 + h:
                 passable[by - y0, bx - x0] = False
@@ -162,9 +197,10 @@ class Planner:
         costs less than building a graph; :meth:`reach` takes the farther ones.
         """
         x0, y0, side = start[0] - limit, start[1] - limit, 2 * limit + 1
-        around = view.window(x0 - 1, y0 - 1, side + 2, side + 2)
-        stands = _stands_of(around)
-        passable = around[1:-1, 1:-1] == EMPTY
+        m = self.sight
+        around = view.window(x0 - m, y0 - m, side + 2 * m, side + 2 * m)
+        stands = _sight_stands(around, m)
+        passable = around[m:-m, m:-m] == EMPTY
         for bx, by in blocked:
             if x0 <= bx < x0 + side and y0 <= by < y0 + side:
                 passable[by - y0, bx - x0] = False

@@ -24,12 +24,14 @@ from __future__ import annotations
 import numpy as np
 
 from collective.grid import EMPTY, FULL
-from collective.heading import Heading, step
+from collective.heading import SIDES, Heading, step
 from collective.mapping.board import MappingBoard
 from collective.mapping.coordination import CLAIM_NEAR, Claim, choose, read_claim
 from collective.mapping.frontier import Planner, has_frontier, is_stand
 
 Cell = tuple[int, int]
+#: Cells short of the sonar's range that a stand must be from what it would sense.
+SIGHT_MARGIN = 2
 #: Cycles between looks at the map while standing by: when the claims have changed,
 #: and when they have not.
 STANDBY_AGAIN = 4
@@ -68,7 +70,7 @@ class ObjectRecognition:
         #: Every reachable stand is a teammate's: hold still until the claims change.
         self.standby = False
         self._seen_claims: set[tuple[str, Cell]] = set()
-        self.planner = Planner()
+        self.planner: Planner | None = None
 
     # -- the behavior protocol ------------------------------------------------------------
     def attention(self, board: MappingBoard) -> float:
@@ -91,7 +93,8 @@ class ObjectRecognition:
             bb.put("motion", action, self.name)
         elif action == "forward":
             bb.put("anchor", _choose_anchor(board, "front"), self.name)
-        if self.turns_in_place > MAX_TURNS_IN_PLACE:
+        if self.turns_in_place > MAX_TURNS_IN_PLACE \
+                and not any(board.side_state(side) == "teammate" for side in SIDES):
             self._set_mode(board, "done")
             bb.put("status", "stuck: boxed in", self.name)
 
@@ -187,7 +190,7 @@ class ObjectRecognition:
             self.path.pop(0)
         if self.standby:
             return self._stand_by(board)
-        if not self.path or self.target is None or not is_stand(board.map.view, self.target) \
+        if not self.path or self.target is None or not is_stand(board.map.view, self.target, self._planner(board).sight) \
                 or board.teammate_at(self.path[0]) is not None \
                 or board.map.view.get(*self.path[0]) != EMPTY or self._outbid(board):
             wall = _fresh_wall_side(board) if self.target is not None and here == self.target else None
@@ -217,6 +220,12 @@ class ObjectRecognition:
         self._set_target(board, self.target, self.path)
         return action
 
+    def _planner(self, board: MappingBoard) -> Planner:
+        if self.planner is None:
+            # A little short of the sonar's range, so a noisy reading still reaches.
+            self.planner = Planner(board.config.range_cells - SIGHT_MARGIN)
+        return self.planner
+
     def _claims(self, board: MappingBoard) -> list[Claim]:
         """The live teammates' claims (a dead or silent robot's lapse with its liveliness)."""
         return [c for r in board.teammates()
@@ -227,7 +236,7 @@ class ObjectRecognition:
 
     def _replan(self, board: MappingBoard) -> None:
         claims = self._claims(board)
-        choice = choose(self.planner, board.map.view, board.cell, board.heading, board.robot, claims, self._blocked(board))
+        choice = choose(self._planner(board), board.map.view, board.cell, board.heading, board.robot, claims, self._blocked(board))
         self.standby = choice.standby
         self._seen_claims = {(c.robot, c.cell) for c in claims}
         self._set_target(board, choice.target, choice.path)
@@ -283,7 +292,7 @@ class ObjectRecognition:
         if not has_frontier(view):
             return self._finish(board)
         if self.waits % PATIENCE == 0:  # a whole-map search: not every cycle of a wait
-            through = choose(self.planner, view, here, board.heading, board.robot, [], self._finished(board)).path
+            through = choose(self._planner(board), view, here, board.heading, board.robot, [], self._finished(board)).path
             if not through:
                 return self._finish(board)  # nothing reachable is unknown
             # The only way on is through a working teammate: ask the first one in the way
@@ -298,8 +307,9 @@ class ObjectRecognition:
         return self._step_aside(board, None)
 
     def _step_aside(self, board: MappingBoard, away_from: Cell | None) -> str:
-        """A move to a free neighbouring cell, not toward ``away_from``."""
-        for side in ("left", "right", "front", "back"):
+        """Toward a free neighbouring cell that is not ``away_from``: ahead if it can (a
+        move), else a quarter turn toward one (the move comes next cycle)."""
+        for side in ("front", "left", "right", "back"):
             nxt = step(board.cell, board.heading.relative(side))
             if board.side_state(side) == "free" and nxt != away_from:
                 return {"front": "forward", "back": "right"}.get(side, side)
