@@ -160,6 +160,15 @@ def _parser(task: Task) -> argparse.ArgumentParser:
     bring.add_argument("--robots", type=int, action="append",
                        help="team sizes to measure (repeatable; default 2, 4, 8, 16)")
     bring.add_argument("--seconds", type=float, default=2.0, help="how long to watch each idle ring")
+    # -- bench team (collective.teambench): how mapping scales with the team ------------------
+    bteam = bench_sub.add_parser("team", help="steps x N against one robot, t90, travel overlap, straggler")
+    bteam.add_argument("--world", action="append", metavar="NAME|PATH|SPEC",
+                       help="a world, map file or generated map (rooms:64:7:1); repeatable "
+                            "(default: the bundled worlds, ../shared/worlds/movingai, and generated maps)")
+    bteam.add_argument("--robots", type=int, action="append", help="team sizes (repeatable; default 1 2 4 8 16)")
+    bteam.add_argument("--noise", choices=["none", "realistic"], default="none", help="sensor and motion noise")
+    bteam.add_argument("--seed", type=int, default=1, help="seed of every run")
+    bteam.add_argument("--png", metavar="OUT", help="also plot the ratio against team size to this PNG")
     return parser
 
 
@@ -329,6 +338,11 @@ def _router(args: argparse.Namespace) -> int:
 
 def _bench(args: argparse.Namespace) -> int:
     from collective.bench import bench_bytes_per_hop, bench_ring_size, bench_sim
+
+    if args.what == "team":
+        from collective.teambench import run_bench
+
+        return run_bench(args.world, args.robots, args.noise, args.seed, args.png)
 
     if args.what == "sim":
         figures = bench_sim(load_world(args.world), args.robots, args.seconds)

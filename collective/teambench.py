@@ -156,3 +156,29 @@ def plot(runs: Sequence[TeamRun], out: Path) -> Path:
     fig.savefig(out)
     plt.close(fig)
     return out
+
+
+def run_bench(worlds: list[str] | None, sizes: list[int] | None, noise: str, seed: int, png: str | None) -> int:
+    """``collective bench team``: the table as runs finish, the means, and the plot if asked."""
+    import sys
+
+    if png is not None:
+        _check_writable(Path(png))
+    print(HEADER, flush=True)
+    runs = bench_team(worlds or default_worlds(), sorted(set(sizes or SIZES)), seed, noise,
+                      on_run=lambda r: print(row(r), flush=True))
+    print("\n".join(summary(runs)))
+    if png is not None and runs:
+        try:
+            print(f"plot written to {plot(runs, Path(png))}")
+        except ImportError:
+            print("collective: error: the plot needs matplotlib (pip install 'collective[plot]')", file=sys.stderr)
+            return 2
+    return 0
+
+
+def _check_writable(path: Path) -> None:
+    """Fail before the runs, not after them, when the plot cannot be written."""
+    folder = path.parent if str(path.parent) else Path(".")
+    if not folder.is_dir() or not os.access(folder, os.W_OK):
+        raise WorldError(str(path), None, "cannot write the plot there (no such folder, or not writable)")

@@ -18,10 +18,12 @@ import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from collective.grid import EMPTY, UNKNOWN, OccupancyGrid
+from collective.grid import EMPTY, FULL, UNKNOWN, OccupancyGrid
 from collective.heading import Heading
 
 Cell = tuple[int, int]
+#: The four neighbours of a 3x3 block's centre.
+_CROSS = np.array([[False, True, False], [True, False, True], [False, True, False]])
 
 
 def frontier_mask(view: OccupancyGrid) -> tuple[np.ndarray, int, int]:
@@ -149,6 +151,9 @@ class Planner:
     def __init__(self, sight: int = 1) -> None:
         #: How far a stand may be from the unknown cell it would let the robot sense.
         self.sight = max(sight, 1)
+        #: Stands the robot stood on and still saw something unknown from (a sonar that
+        #: fell short, a body in the way): from now on only a bordering unknown counts.
+        self.spent: set[Cell] = set()
         self._shapes: dict[tuple[int, int], _Structure] = {}
 
     def reach(self, view: OccupancyGrid, start: Cell, heading: Heading, limit: int,
@@ -169,16 +174,8 @@ class Planner:
         if complete:
             limit = 6 * sw * sh  # the whole map is in the box: search all of it
         w, h = x1 - x0, y1 - y0
-        # One copy with the sight as margin gives both the passable cells and the stands.
-        m = self.sight
-        around = view.window(x0 - m, y0 - m, w + 2 * m, h + 2 * m)
-        stands = _sight_stands(around, m)
-        passable = around[m:-m, m:-m] == EMPTY
-        for bx, by in blocked:
-            if x0 <= bx < x0 + w and y0 <= by < y0 + h:
-                passable[by - y0, bx - x0] = False
+        passable, stands = self._box(view, x0, y0, w, h, start, blocked)
         si, sj = start[1] - y0, start[0] - x0
-        passable[si, sj] = True
         structure = self._shapes.pop((h, w), None) or _Structure(h, w)
         self._shapes[(h, w)] = structure  # most recent last
         while len(self._shapes) > self.KEPT:
@@ -187,6 +184,25 @@ class Planner:
                               unweighted=True, limit=limit)
         dist = state_dist.reshape(h, w, 4).min(axis=2)
         return Reach(start, x0, y0, dist, state_dist, stands, limit, complete)
+
+    def _box(self, view: OccupancyGrid, x0: int, y0: int, w: int, h: int, start: Cell,
+             blocked: Collection[Cell]) -> tuple[np.ndarray, np.ndarray]:
+        """The passable cells and the stands of a box, from one copy of it with the sight
+        as margin. Blocked cells (teammates, bodies) stop a sonar as walls do, so no
+        stand sees through them; a spent stand counts only if it borders the unknown."""
+        m = self.sight
+        around = view.window(x0 - m, y0 - m, w + 2 * m, h + 2 * m)
+        for bx, by in blocked:
+            if x0 - m <= bx < x0 + w + m and y0 - m <= by < y0 + h + m:
+                around[by - y0 + m, bx - x0 + m] = FULL
+        stands = _sight_stands(around, m)
+        for sx, sy in self.spent:
+            if x0 <= sx < x0 + w and y0 <= sy < y0 + h:
+                i, j = sy - y0 + m, sx - x0 + m
+                stands[i - m, j - m] = bool((around[i - 1:i + 2, j - 1:j + 2][_CROSS] == UNKNOWN).any())
+        passable = around[m:-m, m:-m] == EMPTY
+        passable[start[1] - y0, start[0] - x0] = True
+        return passable, stands
 
     def near(self, view: OccupancyGrid, start: Cell, heading: Heading, limit: int,
              blocked: Collection[Cell] = ()) -> Reach:
@@ -197,14 +213,7 @@ class Planner:
         costs less than building a graph; :meth:`reach` takes the farther ones.
         """
         x0, y0, side = start[0] - limit, start[1] - limit, 2 * limit + 1
-        m = self.sight
-        around = view.window(x0 - m, y0 - m, side + 2 * m, side + 2 * m)
-        stands = _sight_stands(around, m)
-        passable = around[m:-m, m:-m] == EMPTY
-        for bx, by in blocked:
-            if x0 <= bx < x0 + side and y0 <= by < y0 + side:
-                passable[by - y0, bx - x0] = False
-        passable[limit, limit] = True
+        passable, stands = self._box(view, x0, y0, side, side, start, blocked)
         open_ = np.repeat(passable[:, :, None], 4, axis=2)
         dist = np.full((side, side, 4), np.inf)
         front = np.zeros((side, side, 4), dtype=bool)

@@ -24,12 +24,14 @@ from __future__ import annotations
 import numpy as np
 
 from collective.grid import EMPTY, FULL
-from collective.heading import SIDES, Heading, step
+from collective.heading import Heading, step
 from collective.mapping.board import MappingBoard
 from collective.mapping.coordination import CLAIM_NEAR, Claim, choose, read_claim
 from collective.mapping.frontier import Planner, has_frontier, is_stand
 
 Cell = tuple[int, int]
+#: Cycles after which a first sighting of an obstruction is forgotten (Obstructions).
+FORGET = 30
 #: Cells short of the sonar's range that a stand must be from what it would sense.
 SIGHT_MARGIN = 2
 #: Cycles between looks at the map while standing by: when the claims have changed,
@@ -41,6 +43,37 @@ PATIENCE = 3
 #: Turns in a row, without moving, after which the robot is boxed in.
 MAX_TURNS_IN_PLACE = 4
 OTHER = {"left": "right", "right": "left"}
+
+
+class Obstructions:
+    """Cells the map calls free where the sonar found something in the way.
+
+    A first sighting is forgotten after :data:`FORGET` cycles: it may have been a
+    teammate whose pose had not reached us yet, or a hung one that has moved on since,
+    and a robot that kept it for good could stop with cells beyond it unknown that it
+    could reach. Seen again after that, the cell holds a body that does not move (a dead
+    robot's) and is kept. Each cell is forgotten once at most, so a robot tries a way
+    through a body a bounded number of times.
+    """
+
+    def __init__(self) -> None:
+        self._since: dict[Cell, int] = {}
+        self._forgotten: set[Cell] = set()
+        self._kept: set[Cell] = set()
+
+    def saw(self, cell: Cell, cycle: int) -> None:
+        if cell in self._forgotten:
+            self._kept.add(cell)
+        else:
+            self._since.setdefault(cell, cycle)
+
+    def cells(self, cycle: int) -> set[Cell]:
+        """The cells to plan round at ``cycle``."""
+        for cell, since in list(self._since.items()):
+            if cycle - since > FORGET:
+                del self._since[cell]
+                self._forgotten.add(cell)
+        return set(self._since) | self._kept
 
 
 class ObjectRecognition:
@@ -65,8 +98,8 @@ class ObjectRecognition:
         #: closed loop.
         self._moves = 0
         self._pass_states: dict[tuple[Cell, Heading, str], int] = {}
-        #: Cells the map calls free where the sonar found something in the way.
-        self.obstructed: set[Cell] = set()
+        self.cycles = 0
+        self.obstructions = Obstructions()
         #: Every reachable stand is a teammate's: hold still until the claims change.
         self.standby = False
         self._seen_claims: set[tuple[str, Cell]] = set()
@@ -74,6 +107,7 @@ class ObjectRecognition:
 
     # -- the behavior protocol ------------------------------------------------------------
     def attention(self, board: MappingBoard) -> float:
+        self.cycles += 1
         if not self.mode:
             self._begin_perimeter(board, first=True)
         if board.cell != self._last_cell:
@@ -93,8 +127,7 @@ class ObjectRecognition:
             bb.put("motion", action, self.name)
         elif action == "forward":
             bb.put("anchor", _choose_anchor(board, "front"), self.name)
-        if self.turns_in_place > MAX_TURNS_IN_PLACE \
-                and not any(board.side_state(side) == "teammate" for side in SIDES):
+        if self.turns_in_place > MAX_TURNS_IN_PLACE and not _working_teammate_beside(board):
             self._set_mode(board, "done")
             bb.put("status", "stuck: boxed in", self.name)
 
@@ -193,7 +226,10 @@ class ObjectRecognition:
         if not self.path or self.target is None or not is_stand(board.map.view, self.target, self._planner(board).sight) \
                 or board.teammate_at(self.path[0]) is not None \
                 or board.map.view.get(*self.path[0]) != EMPTY or self._outbid(board):
-            wall = _fresh_wall_side(board) if self.target is not None and here == self.target else None
+            arrived = self.target is not None and here == self.target
+            if arrived and is_stand(board.map.view, here, self._planner(board).sight):
+                self._planner(board).spent.add(here)  # it sensed here and the unknown is still unknown
+            wall = _fresh_wall_side(board) if arrived else None
             if wall is not None:
                 self._set_target(board, None, [])
                 self._begin_perimeter(board, wall)
@@ -212,7 +248,7 @@ class ObjectRecognition:
         if action == "forward" and board.side_state("front") == "blocked":
             # The map says free, the sonar says not: something stands there that is not
             # on the map (a dead robot's body on its own track). Go round it.
-            self.obstructed.add(self.path[0])
+            self.obstructions.saw(self.path[0], self.cycles)
             self._replan(board)
             if not self.path:
                 return self._stand_by(board) if self.standby else self._no_target(board)
@@ -232,7 +268,7 @@ class ObjectRecognition:
                 if (c := read_claim(r, board.blackboard.read("claim", owner=r))) is not None]
 
     def _blocked(self, board: MappingBoard) -> set[Cell]:
-        return {(x, y) for x, y, _ in board.teammates().values()} | self.obstructed
+        return {(x, y) for x, y, _ in board.teammates().values()} | self.obstructions.cells(self.cycles)
 
     def _replan(self, board: MappingBoard) -> None:
         claims = self._claims(board)
@@ -277,7 +313,8 @@ class ObjectRecognition:
     def _finished(self, board: MappingBoard) -> set[Cell]:
         """Cells no robot will leave again: teammates that are done, and obstructions."""
         stopped = board.stopped_teammates()
-        return {(x, y) for r, (x, y, _) in board.teammates().items() if r in stopped} | self.obstructed
+        return {(x, y) for r, (x, y, _) in board.teammates().items() if r in stopped} \
+            | self.obstructions.cells(self.cycles)
 
     def _finish(self, board: MappingBoard) -> str:
         self._set_target(board, None, [])
@@ -321,6 +358,12 @@ class ObjectRecognition:
         if anchor is None:
             return _choose_anchor(board, "front") is None
         return _usable(board, anchor)
+
+
+def _working_teammate_beside(board: MappingBoard) -> bool:
+    """Whether a teammate that will move again stands next to the robot (it is no wall)."""
+    stopped = board.stopped_teammates()
+    return any((r := board.teammate_at(step(board.cell, h))) is not None and r not in stopped for h in Heading)
 
 
 def _fresh_wall_side(board: MappingBoard) -> str | None:

@@ -52,6 +52,21 @@ def coverage_of(world: World, starts: list[Pose], layers: Sequence[OccupancyGrid
     return score(world, world.reachable(starts), compose([window(g, world) for g in layers]))[0]
 
 
+def coverage_live(world: World, survivors: Sequence[tuple[int, int]], bodies: Sequence[tuple[int, int]],
+                  layers: Sequence[OccupancyGrid]) -> float:
+    """Coverage of what the surviving robots (at ``survivors``) can still reach, the
+    bodies of dead or hung robots (at ``bodies``) being walls: 1.0 when everything
+    unknown lies behind a body."""
+    if not survivors:
+        return 0.0
+    blocked = world.blocked.copy()
+    for x, y in bodies:
+        blocked[y, x] = True
+    starts = [(x, y, Heading.NORTH) for x, y in survivors]
+    alive = World(world.name, blocked, starts, world.cell_inches, world.sonar_range_ft)
+    return coverage_of(alive, starts, layers)
+
+
 def percentiles_ms(seconds: list[float]) -> tuple[float, float]:
     """(p50, p99) in milliseconds; zeros when nothing was measured."""
     if not seconds:

@@ -1,0 +1,93 @@
+"""Frontier search: cycle counts against a plain breadth-first search, paths, stands."""
+
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from collective.grid import EMPTY, FULL, UNKNOWN, OccupancyGrid
+from collective.heading import Heading, step
+from collective.mapping.frontier import Planner, is_stand
+
+
+def grid_of(cells: np.ndarray) -> OccupancyGrid:
+    g = OccupancyGrid()
+    h, w = cells.shape
+    g.region(0, 0, w - 1, h - 1)[...] = cells
+    return g
+
+
+def cycles(cells: np.ndarray, start: tuple[int, int], heading: Heading) -> dict[tuple[int, int], int]:
+    """Cycles to every cell (a move forward or a quarter turn each), by a plain BFS."""
+    h, w = cells.shape
+    first = (start, heading)
+    seen = {first: 0}
+    queue = deque([first])
+    while queue:
+        (cell, hd) = state = queue.popleft()
+        nxt = [(cell, hd.left()), (cell, hd.right())]
+        ahead = step(cell, hd)
+        if 0 <= ahead[0] < w and 0 <= ahead[1] < h and cells[ahead[1], ahead[0]] == EMPTY:
+            nxt.append((ahead, hd))
+        for s in nxt:
+            if s not in seen:
+                seen[s] = seen[state] + 1
+                queue.append(s)
+    out: dict[tuple[int, int], int] = {}
+    for (cell, _), d in seen.items():
+        out[cell] = min(d, out.get(cell, d))
+    return out
+
+
+maps = st.integers(0, 10 ** 6).map(lambda seed: np.random.default_rng(seed).choice(
+    np.array([UNKNOWN, EMPTY, EMPTY, EMPTY, FULL], dtype=np.int8), size=(11, 13)))
+
+
+@settings(max_examples=60, deadline=None, derandomize=True, database=None)
+@given(cells=maps, heading=st.sampled_from(list(Heading)), limit=st.sampled_from([3, 6, 40]))
+def test_both_searches_count_cycles_like_a_plain_search(cells, heading, limit):
+    cells = cells.copy()
+    cells[5, 6] = EMPTY
+    truth = cycles(cells, (6, 5), heading)
+    view = grid_of(cells)
+    planner = Planner(sight=1)
+    found = planner.reach(view, (6, 5), heading, limit)
+    for (x, y), d in truth.items():
+        if d <= found.limit:
+            assert found.dist[y - found.y0, x - found.x0] == d
+    assert np.isfinite(found.dist).sum() == sum(1 for d in truth.values() if d <= found.limit)
+    near = planner.near(view, (6, 5), heading, min(limit, 6))
+    for (x, y), d in truth.items():
+        if d <= near.limit:
+            assert near.dist[y - near.y0, x - near.x0] == d
+    # A path to any reached stand is a walk of neighbouring free cells, as long as the count says.
+    xs, ys, steps = found.reached_stands()
+    for x, y, d in list(zip(xs, ys, steps))[:5]:
+        path = found.path((int(x), int(y)))
+        walk = [(6, 5), *path]
+        assert path[-1] == (x, y) and all(cells[c[1], c[0]] == EMPTY for c in path)
+        assert all(abs(a[0] - b[0]) + abs(a[1] - b[1]) == 1 for a, b in zip(walk, walk[1:]))
+        assert len(path) <= d
+
+
+def test_a_stand_sees_the_unknown_along_a_row_and_not_through_a_body():
+    cells = np.full((3, 12), FULL, dtype=np.int8)
+    cells[1, 1:10] = EMPTY
+    cells[1, 10] = UNKNOWN
+    view = grid_of(cells)
+    assert is_stand(view, (2, 1), sight=8) and not is_stand(view, (1, 1), sight=8)
+    planner = Planner(sight=8)
+    found = planner.reach(view, (1, 1), Heading.EAST, 40)
+    xs, _, _ = found.reached_stands()
+    assert set(xs.tolist()) == set(range(2, 10))
+    # A body at (6, 1) stops the sonar: only cells beyond it would see the unknown, and
+    # the body's cell itself cannot be stood on.
+    found = planner.reach(view, (1, 1), Heading.EAST, 40, blocked={(6, 1)})
+    assert len(found.reached_stands()[0]) == 0
+    # A stand the robot stood on without learning counts only if it borders the unknown.
+    planner.spent.add((5, 1))
+    xs, _, _ = planner.reach(view, (1, 1), Heading.EAST, 40).reached_stands()
+    assert 5 not in xs.tolist() and 9 in xs.tolist()

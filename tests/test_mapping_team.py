@@ -1,0 +1,151 @@
+"""The mapping team's done rule, coordination and run metrics, with the local transport.
+
+Every team finishes (issue 11.1c): the pillar room that used to run to max-steps, and
+a property over generated rooms. Claims go on the board and are validated; a dead
+robot's claim lapses and survivors stop only when nothing they can reach is unknown.
+Travel overlap rises when two robots drive the same corridor.
+"""
+
+from __future__ import annotations
+
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from collective.blackboard import Entry
+from collective.heading import Heading
+from collective.mapping import MappingBoard, MappingConfig
+from collective.mapping.coordination import Claim, is_claim, read_claim, worth
+from collective.sim.generate import pillar_room
+from collective.sim.report import Timeline, coverage_live
+from collective.sim.team import LocalTeam, SimOptions
+from collective.sim.world import parse_world
+from collective.teambench import bench_world
+
+import numpy as np
+
+PILLAR_ROOM = """\
+##########
+#>....v..#
+#<.......#
+#....#...#
+#........#
+##########
+"""
+
+
+def run(world, robots: int, noise: str = "none", seed: int = 1, max_steps: int = 3000) -> dict:
+    team = LocalTeam.build(SimOptions(world, robots, seed, noise, max_steps=max_steps))
+    return team.report(team.run(), 0.0)
+
+
+def test_the_pillar_room_finishes_with_two_and_three_robots():
+    world = parse_world(PILLAR_ROOM, "pillar", "pillar")
+    for robots in (2, 3):
+        r = run(world, robots)
+        assert r["done"] in ("met", "explored"), r
+        assert r["coverage"] == 1.0 and max(r["robot_steps"]) < 100, r
+
+
+@settings(max_examples=220, deadline=None, derandomize=True, database=None,
+          suppress_health_check=[HealthCheck.too_slow])
+@given(width=st.integers(2, 12), height=st.integers(2, 9), pillars=st.integers(0, 6),
+       robots=st.integers(1, 4), seed=st.integers(0, 10 ** 6))
+def test_every_generated_room_finishes_fully_mapped(width, height, pillars, robots, seed):
+    world = pillar_room(width, height, pillars, robots, seed)
+    # A room of W x H cells is mapped in far fewer cycles than this; a team that loops
+    # (circling a pillar, two robots swapping targets) hits it.
+    bound = 40 * (width + height) + 100
+    r = run(world, len(world.starts), seed=seed, max_steps=bound)
+    assert r["done"] != "max_steps", (r["robot_steps"], world.source)
+    assert r["coverage"] == 1.0 and r["accuracy"] == 1.0, (r, world.source)
+
+
+def test_claims_are_validated_and_only_better_claims_discount():
+    assert is_claim(None) is None and is_claim([3, -4, 7]) is None
+    for bad in ([1, 2], [1, 2, -1], ["1", 2, 3], [1, 2, 3.5], [1 << 30, 0, 1], {"x": 1}):
+        assert is_claim(bad) is not None, bad
+    assert read_claim("r2", [1, 2]) is None and read_claim("r2", [1, 2, 3]) == Claim("r2", (1, 2), 3)
+    board = MappingBoard(MappingConfig("r1", ["r1", "r2"], (1, 1, Heading.NORTH)))
+    result = board.blackboard.merge([Entry("claim", [1, 2], "r2", 1, 0.0),
+                                     Entry("claim", [5, 5, 4], "r2", 2, 0.0)])
+    assert len(result.rejected) == 1 and board.blackboard.read("claim", owner="r2") == [5, 5, 4]
+    xs, ys = np.array([5, 9, 20]), np.array([5, 5, 5])
+    # r2 reaches its claim in 4 steps: a stand we would reach in 10 is its business ...
+    near = worth(xs, ys, np.array([10.0, 10.0, 10.0]), [Claim("r2", (5, 5), 4)], "r1")
+    assert near[0] <= 0 and 0 < near[1] < 1 and near[2] == 1
+    # ... but one we would reach sooner is ours.
+    assert worth(xs, ys, np.array([2.0, 2.0, 2.0]), [Claim("r2", (5, 5), 4)], "r1").tolist() == [1, 1, 1]
+
+
+def _alive(team: LocalTeam, names: list[str]) -> None:
+    """What each live robot's process writes from liveliness: who is alive."""
+    for robot in team.robots:
+        if robot.name in names:
+            robot.board.blackboard.put("team/alive", names, "runtime")
+
+
+def test_survivors_of_a_killed_robot_stop_only_when_nothing_they_can_reach_is_unknown():
+    world = bench_world("rooms:64:7:1")
+    for kill_at in (20, 80):
+        team = LocalTeam.build(SimOptions(world, 4, 1, "none", max_steps=3000))
+        by = {r.name: r for r in team.robots}
+        alive = [r.name for r in team.robots]
+        while team.rotations < 3000:
+            if team.rotations == kill_at:
+                # Killed: it runs no more cycles, its body stays where it is, and its
+                # teammates' liveliness says it is gone (so its claim lapses).
+                by["r2"].board.blackboard.put("done", "killed", "runtime")
+                alive.remove("r2")
+            _alive(team, alive)
+            if not team.step():
+                break
+        assert all(by[n].board.finished for n in alive), team.rotations
+        layers = team.task.layers(team.view())
+        live = coverage_live(world, [by[n].board.cell for n in alive], [by["r2"].board.cell], layers)
+        assert live == 1.0, (kill_at, live)
+        assert team.task.figures(team.view())["coverage"] >= 0.99
+
+
+def test_travel_overlap_rises_when_two_robots_drive_the_same_corridor():
+    corridor = parse_world("#########\n#>.....<#\n#########\n", "corridor", "corridor")
+    apart = Timeline(corridor, corridor.starts, ["r1", "r2"])
+    same = Timeline(corridor, corridor.starts, ["r1", "r2"])
+    for step, x in enumerate(range(1, 4), 1):  # r1 drives east, short of the middle
+        for timeline in (apart, same):
+            timeline.stood("r1", (x, 1, Heading.EAST), step)
+        apart.stood("r2", (8 - x, 1, Heading.WEST), step)  # r2 its own half
+        same.stood("r2", (x, 1, Heading.EAST), step + 1)  # r2 right behind r1
+    assert apart.figures()["travel_overlap"] == 0.0
+    assert same.figures()["travel_overlap"] == 0.5
+    # And in a whole run: a team mapping the same hall drives over each other's cells.
+    r = run(bench_world("rooms:32:7:1"), 4)
+    assert 0.0 < r["travel_overlap"] < 0.5 and r["t90"] <= r["steps"]
+
+
+def test_the_report_has_t90_straggler_and_the_ratio_when_one_robots_steps_are_given():
+    world = bench_world("rooms:32:7:1")
+    one, two = run(world, 1), run(world, 2)
+    assert 0 < one["t90"] <= one["steps"] and one["straggler"] == 0.0
+    team = LocalTeam.build(SimOptions(world, 2, 1, "none"))
+    done = team.run()
+    from collective.sim.report import build_report
+
+    r = build_report(world, 1, team.starts, [x.steps for x in team.robots], done, team.rotations, [], 0.0,
+                     "mapping", {}, team.timeline, solo_steps=one["steps"])
+    assert r["steps_x_n"] == round(two["steps"] * 2 / one["steps"], 4)
+    assert 0.0 <= r["straggler"] <= 1.0
+
+
+def test_bench_team_prints_the_table_and_plots_the_ratio(tmp_path, capsys):
+    from collective.cli import main
+
+    out = tmp_path / "ratio.png"
+    assert main(["bench", "team", "--world", "tabletop", "--world", "rooms:32:7:1",
+                 "--robots", "1", "--robots", "2", "--png", str(out)]) == 0
+    text = capsys.readouterr().out
+    rows = [line.split() for line in text.splitlines() if line.startswith(("tabletop", "rooms-32-7-s1"))]
+    assert [(r[0], r[1]) for r in rows] == [("tabletop", "1"), ("tabletop", "2"),
+                                             ("rooms-32-7-s1", "1"), ("rooms-32-7-s1", "2")]
+    assert all(r[3] == "1.00" for r in rows if r[1] == "1") and "mean over 2 worlds,  2 robots" in text
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert main(["bench", "team", "--world", "rooms:32:7"]) == 2  # a clear error, not a traceback
