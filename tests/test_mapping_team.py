@@ -19,6 +19,7 @@ from collective.sim.generate import pillar_room
 from collective.sim.report import Timeline, coverage_live
 from collective.sim.team import LocalTeam, SimOptions
 from collective.sim.world import parse_world
+from collective.task import TeamView
 from collective.teambench import bench_world
 
 import numpy as np
@@ -88,22 +89,24 @@ def test_survivors_of_a_killed_robot_stop_only_when_nothing_they_can_reach_is_un
     world = bench_world("rooms:64:7:1")
     for kill_at in (20, 80):
         team = LocalTeam.build(SimOptions(world, 4, 1, "none", max_steps=3000))
-        by = {r.name: r for r in team.robots}
-        alive = [r.name for r in team.robots]
+        dead = team.robots[1]
         while team.rotations < 3000:
             if team.rotations == kill_at:
-                # Killed: it runs no more cycles, its body stays where it is, and its
-                # teammates' liveliness says it is gone (so its claim lapses).
-                by["r2"].board.blackboard.put("done", "killed", "runtime")
-                alive.remove("r2")
-            _alive(team, alive)
+                # Killed: it runs no more cycles, its body stays where it is (the sim's
+                # physics holds it), and its teammates' liveliness says it is gone, so
+                # its claim lapses.
+                team.robots.remove(dead)
+            _alive(team, [r.name for r in team.robots])
             if not team.step():
                 break
-        assert all(by[n].board.finished for n in alive), team.rotations
-        layers = team.task.layers(team.view())
-        live = coverage_live(world, [by[n].board.cell for n in alive], [by["r2"].board.cell], layers)
+        assert all(r.board.finished for r in team.robots), team.rotations
+        # The map the survivors hold between them (the dead robot's tiles included).
+        held = TeamView.of(["r1", "r2", "r3", "r4"], [e for r in team.robots for e in r.board.blackboard.snapshot()],
+                           world, team.starts)
+        layers = team.task.layers(held)
+        live = coverage_live(world, [r.board.cell for r in team.robots], [dead.board.cell], layers)
         assert live == 1.0, (kill_at, live)
-        assert team.task.figures(team.view())["coverage"] >= 0.99
+        assert team.task.figures(held)["coverage"] >= 0.99
 
 
 def test_travel_overlap_rises_when_two_robots_drive_the_same_corridor():

@@ -1,8 +1,10 @@
 """Record a real team, replay it into a fresh session, draw its map; bad recordings."""
 
 import logging
+import os
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -12,13 +14,15 @@ import pytest
 import zenoh
 from PIL import Image
 
-from collective.monitor import _subscribe, _wait_for_peer, map_of
+from collective.monitor import map_of
+from collective.transport.monitoring import hear_team, wait_for_peer
 from collective.recording import Recorder, RecordingError, read
 from collective.render import COLOURS, MapPicture, to_png
-from collective.sim.report import compose
 from collective.sim.team import SimOptions
 from collective.sim.world import load_world
 from collective.sim.zenoh_team import ZenohTeam, free_endpoint
+
+MOVINGAI = Path(os.environ["COLLECTIVE_MOVINGAI"])  # found by conftest.py
 from collective.transport.config import ZenohSettings
 from collective.transport.keys import TeamKeys
 
@@ -39,8 +43,8 @@ def recorded(tmp_path_factory) -> tuple[Path, ZenohTeam]:
     def start_recording() -> None:
         session = zenoh.open(ZenohSettings(mode="client", connect=[endpoint]).to_config())
         held["session"] = session
-        held["subs"] = _subscribe(session, TeamKeys("sim"), recorder.write)
-        assert _wait_for_peer(session)
+        held["subs"] = hear_team(session, TeamKeys("sim"), recorder.write)
+        assert wait_for_peer(session, threading.Event())
 
     team = ZenohTeam(SimOptions(load_world("tabletop"), 2, 1, "none"), endpoint, before_robots=start_recording)
     team.run()
@@ -76,7 +80,7 @@ def test_the_map_of_a_recording_is_the_teams_final_board_pixel_for_pixel(recorde
     path, team = recorded
     observer = map_of(path, None)
     cells, x0, y0 = observer.grid()
-    final = compose([g.window(x0, y0, cells.shape[1], cells.shape[0]) for g in team._layers()])
+    final = team.task.draw(team.view()).window(x0, y0, cells.shape[1], cells.shape[0])
     assert np.array_equal(cells, final)
     png = to_png(MapPicture(cells), tmp_path / "cells.png", scale=8)
     with Image.open(png) as image:
@@ -134,3 +138,35 @@ def test_a_file_that_is_not_a_recording_is_a_clear_error(tmp_path):
         run = collective(*args)
         assert run.returncode == 2 and run.stderr.count("\n") == 1, run.stderr
         assert "not a collective recording" in run.stderr or "no such recording" in run.stderr
+
+
+def test_a_recorder_that_joins_late_starts_from_what_the_team_holds(tmp_path):
+    """Started mid-run, it asks the robots' queryables first: its map is the whole final map."""
+    endpoint = free_endpoint()
+    team = ZenohTeam(SimOptions(load_world(str(MOVINGAI / "room-32-32-4.map")), 2, 1, "realistic"), endpoint)
+    runner = threading.Thread(target=team.run)
+    runner.start()
+    late = tmp_path / "late.rec"
+    log = tmp_path / "record.err"
+    proc = None
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and team.rotations < 10:
+            time.sleep(0.05)
+        assert team.rotations >= 10, "the team never got going"
+        with open(log, "w") as out:
+            proc = subprocess.Popen([sys.executable, "-m", "collective", "record", "--connect", endpoint,
+                                     "--out", str(late)], stderr=out, start_new_session=True)
+        while time.monotonic() < deadline + 60 and "recording team" not in log.read_text():
+            time.sleep(0.05)
+        assert runner.is_alive(), "the team ended before the recorder joined: nothing was tested"
+        runner.join(timeout=120)
+    finally:
+        if proc is not None:
+            proc.send_signal(2)
+            proc.wait(timeout=20)
+    assert "recording team sim" in log.read_text()
+    observer = map_of(late, None)
+    cells, x0, y0 = observer.grid()
+    final = team.task.draw(team.view()).window(x0, y0, cells.shape[1], cells.shape[0])
+    assert np.array_equal(cells, final)

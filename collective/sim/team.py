@@ -7,13 +7,14 @@ The team knows no task: it builds each robot through the task it is given.
 
 from __future__ import annotations
 
+import threading
 import time
 from dataclasses import dataclass, field
 from functools import partial
 from typing import Any, Callable
 
 from collective.arbiter import ARBITERS, Cycle
-from collective.body import Body
+from collective.body import Body, BodySpec
 from collective.heading import Heading
 from collective.render import MapPicture
 from collective.sim.body import team_bodies
@@ -62,9 +63,10 @@ class SimOptions:
 
 
 def build_robot(task: Task, options: dict[str, object], arbiter: str, name: str, members: list[str],
-                start: tuple[int, int, Heading], body: Any, clock: Callable[[], float] | None = None) -> SimRobot:
-    """One robot of ``task`` over ``body`` (anything with a Body's calls and a ``spec()``)."""
-    setup = RobotSetup(name, members, start, body.spec(), dict(options), clock)
+                start: tuple[int, int, Heading], body: Body, spec: BodySpec,
+                clock: Callable[[], float] | None = None) -> SimRobot:
+    """One robot of ``task`` over ``body``."""
+    setup = RobotSetup(name, members, start, spec, dict(options), clock)
     built = task.build(setup, body, ARBITERS[arbiter]())
     return SimRobot(name, built.board, built.cycle, body)
 
@@ -88,18 +90,19 @@ class LocalTeam:
 
     @classmethod
     def build(cls, options: SimOptions, clock: Callable[[], float] = time.time,
-              bodies: list[Body] | None = None) -> LocalTeam:
-        """A team of ``options``; ``bodies`` replaces the simulated ones (e.g. emulated BrainStems)."""
+              bodies: list[tuple[Body, BodySpec]] | None = None) -> LocalTeam:
+        """A team of ``options``; ``bodies`` (with what each is) replaces the simulated ones
+        (emulated BrainStems, say), on the same starts."""
         task, values = options.load()
         world = options.world
         starts = world.with_robots(options.robots, options.seed)
         names = [f"r{i + 1}" for i in range(len(starts))]
         if bodies is None:
             _, sim = team_bodies(world, starts, names, NOISE[options.noise], options.seed)
-            bodies = list(sim)
+            bodies = [(b, b.spec()) for b in sim]
         team = cls(options, task, starts=starts, timeline=Timeline(world, starts, names))
-        for name, start, body in zip(names, starts, bodies):
-            team.robots.append(build_robot(task, values, options.arbiter, name, names, start, body, clock))
+        for name, start, (body, spec) in zip(names, starts, bodies):
+            team.robots.append(build_robot(task, values, options.arbiter, name, names, start, body, spec, clock))
             team.robots[-1].board.blackboard.subscribe(partial(team._learn, name))
         for robot in team.robots:
             team.paths[robot.name] = [robot.board.cell]
@@ -126,7 +129,7 @@ class LocalTeam:
         """One rotation: every unfinished robot runs a cycle. Returns whether any did."""
         active = False
         for robot in self.robots:
-            if robot.done:
+            if robot.done and not self._resumed(robot):
                 continue
             active = True
             t0 = time.perf_counter()
@@ -149,9 +152,19 @@ class LocalTeam:
                 self.timeline.step_done(self.rotations)
         return active
 
-    def run(self, progress: Callable[[LocalTeam], None] | None = None, every: int = 25) -> str:
-        """Run until every robot is done or ``max_steps``; returns how it ended."""
+    def _resumed(self, robot: SimRobot) -> bool:
+        """A finished robot whose task takes its word back works again (as in a robot process)."""
+        if self.task.done(robot.board) is not None:
+            return False
+        robot.board.blackboard.take("done", "runtime")
+        return True
+
+    def run(self, progress: Callable[[LocalTeam], None] | None = None, every: int = 25,
+            stop: threading.Event | None = None) -> str:
+        """Run until every robot is done, ``max_steps``, or ``stop``; returns how it ended."""
         while self.rotations < self.options.max_steps and self.step():
+            if stop is not None and stop.is_set():
+                return "interrupted"
             if progress and self.rotations % every == 0:
                 progress(self)
         if not all(r.done for r in self.robots):
