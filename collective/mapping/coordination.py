@@ -23,8 +23,8 @@ from typing import Any, Collection, Sequence
 
 import numpy as np
 
-from collective.grid import OccupancyGrid
-from collective.heading import Heading
+from collective.grid import EMPTY, OccupancyGrid
+from collective.heading import Heading, step
 from collective.mapping.frontier import Planner
 
 Cell = tuple[int, int]
@@ -94,7 +94,16 @@ class Choice:
 
 def choose(planner: Planner, view: OccupancyGrid, here: Cell, heading: Heading, robot: str,
            claims: Sequence[Claim], blocked: Collection[Cell] = ()) -> Choice:
-    """The stand of highest worth minus distance, searching no farther than it must."""
+    """The stand of highest worth minus distance, searching no farther than it must.
+
+    A stand with nothing discounting it one cycle away (ahead), or two (beside), is the
+    best there can be: it is taken without a search, as after most sonar readings.
+    """
+    for side, cycles in ((heading, 1), (heading.left(), 2), (heading.right(), 2)):
+        cell = step(here, side)
+        if view.get(*cell) == EMPTY and planner.is_stand(view, cell, blocked) \
+                and worth(np.array([cell[0]]), np.array([cell[1]]), np.array([float(cycles)]), claims, robot)[0] >= 1:
+            return Choice(cell, [cell])
     limit = SEARCH_FROM
     found = planner.near(view, here, heading, NEAR, blocked)
     while True:

@@ -50,17 +50,19 @@ def has_frontier(view: OccupancyGrid) -> bool:
     return bool(frontier_mask(view)[0].any())
 
 
-def is_stand(view: OccupancyGrid, cell: Cell, sight: int = 1) -> bool:
+def is_stand(view: OccupancyGrid, cell: Cell, sight: int = 1, blocked: Collection[Cell] = ()) -> bool:
     """Whether ``cell`` is (still) a stand: known empty, with an unknown cell that one of
-    its four sonars would reach, ``sight`` cells or nearer over known-empty cells."""
+    its four sonars would reach, ``sight`` cells or nearer over known-empty cells that
+    are not ``blocked`` (a teammate or a body stops a sonar as a wall does)."""
     x, y = cell
-    if view.get(x, y) != EMPTY:
+    if view.get(x, y) != EMPTY or cell in blocked:
         return False
     for dx, dy in ((1, 0), (-1, 0), (0, 1), (0, -1)):
         for k in range(1, sight + 1):
-            v = view.get(x + dx * k, y + dy * k)
-            if v != EMPTY:
-                if v == UNKNOWN:
+            at = (x + dx * k, y + dy * k)
+            v = view.get(*at)
+            if v != EMPTY or at in blocked:
+                if v == UNKNOWN and at not in blocked:
                     return True
                 break
     return False
@@ -180,10 +182,18 @@ class Planner:
         self._shapes[(h, w)] = structure  # most recent last
         while len(self._shapes) > self.KEPT:
             del self._shapes[next(iter(self._shapes))]
-        state_dist = dijkstra(structure.graph(passable), indices=(si * w + sj) * 4 + int(heading),
-                              unweighted=True, limit=limit)
-        dist = state_dist.reshape(h, w, 4).min(axis=2)
-        return Reach(start, x0, y0, dist, state_dist, stands, limit, complete)
+        # Only the passable cells are in the graph: in most boxes they are few.
+        graph, cells = structure.graph(passable)
+        source = int(np.searchsorted(cells, si * w + sj)) * 4 + int(heading)
+        found = dijkstra(graph, indices=source, unweighted=True, limit=limit)
+        state_dist = np.full((h * w, 4), np.inf)
+        state_dist[cells] = found.reshape(-1, 4)
+        dist = state_dist.min(axis=1).reshape(h, w)
+        return Reach(start, x0, y0, dist, state_dist.reshape(-1), stands, limit, complete)
+
+    def is_stand(self, view: OccupancyGrid, cell: Cell, blocked: Collection[Cell] = ()) -> bool:
+        """Whether ``cell`` is a stand as this planner's searches count them."""
+        return is_stand(view, cell, 1 if cell in self.spent else self.sight, blocked)
 
     def _box(self, view: OccupancyGrid, x0: int, y0: int, w: int, h: int, start: Cell,
              blocked: Collection[Cell]) -> tuple[np.ndarray, np.ndarray]:
@@ -245,37 +255,39 @@ class Planner:
 
 
 class _Structure:
-    """The (cell, heading) graph of an ``h`` x ``w`` box with every cell passable: from
-    each state (cell index * 4 + heading), forward to the next cell and a quarter turn
-    either way. A search keeps the edges its passable cells allow, straight into CSR
-    form, row by row, with no sort."""
+    """The neighbour index of an ``h`` x ``w`` box: for each cell, the cell ahead per
+    heading (or -1 at the box's edge)."""
 
     def __init__(self, h: int, w: int) -> None:
         cells = np.arange(h * w, dtype=np.int32).reshape(h, w)
-        ahead = np.full((h, w, 4), -1, dtype=np.int32)  # the cell ahead, per heading, or -1
+        ahead = np.full((h, w, 4), -1, dtype=np.int32)
         ahead[1:, :, 0] = cells[:-1]
         ahead[:, :-1, 1] = cells[:, 1:]
         ahead[:-1, :, 2] = cells[1:]
         ahead[:, 1:, 3] = cells[:, :-1]
-        ahead = ahead.reshape(h * w, 4)
-        headings = np.arange(4, dtype=np.int32)
-        targets = np.empty((h * w, 4, 3), dtype=np.int32)
-        targets[:, :, 0] = ahead * 4 + headings
-        targets[:, :, 1] = cells.reshape(-1, 1) * 4 + (headings + 3) % 4
-        targets[:, :, 2] = cells.reshape(-1, 1) * 4 + (headings + 1) % 4
-        self.n = 4 * h * w
-        self._targets = targets.reshape(-1)
-        self._ahead, self._has_ahead = np.maximum(ahead, 0), ahead >= 0
-        self._ok = np.empty((h * w, 4, 3), dtype=bool)
-        self._ones = np.ones(12 * h * w)
-        self._indptr = np.zeros(self.n + 1, dtype=np.int32)
+        self.ahead = ahead.reshape(h * w, 4)
+        self._compact = np.full(h * w + 1, -1, dtype=np.int32)  # the extra slot maps -1 to -1
+        self._turns = np.array([3, 1], dtype=np.int32)
 
-    def graph(self, passable: np.ndarray) -> csr_matrix:
-        free = passable.reshape(-1)
-        ok = self._ok
-        ok[:, :, 0] = free[:, None] & self._has_ahead & free[self._ahead]
-        ok[:, :, 1:] = free[:, None, None]
-        indices = self._targets[ok.reshape(-1)]
-        indptr = self._indptr.copy()
-        np.cumsum(ok.reshape(-1, 3).sum(axis=1, dtype=np.int32), out=indptr[1:])
-        return csr_matrix((self._ones[:len(indices)], indices, indptr), shape=(self.n, self.n))
+    def graph(self, passable: np.ndarray) -> tuple[csr_matrix, np.ndarray]:
+        """The (cell, heading) graph over the passable cells only, and those cells (flat
+        box indices, in graph order): from each state, forward when the next cell is
+        passable, and a quarter turn either way. Built straight into CSR form, no sort."""
+        cells = np.flatnonzero(passable.reshape(-1)).astype(np.int32)
+        m = len(cells)
+        compact = self._compact
+        compact[cells] = np.arange(m, dtype=np.int32)
+        ahead = compact[self.ahead[cells]]  # (m, 4): the passable cell ahead, or -1
+        compact[cells] = -1
+        headings = np.arange(4, dtype=np.int32)
+        targets = np.empty((m, 4, 3), dtype=np.int32)
+        targets[:, :, 0] = ahead * 4 + headings
+        targets[:, :, 1:] = (np.arange(m, dtype=np.int32)[:, None, None] * 4
+                             + (headings[:, None] + self._turns) % 4)
+        forward = (ahead >= 0).reshape(-1)
+        ok = np.ones((4 * m, 3), dtype=bool)
+        ok[:, 0] = forward
+        indices = targets.reshape(-1)[ok.reshape(-1)]
+        indptr = np.zeros(4 * m + 1, dtype=np.int32)
+        np.cumsum(2 + forward, out=indptr[1:])
+        return csr_matrix((np.ones(len(indices)), indices, indptr), shape=(4 * m, 4 * m)), cells

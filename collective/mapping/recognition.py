@@ -27,7 +27,7 @@ from collective.grid import EMPTY, FULL
 from collective.heading import Heading, step
 from collective.mapping.board import MappingBoard
 from collective.mapping.coordination import CLAIM_NEAR, Claim, choose, read_claim
-from collective.mapping.frontier import Planner, has_frontier, is_stand
+from collective.mapping.frontier import Planner, has_frontier
 
 Cell = tuple[int, int]
 #: Cycles after which a first sighting of an obstruction is forgotten (Obstructions).
@@ -36,8 +36,8 @@ FORGET = 30
 SIGHT_MARGIN = 2
 #: Cycles between looks at the map while standing by: when the claims have changed,
 #: and when they have not.
-STANDBY_AGAIN = 4
-STANDBY_LOOK = 16
+STANDBY_AGAIN = 8
+STANDBY_LOOK = 24
 #: Cycles a robot waits for a teammate in its way before it steps aside.
 PATIENCE = 3
 #: Turns in a row, without moving, after which the robot is boxed in.
@@ -223,11 +223,11 @@ class ObjectRecognition:
             self.path.pop(0)
         if self.standby:
             return self._stand_by(board)
-        if not self.path or self.target is None or not is_stand(board.map.view, self.target, self._planner(board).sight) \
+        if not self.path or self.target is None or not self._planner(board).is_stand(board.map.view, self.target, self._blocked(board)) \
                 or board.teammate_at(self.path[0]) is not None \
                 or board.map.view.get(*self.path[0]) != EMPTY or self._outbid(board):
             arrived = self.target is not None and here == self.target
-            if arrived and is_stand(board.map.view, here, self._planner(board).sight):
+            if arrived and self._planner(board).is_stand(board.map.view, here, self._blocked(board)):
                 self._planner(board).spent.add(here)  # it sensed here and the unknown is still unknown
             wall = _fresh_wall_side(board) if arrived else None
             if wall is not None:
