@@ -1,12 +1,14 @@
-"""Where the unknown is: frontier stands and how far each is, over known-empty cells.
+"""Where the unknown is: stands and how many cycles away each is, over known-empty cells.
 
-A frontier stand is a known-empty cell next to an unknown one: standing there, the
-sonars will learn something. :func:`reach` measures the way from the robot to every
-cell within a distance, with a breadth-first search in C (scipy's ``csgraph``) over a
-box of the map just big enough for that distance: a robot looking for a frontier a few
-cells away pays for those cells only, and one whose nearest frontier is across the map
-pays for one search of it (README, "The mapping task"). Turns cost a cycle each, as
-moves do, so the search counts them.
+A stand is a known-empty cell from which one of the four sonars reaches an unknown
+cell (a frontier cell, next to the unknown, is one): standing there, the robot learns
+something. :class:`Planner` counts cycles (a move forward or a quarter turn each) from
+the robot to every cell of a box of the map just big enough for the distance asked: a
+numpy wave for the nearest stands (:meth:`Planner.near`), a search in C (scipy's
+``csgraph``) over the passable (cell, heading) states for the farther ones
+(:meth:`Planner.reach`). A robot looking for a stand a few cells away pays for those
+cells only, and one whose nearest stand is across the map for one search of it
+(README, "Coordinated exploration"); no replan is a Python loop over the grid.
 """
 
 from __future__ import annotations
@@ -27,22 +29,14 @@ _CROSS = np.array([[False, True, False], [True, False, True], [False, True, Fals
 
 
 def frontier_mask(view: OccupancyGrid) -> tuple[np.ndarray, int, int]:
-    """A boolean array of frontier stands and the team-frame coordinate of its [0, 0]."""
+    """A boolean array of frontier cells (known empty, next to an unknown one) and the
+    team-frame coordinate of its [0, 0]."""
     ox, oy = view.origin
     h, w = view.cells.shape
-    return _stands(view, ox, oy, w, h), ox, oy
-
-
-def _stands(view: OccupancyGrid, x0: int, y0: int, w: int, h: int) -> np.ndarray:
-    """Frontier stands in the box of ``w`` x ``h`` cells at (x0, y0)."""
-    return _stands_of(view.window(x0 - 1, y0 - 1, w + 2, h + 2))
-
-
-def _stands_of(around: np.ndarray) -> np.ndarray:
-    """Frontier stands of a box, from its cells with a one-cell margin."""
+    around = view.window(ox - 1, oy - 1, w + 2, h + 2)
     unknown = around == UNKNOWN
     near_unknown = unknown[:-2, 1:-1] | unknown[2:, 1:-1] | unknown[1:-1, :-2] | unknown[1:-1, 2:]
-    return (around[1:-1, 1:-1] == EMPTY) & near_unknown
+    return (around[1:-1, 1:-1] == EMPTY) & near_unknown, ox, oy
 
 
 def has_frontier(view: OccupancyGrid) -> bool:

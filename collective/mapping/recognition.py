@@ -10,13 +10,15 @@ Where to go comes from the task's phases, all on the board as ``mode``:
   at the start, so robots started side by side facing opposite ways go round in
   opposite directions). The pass ends when the robot is about to enter a cell a
   teammate holds or has driven through (the robots have met: each has its share of
-  the perimeter) or its own starting cell (the loop is closed).
-* ``explore``: both exceptions of chapter 5. Head for the nearest reachable frontier
-  that no teammate has claimed (``target``); that covers limited range, an open area
-  the sonar could not see across. Arriving beside a wall nobody has followed starts a
-  new perimeter pass of that wall: a room within a room is mapped the same way as the
-  outer one, recursively.
-* ``done``: nothing reachable is unknown and the perimeter pass is over.
+  the perimeter) or its own starting cell (the loop is closed), or when it makes a
+  choice it made before, in the same cell facing the same way (a loop round a pillar).
+* ``explore``: both exceptions of chapter 5. Head for unknown area, coordinated with
+  the team through ``claim`` entries (:mod:`collective.mapping.coordination`); that
+  covers limited range, an open area the sonar could not see across. Arriving beside a
+  wall nobody has followed starts a new perimeter pass of that wall: a room within a
+  room is mapped the same way as the outer one, recursively. With every stand it can
+  reach a teammate's, the robot stands by (holds still, not done).
+* ``done``: nothing the robot can reach is unknown and the perimeter pass is over.
 """
 
 from __future__ import annotations
@@ -223,12 +225,13 @@ class ObjectRecognition:
             self.path.pop(0)
         if self.standby:
             return self._stand_by(board)
-        if not self.path or self.target is None or not self._planner(board).is_stand(board.map.view, self.target, self._blocked(board)) \
+        planner, view = self._planner(board), board.map.view
+        if not self.path or self.target is None or not planner.is_stand(view, self.target, self._blocked(board)) \
                 or board.teammate_at(self.path[0]) is not None \
-                or board.map.view.get(*self.path[0]) != EMPTY or self._outbid(board):
+                or view.get(*self.path[0]) != EMPTY or self._outbid(board):
             arrived = self.target is not None and here == self.target
-            if arrived and self._planner(board).is_stand(board.map.view, here, self._blocked(board)):
-                self._planner(board).spent.add(here)  # it sensed here and the unknown is still unknown
+            if arrived and planner.is_stand(view, here, self._blocked(board)):
+                planner.spent.add(here)  # it sensed from here, and the unknown is still unknown
             wall = _fresh_wall_side(board) if arrived else None
             if wall is not None:
                 self._set_target(board, None, [])
@@ -272,7 +275,8 @@ class ObjectRecognition:
 
     def _replan(self, board: MappingBoard) -> None:
         claims = self._claims(board)
-        choice = choose(self._planner(board), board.map.view, board.cell, board.heading, board.robot, claims, self._blocked(board))
+        choice = choose(self._planner(board), board.map.view, board.cell, board.heading, board.robot, claims,
+                        self._blocked(board))
         self.standby = choice.standby
         self._seen_claims = {(c.robot, c.cell) for c in claims}
         self._set_target(board, choice.target, choice.path)
@@ -329,7 +333,8 @@ class ObjectRecognition:
         if not has_frontier(view):
             return self._finish(board)
         if self.waits % PATIENCE == 0:  # a whole-map search: not every cycle of a wait
-            through = choose(self._planner(board), view, here, board.heading, board.robot, [], self._finished(board)).path
+            through = choose(self._planner(board), view, here, board.heading, board.robot, [],
+                             self._finished(board)).path
             if not through:
                 return self._finish(board)  # nothing reachable is unknown
             # The only way on is through a working teammate: ask the first one in the way

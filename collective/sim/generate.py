@@ -62,7 +62,7 @@ def rooms(side: int, room: int, seed: int, extra_doors: float = 0.5) -> World:
         if ra != rb or rng.random() < extra_doors:
             parent[ra] = rb
             k = rng.randrange(room)
-            (i, j), (bi, bj) = a, b
+            (i, j), (_, bj) = a, b
             if bj != j:  # east-west neighbours: a door in the wall column between them
                 blocked[1 + i * period + k, (j + 1) * period] = False
             else:
