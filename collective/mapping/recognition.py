@@ -34,8 +34,12 @@ from collective.mapping.frontier import Planner, has_frontier
 Cell = tuple[int, int]
 #: Cycles after which a first sighting of an obstruction is forgotten (Obstructions).
 FORGET = 30
-#: Cells short of the sonar's range that a stand must be from what it would sense.
-SIGHT_MARGIN = 2
+#: How far (cells) a stand may be from the unknown cell it lets the robot sense. One:
+#: stands are frontier cells. Farther (up to the sonar's range) sends robots to see
+#: unknown cells from afar, and measured worse on the bench team worlds (two-robot
+#: teams up to 14% slower), since a robot that sees a wall cell from afar must come
+#: back for the floor beside it.
+SIGHT = 1
 #: Cycles between looks at the map while standing by: when the claims have changed,
 #: and when they have not.
 STANDBY_AGAIN = 8
@@ -261,8 +265,7 @@ class ObjectRecognition:
 
     def _planner(self, board: MappingBoard) -> Planner:
         if self.planner is None:
-            # A little short of the sonar's range, so a noisy reading still reaches.
-            self.planner = Planner(board.config.range_cells - SIGHT_MARGIN)
+            self.planner = Planner(min(SIGHT, board.config.range_cells))
         return self.planner
 
     def _claims(self, board: MappingBoard) -> list[Claim]:
