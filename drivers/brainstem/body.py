@@ -16,8 +16,16 @@ Three things differ, each because the thesis's robots suffered from it:
   :class:`MoveResult`, and a stem that stops answering raises the link's typed error
   (:class:`LinkDownError`, :class:`ReplyTimeoutError`, :class:`NotFoundError`).
 
+A forward's result says whether the robot is now in the next cell, since that is what
+the mapping task believes of it: one that gives up (no progress, out of pulses) within
+half a cell of its goal has crossed into the next cell and succeeds, off its middle; one
+that chains on the last goal does so only if the anchor still reads what it read when
+that forward stopped, for an anchor that moved meanwhile (a teammate) would send the
+robot cells past the next.
+
 Pulses sleep on the link's clock: real time on hardware, and on an emulated stem its
 virtual time, so that a pulse lasts exactly as long as asked however busy the host is.
+:meth:`BrainStemBody.interrupt` ends any of them, and any reply wait, from another thread.
 """
 
 from __future__ import annotations
@@ -25,6 +33,7 @@ from __future__ import annotations
 import logging
 
 from collective.body import MoveResult
+from collective.drivers.brainstem import codec
 from collective.drivers.brainstem.calibration import SIDES, Calibration
 from collective.drivers.brainstem.devices import Cmps03, Ranging, Servo, Srf08, Units
 from collective.drivers.brainstem.errors import BadReplyError, ParameterError
@@ -59,8 +68,8 @@ class BrainStemBody:
         self.motions = 0
         self._light_at: dict[str, int] = {}
         self.misreads = 0
-        #: (motions, anchor, goal) of the last forward that reached its goal.
-        self._last_goal: tuple[int, str, float] | None = None
+        #: (motions, anchor, goal, last reading) of the last forward that reached its goal.
+        self._last_goal: tuple[int, str, float, int] | None = None
 
     # -- sensing ------------------------------------------------------------------------
     def _ranging(self, side: str) -> Ranging:
@@ -77,6 +86,7 @@ class BrainStemBody:
 
     def light(self, side: str) -> int:
         """The light sensor on ``side``, from its sonar's last ranging at this pose."""
+        self.link.check_interrupted()   # a kept reading is not handed out after an interrupt either
         if self._light_at.get(side) != self.motions:
             self._ranging(side)
         return self._light[side]
@@ -133,13 +143,27 @@ class BrainStemBody:
         right, left = positions
         self.right.set(right)
         self.left.set(left)
-        self.link.clock.sleep(seconds)
-        self.stop()
+        try:
+            self.link.sleep(seconds)
+        finally:
+            if not self.link.interrupted:   # interrupt() has stopped the treads itself
+                self.stop()
 
     def stop(self) -> None:
         """Both drive servos to the stop position."""
         self.right.set(self.cal.stop)
         self.left.set(self.cal.stop)
+
+    def interrupt(self) -> None:
+        """Stop the body from any thread, at any moment: it drives and waits no more.
+
+        Whatever the body is doing (waiting for a reply, a ranging or a drive pulse)
+        raises :class:`BodyStopped` at once, and so does every later call; both drives
+        are then sent to the stop position once, after anything the body was sending,
+        with the wait for the line bounded (:meth:`Link.interrupt`).
+        """
+        self.link.interrupt([codec.servo_abs(servo.module, servo.index, self.cal.stop)
+                             for servo in (self.right, self.left)])
 
     def _pulse(self, remaining: float, rate: float) -> float:
         return min(max(remaining / rate, self.cal.min_pulse_s), self.cal.max_pulse_s)
@@ -151,26 +175,38 @@ class BrainStemBody:
         cells = round((middle - half) / cell) + (-1 if anchor == "front" else 1)
         return cells * cell + half - self.cal.sonar_offset_inches
 
-    def _pick_anchor(self) -> tuple[str | None, int]:
-        for side in ("front", "back"):
-            r = self._steady_range(side)
-            if 0 < r <= self.cal.sonar_range_inches:
-                return side, r
-        return None, 0
+    def _farthest(self, anchor: str, reading: int) -> int:
+        """The farthest ``anchor`` reads during a forward: a back anchor grows by a cell."""
+        return reading + (self.cal.cell_inches if anchor == "back" else 0)
+
+    def _near_edge(self, anchor: str, reading: int) -> bool:
+        """Whether ``anchor`` reads within a cell of the sonar's range at some point of a forward.
+
+        There echoes from past the range read as nothing and the rest bias the median
+        short, by more than the half cell a forward's goal may be off.
+        """
+        return self._farthest(anchor, reading) > self.cal.sonar_range_inches - self.cal.cell_inches
+
+    def _pick_anchor(self, asked: str | None, reading: int) -> tuple[str | None, int]:
+        """The anchor to measure a forward on, when ``asked`` read nothing or near the edge of the range.
+
+        The first of the asked one, front and back that is well inside the range; else
+        the one that stays farthest from the edge; else none (dead reckoning).
+        """
+        readings = [(asked, reading)] if asked and reading else []
+        readings += [(side, self._steady_range(side)) for side in ("front", "back") if side != asked]
+        inside = [(side, r) for side, r in readings if r and not self._near_edge(side, r)]
+        if inside:
+            return inside[0]
+        return min(((side, r) for side, r in readings if r), key=lambda c: self._farthest(*c), default=(None, 0))
 
     def forward(self, anchor: str | None) -> MoveResult:
         """Drive one cell forward, measured on ``anchor`` (``front``/``back``) or dead-reckoned."""
         if anchor not in (None, "front", "back"):
             raise ParameterError(f"an anchor is 'front', 'back' or None, not {anchor!r}")
         reading = self._steady_range(anchor) if anchor else 0
-        if not reading:
-            anchor, reading = self._pick_anchor()
-        elif anchor == "back" and reading + self.cal.cell_inches > self.cal.sonar_range_inches - self.cal.cell_inches / 2:
-            # Driving away from it would take the back anchor to the edge of the sonar's
-            # range, where echoes past the edge read as nothing and the rest bias it short.
-            ahead = self._steady_range("front")
-            if 0 < ahead < reading:
-                anchor, reading = "front", ahead
+        if anchor is None or not reading or self._near_edge(anchor, reading):
+            anchor, reading = self._pick_anchor(anchor, reading)
         self.motions += 1
         if anchor is None:
             return self._dead_reckon()
@@ -178,31 +214,39 @@ class BrainStemBody:
             return MoveResult(False, 0, f"the cell ahead is occupied ({reading} in on the front sonar)")
         sign = 1 if anchor == "front" else -1   # a front reading shrinks as we go, a back one grows
         last = self._last_goal
-        if last is not None and last[:2] == (self.motions - 1, anchor):
+        if (last is not None and last[:2] == (self.motions - 1, anchor)
+                and abs(reading - last[3]) <= self.cal.cell_inches / 2):
             goal = last[2] - sign * self.cal.cell_inches
         else:
             goal = self._goal(reading, anchor)
         pulses = stalls = 0
-        while pulses < self.cal.max_pulses:
-            remaining = sign * (reading - goal)
-            if remaining <= self.cal.anchor_tolerance_inches:
-                self._last_goal = (self.motions, anchor, goal)
-                self._hold_heading()
-                return MoveResult(True, max(pulses, 1))
-            seconds = self._pulse(remaining, self._speed)
+        while (remaining := sign * (reading - goal)) > self.cal.anchor_tolerance_inches:
+            if pulses >= self.cal.max_pulses:
+                return self._short(remaining, pulses, f"still {remaining:.0f} in short after {pulses} pulses")
+            # Never slower than calibrated: a pulse that slipped must not make the next one overshoot.
+            seconds = self._pulse(remaining, max(self._speed, self.cal.forward_inches_per_s))
             self._drive(self.cal.forward, seconds)
             pulses += 1
             now = self._steady_range(anchor, reading)
             moved = sign * (reading - now)
+            reading = now
             if moved >= 1:
                 stalls = 0
                 self._speed = 0.5 * self._speed + 0.5 * moved / seconds
             else:
                 stalls += 1
                 if stalls >= STALL_PULSES:
-                    return MoveResult(False, pulses, f"no progress on the {anchor} sonar ({now} in)")
-            reading = now
-        return MoveResult(False, pulses, f"still {sign * (reading - goal):.0f} in short after {pulses} pulses")
+                    return self._short(sign * (reading - goal), pulses, f"no progress on the {anchor} sonar ({now} in)")
+        self._last_goal = (self.motions, anchor, goal, reading)
+        self._hold_heading()
+        return MoveResult(True, max(pulses, 1))
+
+    def _short(self, remaining: float, pulses: int, why: str) -> MoveResult:
+        """A forward that gave up ``remaining`` inches short: done if that is inside the next cell."""
+        if remaining >= self.cal.cell_inches / 2:
+            return MoveResult(False, pulses, why)
+        self._hold_heading()
+        return MoveResult(True, pulses, f"{why}, but inside the next cell")
 
     def _dead_reckon(self) -> MoveResult:
         left, pulses = float(self.cal.cell_inches), 0

@@ -35,3 +35,7 @@ class LinkDownError(BrainStemError):
 
 class MotionError(BrainStemError):
     """A motion made no progress the sensors could see, within its bounded number of pulses."""
+
+
+class BodyStopped(BrainStemError):
+    """The body was interrupted (the robot is stopping): nothing more is sent or waited for."""
