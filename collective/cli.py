@@ -216,18 +216,29 @@ def _parser(task: Task) -> argparse.ArgumentParser:
     bsim.add_argument("--seconds", type=float, default=3.0, help="how long to run missions for")
     bsim.add_argument("--targets", type=int, default=0, metavar="K", help="place K light targets (as sim does)")
     _task_arguments(bsim, task)
-    bteam = bench_sub.add_parser("team", help="how much sooner bigger teams finish, over seeds (steps, not time)")
-    bteam.add_argument("--world", action="append", help="a world (repeatable; default office)")
-    bteam.add_argument("--robots", type=int, action="append", help="team sizes (repeatable; default 1, 2, 4)")
-    bteam.add_argument("--seeds", type=int, default=5, help="seeds 1..N (default 5)")
-    bteam.add_argument("--noise", choices=sorted(NOISE), default="realistic")
-    bteam.add_argument("--targets", type=int, default=0, metavar="K",
-                       help="place K light targets per seed where a world has none")
-    _task_arguments(bteam, task)
+    bspeed = bench_sub.add_parser("speedup", help="any task: how much sooner bigger teams finish, over seeds "
+                                                  "(steps, not time)")
+    bspeed.add_argument("--world", action="append", help="a world (repeatable; default office)")
+    bspeed.add_argument("--robots", type=int, action="append", help="team sizes (repeatable; default 1, 2, 4)")
+    bspeed.add_argument("--seeds", type=int, default=5, help="seeds 1..N (default 5)")
+    bspeed.add_argument("--noise", choices=sorted(NOISE), default="realistic",
+                        help="sensor and motion noise (default: realistic)")
+    bspeed.add_argument("--targets", type=int, default=0, metavar="K",
+                        help="place K light targets per seed where a world has none")
+    _task_arguments(bspeed, task)
     bring = bench_sub.add_parser("ring", help="token ring latency, rotation, recovery, bytes per hop, RSS")
     bring.add_argument("--robots", type=int, action="append",
                        help="team sizes to measure (repeatable; default 2, 4, 8, 16)")
     bring.add_argument("--seconds", type=float, default=2.0, help="how long to watch each idle ring")
+    # -- bench team (collective.teambench): how mapping scales with the team ------------------
+    bteam = bench_sub.add_parser("team", help="steps x N against one robot, t90, travel overlap, straggler")
+    bteam.add_argument("--world", action="append", metavar="NAME|PATH|SPEC",
+                       help="a world, map file or generated map (rooms:64:7:1); repeatable "
+                            "(default: the bundled worlds, ../shared/worlds/movingai, and generated maps)")
+    bteam.add_argument("--robots", type=int, action="append", help="team sizes (repeatable; default 1 2 4 8 16)")
+    bteam.add_argument("--noise", choices=["none", "realistic"], default="none", help="sensor and motion noise")
+    bteam.add_argument("--seed", type=int, default=1, help="seed of every run")
+    bteam.add_argument("--png", metavar="OUT", help="also plot the ratio against team size to this PNG")
     return parser
 
 
@@ -436,6 +447,10 @@ def _bench(args: argparse.Namespace) -> int:
     from collective.bench import bench_bytes_per_hop, bench_ring_size, bench_sim, bench_team
 
     if args.what == "team":
+        from collective.teambench import run_bench
+
+        return run_bench(args.world, args.robots, args.noise, args.seed, args.png)
+    if args.what == "speedup":
         for name in args.world or ["office"]:
             world = load_world(name)
             figures = bench_team(world, args.robots or [1, 2, 4], args.seeds, args.noise, args.task,

@@ -1,31 +1,42 @@
-"""Where the unknown is: frontier cells and the shortest way to the nearest one.
+"""Where the unknown is: stands and how many cycles away each is, over known-empty cells.
 
-A frontier stand is a known-empty cell next to an unknown one: standing there, the
-sonars will learn something. Breadth-first search over known-empty cells finds the
-nearest, expanding ahead first, then to the sides, then back, so among equally near
-targets the robot keeps its heading and avoids going back the way it came.
+A stand is a known-empty cell from which one of the four sonars reaches an unknown
+cell (a frontier cell, next to the unknown, is one): standing there, the robot learns
+something. :class:`Planner` counts cycles (a move forward or a quarter turn each) from
+the robot to every cell of a box of the map just big enough for the distance asked: a
+numpy wave for the nearest stands (:meth:`Planner.near`), a search in C (scipy's
+``csgraph``) over the passable (cell, heading) states for the farther ones
+(:meth:`Planner.reach`). A robot looking for a stand a few cells away pays for those
+cells only, and one whose nearest stand is across the map for one search of it
+(README, "Coordinated exploration"); no replan is a Python loop over the grid.
 """
 
 from __future__ import annotations
 
-from collections import deque
-from typing import Callable, Collection, Iterator
+from dataclasses import dataclass
+from typing import Collection
 
 import numpy as np
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
 
-from collective.grid import EMPTY, UNKNOWN, OccupancyGrid
+from collective.grid import EMPTY, FULL, UNKNOWN, OccupancyGrid
 from collective.heading import Heading
 
 Cell = tuple[int, int]
+#: The four neighbours of a 3x3 block's centre.
+_CROSS = np.array([[False, True, False], [True, False, True], [False, True, False]])
 
 
 def frontier_mask(view: OccupancyGrid) -> tuple[np.ndarray, int, int]:
-    """A boolean array of frontier stands and the team-frame coordinate of its [0, 0]."""
-    padded = np.pad(view.cells, 1, constant_values=UNKNOWN)
-    unknown = padded == UNKNOWN
-    near_unknown = unknown[:-2, 1:-1] | unknown[2:, 1:-1] | unknown[1:-1, :-2] | unknown[1:-1, 2:]
+    """A boolean array of frontier cells (known empty, next to an unknown one) and the
+    team-frame coordinate of its [0, 0]."""
     ox, oy = view.origin
-    return (view.cells == EMPTY) & near_unknown, ox, oy
+    h, w = view.cells.shape
+    around = view.window(ox - 1, oy - 1, w + 2, h + 2)
+    unknown = around == UNKNOWN
+    near_unknown = unknown[:-2, 1:-1] | unknown[2:, 1:-1] | unknown[1:-1, :-2] | unknown[1:-1, 2:]
+    return (around[1:-1, 1:-1] == EMPTY) & near_unknown, ox, oy
 
 
 def has_frontier(view: OccupancyGrid) -> bool:
@@ -33,69 +44,244 @@ def has_frontier(view: OccupancyGrid) -> bool:
     return bool(frontier_mask(view)[0].any())
 
 
-def plan_to_frontier(view: OccupancyGrid, start: Cell, heading: Heading,
-                     blocked: Collection[Cell] = (), accept: Callable[[Cell], bool] = lambda c: True,
-                     ) -> list[Cell] | None:
-    """The path (start excluded) to the nearest acceptable frontier stand, or ``None``.
-
-    The start cell is passable whatever the map says (the robot is standing on it);
-    ``blocked`` cells (teammates) are not.
-    """
-    stands, ox, oy = frontier_mask(view)
-    h, w = stands.shape
-    came: dict[Cell, Cell | None] = {}
-    for cx, cy in reach(view, start, heading, blocked, came):
-        j, i = cx - ox, cy - oy
-        if 0 <= i < h and 0 <= j < w and stands[i, j] and accept((cx, cy)):
-            return path_from(came, (cx, cy))
-    return None
-
-
-def reach(view: OccupancyGrid, start: Cell, heading: Heading, blocked: Collection[Cell],
-          came: dict[Cell, Cell | None], through_unknown: bool = False) -> Iterator[Cell]:
-    """Cells reachable from ``start`` over known-empty cells, nearest first, start excluded.
-
-    Among equally near cells, those ahead come first, then to the sides, then back. Each
-    cell's predecessor goes into ``came`` (for :func:`path_from`) before it is yielded. The
-    start is passable whatever the map says; ``blocked`` cells are not. With
-    ``through_unknown``, unknown cells within the map's extent are passable too (an
-    optimistic plan, for heading where the map does not reach yet).
-    """
-    passable = (EMPTY, UNKNOWN) if through_unknown else (EMPTY,)
-    ox, oy = view.origin
-    cells = view.cells
-    h, w = cells.shape
-    steps = [(d.dx, d.dy) for d in (heading, heading.left(), heading.right(), heading.back())]
-    came[start] = None
-    queue = deque([start])
-    blocked = set(blocked)
-    while queue:
-        cx, cy = cur = queue.popleft()
-        if cur != start:
-            yield cur
-        for dx, dy in steps:
-            nxt = (cx + dx, cy + dy)
-            if nxt in came or nxt in blocked:
-                continue
-            nj, ni = nxt[0] - ox, nxt[1] - oy
-            if 0 <= ni < h and 0 <= nj < w and cells[ni, nj] in passable:
-                came[nxt] = cur
-                queue.append(nxt)
-
-
-def path_from(came: dict[Cell, Cell | None], cell: Cell) -> list[Cell]:
-    """The way from the search's start to ``cell`` (start excluded), from :func:`reach`'s ``came``."""
-    path = []
-    node: Cell | None = cell
-    while node is not None and came[node] is not None:
-        path.append(node)
-        node = came[node]
-    return path[::-1]
-
-
-def is_stand(view: OccupancyGrid, cell: Cell) -> bool:
-    """Whether ``cell`` is (still) a frontier stand."""
+def is_stand(view: OccupancyGrid, cell: Cell, sight: int = 1, blocked: Collection[Cell] = ()) -> bool:
+    """Whether ``cell`` is (still) a stand: known empty, with an unknown cell that one of
+    its four sonars would reach, ``sight`` cells or nearer over known-empty cells that
+    are not ``blocked`` (a teammate or a body stops a sonar as a wall does)."""
     x, y = cell
-    if view.get(x, y) != EMPTY:
+    if view.get(x, y) != EMPTY or cell in blocked:
         return False
-    return any(view.get(x + dx, y + dy) == UNKNOWN for dx, dy in ((1, 0), (-1, 0), (0, 1), (0, -1)))
+    for dx, dy in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+        for k in range(1, sight + 1):
+            at = (x + dx * k, y + dy * k)
+            v = view.get(*at)
+            if v != EMPTY or at in blocked:
+                if v == UNKNOWN and at not in blocked:
+                    return True
+                break
+    return False
+
+
+def _sight_stands(around: np.ndarray, sight: int) -> np.ndarray:
+    """Stands of a box, from its cells with a ``sight``-cell margin: known-empty cells
+    from which a sonar, along a row or a column, reaches an unknown cell ``sight`` cells
+    away or nearer over known-empty cells. Standing there the robot learns that cell, so
+    it need not drive up to every unknown wall cell it has seen the floor beside."""
+    empty = around == EMPTY
+    out = np.zeros(around.shape, dtype=bool)
+    for grid, flip in ((around, False), (around, True), (around.T, False), (around.T, True)):
+        g = grid[:, ::-1] if flip else grid
+        h, w = g.shape
+        col = np.arange(w)
+        # The first cell east of each cell (after it in its row) that is not empty.
+        stop = np.where(g != EMPTY, col, w)
+        first = np.minimum.accumulate(stop[:, ::-1], axis=1)[:, ::-1]
+        after = np.empty_like(first)
+        after[:, :-1], after[:, -1] = first[:, 1:], w
+        seen = np.take_along_axis(g, np.minimum(after, w - 1), axis=1)
+        sees = (after < w) & (after - col <= sight) & (seen == UNKNOWN)
+        sees = sees[:, ::-1] if flip else sees
+        out |= sees.T if grid is not around else sees
+    out &= empty
+    return out[sight:-sight, sight:-sight]
+
+
+@dataclass
+class Reach:
+    """How many cycles the robot needs to reach each cell of a box, over known-empty cells.
+
+    A cycle is one move forward or one quarter turn, so the search runs over (cell,
+    heading) states: the robot's real time, turns included. ``dist[i, j]`` is the
+    cycles to stand on cell ``(x0 + j, y0 + i)`` facing any way (``inf``: not within
+    ``limit``, or not reachable); ``stands`` marks the box's frontier stands.
+    ``complete`` says the box holds every known cell, so what is not reached is not
+    reachable at all.
+    """
+
+    start: Cell
+    x0: int
+    y0: int
+    dist: np.ndarray
+    #: Per state (cell index * 4 + heading): cycles.
+    state_dist: np.ndarray
+    stands: np.ndarray
+    limit: int
+    complete: bool
+
+    def reached_stands(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The frontier stands reached (start excluded): their x, y and cycles."""
+        ok = self.stands & np.isfinite(self.dist)
+        ok[self.start[1] - self.y0, self.start[0] - self.x0] = False
+        i, j = np.nonzero(ok)
+        return j + self.x0, i + self.y0, self.dist[i, j]
+
+    def path(self, target: Cell) -> list[Cell]:
+        """The cells of a quickest way to ``target`` (start excluded)."""
+        h, w = self.dist.shape
+        i, j = target[1] - self.y0, target[0] - self.x0
+        if not (0 <= i < h and 0 <= j < w) or not np.isfinite(self.dist[i, j]):
+            return []
+        # Walk back one cycle at a time: to the cell behind (it came forward) when that
+        # is a cycle nearer, else to a quarter turn that is.
+        states = self.state_dist.reshape(h, w, 4)
+        hd = int(np.argmin(states[i, j]))
+        back = [target]
+        while states[i, j, hd] > 0:
+            d = states[i, j, hd] - 1
+            heading = Heading(hd)
+            pi, pj = i - heading.dy, j - heading.dx
+            if 0 <= pi < h and 0 <= pj < w and states[pi, pj, hd] == d:
+                i, j = pi, pj
+                back.append((j + self.x0, i + self.y0))
+            else:
+                hd = (hd + 1) % 4 if states[i, j, (hd + 1) % 4] == d else (hd + 3) % 4
+        return back[::-1][1:]
+
+
+class Planner:
+    """Searches a robot's map; keeps the index arrays of the box shapes it searched last,
+    since a box of the same radius has the same shape wherever the robot is."""
+
+    KEPT = 8
+
+    def __init__(self, sight: int = 1) -> None:
+        #: How far a stand may be from the unknown cell it would let the robot sense.
+        self.sight = max(sight, 1)
+        #: Stands the robot stood on and still saw something unknown from (a sonar that
+        #: fell short, a body in the way): from now on only a bordering unknown counts.
+        self.spent: set[Cell] = set()
+        self._shapes: dict[tuple[int, int], _Structure] = {}
+
+    def reach(self, view: OccupancyGrid, start: Cell, heading: Heading, limit: int,
+              blocked: Collection[Cell] = ()) -> Reach:
+        """Cycles from ``start`` facing ``heading`` to the cells within ``limit`` of them,
+        over known-empty cells (every cell, when the box of that radius holds the map).
+
+        The start is passable whatever the map says (the robot stands on it);
+        ``blocked`` cells (teammates, obstructions) are not.
+        """
+        ox, oy = view.origin
+        sh, sw = view.cells.shape
+        # No cell within ``limit`` cycles lies outside the box of that Manhattan radius,
+        # and none beyond the map's storage is known.
+        x0, y0 = max(start[0] - limit, ox), max(start[1] - limit, oy)
+        x1, y1 = min(start[0] + limit + 1, ox + sw), min(start[1] + limit + 1, oy + sh)
+        complete = (x0, y0, x1, y1) == (ox, oy, ox + sw, oy + sh)
+        if complete:
+            limit = 6 * sw * sh  # the whole map is in the box: search all of it
+        w, h = x1 - x0, y1 - y0
+        passable, stands = self._box(view, x0, y0, w, h, start, blocked)
+        si, sj = start[1] - y0, start[0] - x0
+        structure = self._shapes.pop((h, w), None) or _Structure(h, w)
+        self._shapes[(h, w)] = structure  # most recent last
+        while len(self._shapes) > self.KEPT:
+            del self._shapes[next(iter(self._shapes))]
+        # Only the passable cells are in the graph: in most boxes they are few.
+        graph, cells = structure.graph(passable)
+        source = int(np.searchsorted(cells, si * w + sj)) * 4 + int(heading)
+        found = dijkstra(graph, indices=source, unweighted=True, limit=limit)
+        state_dist = np.full((h * w, 4), np.inf)
+        state_dist[cells] = found.reshape(-1, 4)
+        dist = state_dist.min(axis=1).reshape(h, w)
+        return Reach(start, x0, y0, dist, state_dist.reshape(-1), stands, limit, complete)
+
+    def is_stand(self, view: OccupancyGrid, cell: Cell, blocked: Collection[Cell] = ()) -> bool:
+        """Whether ``cell`` is a stand as this planner's searches count them."""
+        return is_stand(view, cell, 1 if cell in self.spent else self.sight, blocked)
+
+    def _box(self, view: OccupancyGrid, x0: int, y0: int, w: int, h: int, start: Cell,
+             blocked: Collection[Cell]) -> tuple[np.ndarray, np.ndarray]:
+        """The passable cells and the stands of a box, from one copy of it with the sight
+        as margin. Blocked cells (teammates, bodies) stop a sonar as walls do, so no
+        stand sees through them; a spent stand counts only if it borders the unknown."""
+        m = self.sight
+        around = view.window(x0 - m, y0 - m, w + 2 * m, h + 2 * m)
+        for bx, by in blocked:
+            if x0 - m <= bx < x0 + w + m and y0 - m <= by < y0 + h + m:
+                around[by - y0 + m, bx - x0 + m] = FULL
+        stands = _sight_stands(around, m)
+        for sx, sy in self.spent:
+            if x0 <= sx < x0 + w and y0 <= sy < y0 + h:
+                i, j = sy - y0 + m, sx - x0 + m
+                stands[i - m, j - m] = bool((around[i - 1:i + 2, j - 1:j + 2][_CROSS] == UNKNOWN).any())
+        passable = around[m:-m, m:-m] == EMPTY
+        passable[start[1] - y0, start[0] - x0] = True
+        return passable, stands
+
+    def near(self, view: OccupancyGrid, start: Cell, heading: Heading, limit: int,
+             blocked: Collection[Cell] = ()) -> Reach:
+        """Like :meth:`reach`, for the nearest stands: a wave of numpy steps over a small
+        box that stops at the first cycle reaching a stand (its ``limit`` says which).
+
+        Most frontiers are a few cells away, and for them a handful of array steps
+        costs less than building a graph; :meth:`reach` takes the farther ones.
+        """
+        x0, y0, side = start[0] - limit, start[1] - limit, 2 * limit + 1
+        passable, stands = self._box(view, x0, y0, side, side, start, blocked)
+        open_ = np.repeat(passable[:, :, None], 4, axis=2)
+        dist = np.full((side, side, 4), np.inf)
+        front = np.zeros((side, side, 4), dtype=bool)
+        front[limit, limit, int(heading)] = True
+        dist[front] = 0
+        seen = front.copy()
+        level, died_out = 0, False
+        while level < limit:
+            level += 1
+            new = np.zeros_like(front)
+            new[:-1, :, 0] = front[1:, :, 0]  # forward, per heading: N, E, S, W
+            new[:, 1:, 1] = front[:, :-1, 1]
+            new[1:, :, 2] = front[:-1, :, 2]
+            new[:, :-1, 3] = front[:, 1:, 3]
+            new[:, :, 1:] |= front[:, :, :-1]  # a quarter turn right
+            new[:, :, 0] |= front[:, :, 3]
+            new[:, :, :-1] |= front[:, :, 1:]  # and left
+            new[:, :, 3] |= front[:, :, 0]
+            new &= open_ & ~seen
+            if not new.any():
+                died_out = True  # all the robot can reach is in the box, and found
+                break
+            dist[new] = level
+            seen |= new
+            front = new
+            if (stands & new.any(axis=2)).any():
+                break
+        return Reach(start, x0, y0, dist.min(axis=2), dist.reshape(-1), stands, level, died_out)
+
+
+class _Structure:
+    """The neighbour index of an ``h`` x ``w`` box: for each cell, the cell ahead per
+    heading (or -1 at the box's edge)."""
+
+    def __init__(self, h: int, w: int) -> None:
+        cells = np.arange(h * w, dtype=np.int32).reshape(h, w)
+        ahead = np.full((h, w, 4), -1, dtype=np.int32)
+        ahead[1:, :, 0] = cells[:-1]
+        ahead[:, :-1, 1] = cells[:, 1:]
+        ahead[:-1, :, 2] = cells[1:]
+        ahead[:, 1:, 3] = cells[:, :-1]
+        self.ahead = ahead.reshape(h * w, 4)
+        self._compact = np.full(h * w + 1, -1, dtype=np.int32)  # the extra slot maps -1 to -1
+        self._turns = np.array([3, 1], dtype=np.int32)
+
+    def graph(self, passable: np.ndarray) -> tuple[csr_matrix, np.ndarray]:
+        """The (cell, heading) graph over the passable cells only, and those cells (flat
+        box indices, in graph order): from each state, forward when the next cell is
+        passable, and a quarter turn either way. Built straight into CSR form, no sort."""
+        cells = np.flatnonzero(passable.reshape(-1)).astype(np.int32)
+        m = len(cells)
+        compact = self._compact
+        compact[cells] = np.arange(m, dtype=np.int32)
+        ahead = compact[self.ahead[cells]]  # (m, 4): the passable cell ahead, or -1
+        compact[cells] = -1
+        headings = np.arange(4, dtype=np.int32)
+        targets = np.empty((m, 4, 3), dtype=np.int32)
+        targets[:, :, 0] = ahead * 4 + headings
+        targets[:, :, 1:] = (np.arange(m, dtype=np.int32)[:, None, None] * 4
+                             + (headings[:, None] + self._turns) % 4)
+        forward = (ahead >= 0).reshape(-1)
+        ok = np.ones((4 * m, 3), dtype=bool)
+        ok[:, 0] = forward
+        indices = targets.reshape(-1)[ok.reshape(-1)]
+        indptr = np.zeros(4 * m + 1, dtype=np.int32)
+        np.cumsum(2 + forward, out=indptr[1:])
+        return csr_matrix((np.ones(len(indices)), indices, indptr), shape=(4 * m, 4 * m)), cells

@@ -10,30 +10,76 @@ Where to go comes from the task's phases, all on the board as ``mode``:
   at the start, so robots started side by side facing opposite ways go round in
   opposite directions). The pass ends when the robot is about to enter a cell a
   teammate holds or has driven through (the robots have met: each has its share of
-  the perimeter) or its own starting cell (the loop is closed).
-* ``explore``: both exceptions of chapter 5. Head for the nearest reachable frontier
-  that no teammate has claimed (``target``); that covers limited range, an open area
-  the sonar could not see across. Arriving beside a wall nobody has followed starts a
-  new perimeter pass of that wall: a room within a room is mapped the same way as the
-  outer one, recursively.
-* ``done``: nothing reachable is unknown and the perimeter pass is over.
+  the perimeter) or its own starting cell (the loop is closed), or when it makes a
+  choice it made before, in the same cell facing the same way (a loop round a pillar).
+* ``explore``: both exceptions of chapter 5. Head for unknown area, coordinated with
+  the team through ``claim`` entries (:mod:`collective.mapping.coordination`); that
+  covers limited range, an open area the sonar could not see across. Arriving beside a
+  wall nobody has followed starts a new perimeter pass of that wall: a room within a
+  room is mapped the same way as the outer one, recursively. With every stand it can
+  reach a teammate's, the robot stands by (holds still, not done).
+* ``done``: nothing the robot can reach is unknown and the perimeter pass is over.
 """
 
 from __future__ import annotations
 
+import numpy as np
+
 from collective.grid import EMPTY, FULL
 from collective.heading import Heading, step
 from collective.mapping.board import MappingBoard
-from collective.mapping.frontier import has_frontier, is_stand, plan_to_frontier
+from collective.mapping.coordination import CLAIM_NEAR, Claim, choose, read_claim
+from collective.mapping.frontier import Planner, has_frontier
 
 Cell = tuple[int, int]
-#: Targets closer than this (Manhattan) to a teammate's claimed target are its business.
-CLAIM_RADIUS = 4
+#: Cycles after which a first sighting of an obstruction is forgotten (Obstructions).
+FORGET = 30
+#: How far (cells) a stand may be from the unknown cell it lets the robot sense. One:
+#: stands are frontier cells. Farther (up to the sonar's range) sends robots to see
+#: unknown cells from afar, and measured worse on the bench team worlds (two-robot
+#: teams up to 14% slower), since a robot that sees a wall cell from afar must come
+#: back for the floor beside it.
+SIGHT = 1
+#: Cycles between looks at the map while standing by: when the claims have changed,
+#: and when they have not.
+STANDBY_AGAIN = 8
+STANDBY_LOOK = 24
 #: Cycles a robot waits for a teammate in its way before it steps aside.
 PATIENCE = 3
 #: Turns in a row, without moving, after which the robot is boxed in.
 MAX_TURNS_IN_PLACE = 4
 OTHER = {"left": "right", "right": "left"}
+
+
+class Obstructions:
+    """Cells the map calls free where the sonar found something in the way.
+
+    A first sighting is forgotten after :data:`FORGET` cycles: it may have been a
+    teammate whose pose had not reached us yet, or a hung one that has moved on since,
+    and a robot that kept it for good could stop with cells beyond it unknown that it
+    could reach. Seen again after that, the cell holds a body that does not move (a dead
+    robot's) and is kept. Each cell is forgotten once at most, so a robot tries a way
+    through a body a bounded number of times.
+    """
+
+    def __init__(self) -> None:
+        self._since: dict[Cell, int] = {}
+        self._forgotten: set[Cell] = set()
+        self._kept: set[Cell] = set()
+
+    def saw(self, cell: Cell, cycle: int) -> None:
+        if cell in self._forgotten:
+            self._kept.add(cell)
+        else:
+            self._since.setdefault(cell, cycle)
+
+    def cells(self, cycle: int) -> set[Cell]:
+        """The cells to plan round at ``cycle``."""
+        for cell, since in list(self._since.items()):
+            if cycle - since > FORGET:
+                del self._since[cell]
+                self._forgotten.add(cell)
+        return set(self._since) | self._kept
 
 
 class ObjectRecognition:
@@ -53,15 +99,26 @@ class ObjectRecognition:
         self.met: str | None = None
         self._last_cell: Cell | None = None
         self._through = False
-        #: Cells the map calls free where the sonar found something in the way.
-        self.obstructed: set[Cell] = set()
+        #: Cells entered so far, and the perimeter pass's (cell, heading, action) choices
+        #: with the count when each was first made: making one again after moving is a
+        #: closed loop.
+        self._moves = 0
+        self._pass_states: dict[tuple[Cell, Heading, str], int] = {}
+        self.cycles = 0
+        self.obstructions = Obstructions()
+        #: Every reachable stand is a teammate's: hold still until the claims change.
+        self.standby = False
+        self._seen_claims: set[tuple[str, Cell]] = set()
+        self.planner: Planner | None = None
 
     # -- the behavior protocol ------------------------------------------------------------
     def attention(self, board: MappingBoard) -> float:
+        self.cycles += 1
         if not self.mode:
             self._begin_perimeter(board, first=True)
         if board.cell != self._last_cell:
             self._last_cell, self.turns_in_place, self._through = board.cell, 0, False
+            self._moves += 1
         self._action = self._decide(board)
         if self._action == "forward" and self._anchor_ok(board):
             return 0.0
@@ -76,7 +133,7 @@ class ObjectRecognition:
             bb.put("motion", action, self.name)
         elif action == "forward":
             bb.put("anchor", choose_anchor(board, "front"), self.name)
-        if self.turns_in_place > MAX_TURNS_IN_PLACE:
+        if self.turns_in_place > MAX_TURNS_IN_PLACE and not _working_teammate_beside(board):
             self._set_mode(board, "done")
             bb.put("status", "stuck: boxed in", self.name)
 
@@ -99,6 +156,7 @@ class ObjectRecognition:
             # neighbours still go opposite ways.
             self.hand = ("left", "right")[board.config.team.index(board.robot) % 2]
         self.start = board.cell
+        self._pass_states = {}
         board.blackboard.put("hand", self.hand, self.name)
         self._set_mode(board, "perimeter")
         if first:
@@ -115,7 +173,23 @@ class ObjectRecognition:
         return "none"
 
     def _follow_wall(self, board: MappingBoard) -> str | None:
-        """The hand rule's next action, or ``None`` when the pass is over."""
+        """The hand rule's next action, or ``None`` when the pass is over.
+
+        Besides meeting a teammate's track and coming back to its start, a pass is over
+        when the robot makes, in the same cell and facing the same way, a choice it made
+        before in this pass, having moved since: it is going round a loop that does not
+        pass its start (a pillar, when it started away from any wall), which it would
+        otherwise follow for ever. (The same cell and heading with another choice is no
+        loop: the map has grown, say at a room's door on the way out.)
+        """
+        action = self._hand_rule(board)
+        if action is None:
+            return None
+        first = self._pass_states.setdefault((board.cell, board.heading, action), self._moves)
+        return None if first < self._moves else action
+
+    def _hand_rule(self, board: MappingBoard) -> str | None:
+        """Keep the wall on the hand side; ``None`` on meeting a teammate or closing the loop."""
         hand, other = self.hand, OTHER[self.hand]
         passable = {s: board.side_state(s) != "blocked" for s in ("front", hand, other)}
         if self._through and passable["front"]:
@@ -153,66 +227,137 @@ class ObjectRecognition:
         here = board.cell
         if self.path and self.path[0] == here:
             self.path.pop(0)
-        if not self.path or self.target is None or not is_stand(board.map.view, self.target) \
+        if self.standby:
+            return self._stand_by(board)
+        planner, view = self._planner(board), board.map.view
+        if not self.path or self.target is None or not planner.is_stand(view, self.target, self._blocked(board)) \
                 or board.teammate_at(self.path[0]) is not None \
-                or board.map.view.get(*self.path[0]) != EMPTY:
-            wall = _fresh_wall_side(board) if self.target is not None and here == self.target else None
+                or view.get(*self.path[0]) != EMPTY or self._outbid(board):
+            arrived = self.target is not None and here == self.target
+            if arrived and planner.is_stand(view, here, self._blocked(board)):
+                planner.spent.add(here)  # it sensed from here, and the unknown is still unknown
+            wall = _fresh_wall_side(board) if arrived else None
             if wall is not None:
-                self.target, self.path = None, []
+                self._set_target(board, None, [])
                 self._begin_perimeter(board, wall)
                 action = self._follow_wall(board)
                 if action is not None:
                     return action
                 self._set_mode(board, "explore")
             self._replan(board)
+            if self.standby:
+                return self._stand_by(board)
         if not self.path:
             return self._no_target(board)
         self.waits = 0
+        board.blackboard.update("make_room", None, self.name)
         action = turn_toward(board.heading, here, self.path[0])
         if action == "forward" and board.side_state("front") == "blocked":
             # The map says free, the sonar says not: something stands there that is not
             # on the map (a dead robot's body on its own track). Go round it.
-            self.obstructed.add(self.path[0])
+            self.obstructions.saw(self.path[0], self.cycles)
             self._replan(board)
             if not self.path:
-                return self._no_target(board)
+                return self._stand_by(board) if self.standby else self._no_target(board)
             action = turn_toward(board.heading, here, self.path[0])
+        self._set_target(board, self.target, self.path)
         return action
 
+    def _planner(self, board: MappingBoard) -> Planner:
+        if self.planner is None:
+            self.planner = Planner(min(SIGHT, board.config.range_cells))
+        return self.planner
+
+    def _claims(self, board: MappingBoard) -> list[Claim]:
+        """The live teammates' claims (a dead or silent robot's lapse with its liveliness)."""
+        return [c for r in board.teammates()
+                if (c := read_claim(r, board.blackboard.read("claim", owner=r))) is not None]
+
+    def _blocked(self, board: MappingBoard) -> set[Cell]:
+        return {(x, y) for x, y, _ in board.teammates().values()} | self.obstructions.cells(self.cycles)
+
     def _replan(self, board: MappingBoard) -> None:
-        mates = board.teammates()
-        blocked = {(x, y) for x, y, _ in mates.values()} | self.obstructed
-        claims = [c for r in mates if (c := _claim(board, r)) is not None]
+        claims = self._claims(board)
+        choice = choose(self._planner(board), board.map.view, board.cell, board.heading, board.robot, claims,
+                        self._blocked(board))
+        self.standby = choice.standby
+        self._seen_claims = {(c.robot, c.cell) for c in claims}
+        self._set_target(board, choice.target, choice.path)
 
-        def unclaimed(cell: Cell) -> bool:
-            return all(abs(cell[0] - c[0]) + abs(cell[1] - c[1]) > CLAIM_RADIUS for c in claims)
+    def _set_target(self, board: MappingBoard, target: Cell | None, path: list[Cell]) -> None:
+        """Go for ``target``; the claim on the board says where, and how far it still is."""
+        self.target, self.path = target, path
+        claim = None if target is None else [target[0], target[1], len(path)]
+        board.blackboard.update("claim", claim, self.name)
 
-        view, here, heading = board.map.view, board.cell, board.heading
-        path = plan_to_frontier(view, here, heading, blocked, unclaimed) \
-            or plan_to_frontier(view, here, heading, blocked)
-        self.path = path or []
-        target = path[-1] if path else None
-        if target != self.target:
-            self.target = target
-            board.blackboard.put("target", None if target is None else list(target), self.name)
+    def _outbid(self, board: MappingBoard) -> bool:
+        """Whether a teammate's claim near our target comes first: the target is theirs."""
+        if self.target is None:
+            return False
+        steps = np.array([len(self.path)])
+        tx, ty = self.target
+        return any(abs(c.cell[0] - tx) + abs(c.cell[1] - ty) <= CLAIM_NEAR and c.beats(steps, board.robot)[0]
+                   for c in self._claims(board))
+
+    def _stand_by(self, board: MappingBoard) -> str:
+        """Hold still while every reachable stand is a teammate's; look again when the
+        claims change, and make room for a teammate that asks."""
+        claims = {(c.robot, c.cell) for c in self._claims(board)}
+        self.waits += 1
+        if (claims != self._seen_claims and self.waits % STANDBY_AGAIN == 0) or self.waits % STANDBY_LOOK == 0:
+            self._replan(board)
+            if not self.standby:
+                return self._explore(board)
+        if not has_frontier(board.map.view):
+            return self._finish(board)
+        asker = next((r for r in board.teammates() if board.blackboard.read("make_room", owner=r) == board.robot),
+                     None)
+        if asker is not None:
+            return self._step_aside(board, board.poses[asker][:2])
+        board.blackboard.update("status", "standing by", self.name)
+        return "wait"
+
+    def _finished(self, board: MappingBoard) -> set[Cell]:
+        """Cells no robot will leave again: teammates that are done, and obstructions."""
+        stopped = board.stopped_teammates()
+        return {(x, y) for r, (x, y, _) in board.teammates().items() if r in stopped} \
+            | self.obstructions.cells(self.cycles)
+
+    def _finish(self, board: MappingBoard) -> str:
+        self._set_target(board, None, [])
+        self.standby = False
+        self._set_mode(board, "done")
+        board.blackboard.put("status", "done", self.name)
+        board.blackboard.update("make_room", None, self.name)
+        return "none"
 
     def _no_target(self, board: MappingBoard) -> str:
         view, here = board.map.view, board.cell
-        stopped = board.stopped_teammates()
-        finished = {(x, y) for r, (x, y, _) in board.teammates().items() if r in stopped} | self.obstructed
-        if not has_frontier(view) or plan_to_frontier(view, here, board.heading, finished) is None:
-            self._set_mode(board, "done")
-            board.blackboard.put("status", "done", self.name)
-            return "none"
-        # The only way on is through a working teammate: wait a little, then make
-        # room; the lowest-numbered robot waits twice as long, so one of two moves first.
+        if not has_frontier(view):
+            return self._finish(board)
+        if self.waits % PATIENCE == 0:  # a whole-map search: not every cycle of a wait
+            through = choose(self._planner(board), view, here, board.heading, board.robot, [],
+                             self._finished(board)).path
+            if not through:
+                return self._finish(board)  # nothing reachable is unknown
+            # The only way on is through a working teammate: ask the first one in the way
+            # to make room, wait a little, then make room ourselves; the lowest-named
+            # robot waits twice as long, so one of two moves first.
+            in_way = next((r for c in through if (r := board.teammate_at(c)) is not None), None)
+            board.blackboard.update("make_room", in_way, self.name)
         self.waits += 1
         lowest = board.robot < min(board.teammates(), default=board.robot)
         if self.waits <= PATIENCE * (2 if lowest else 1):
             return "wait"
-        for side in ("left", "right", "front"):
-            if board.side_state(side) == "free":
-                return "forward" if side == "front" else side
+        return self._step_aside(board, None)
+
+    def _step_aside(self, board: MappingBoard, away_from: Cell | None) -> str:
+        """Toward a free neighbouring cell that is not ``away_from``: ahead if it can (a
+        move), else a quarter turn toward one (the move comes next cycle)."""
+        for side in ("front", "left", "right", "back"):
+            nxt = step(board.cell, board.heading.relative(side))
+            if board.side_state(side) == "free" and nxt != away_from:
+                return {"front": "forward", "back": "right"}.get(side, side)
         return "wait"
 
     # -- anchorpoints ----------------------------------------------------------------------
@@ -223,11 +368,10 @@ class ObjectRecognition:
         return _usable(board, anchor)
 
 
-def _claim(board: MappingBoard, robot: str) -> Cell | None:
-    value = board.blackboard.read("target", owner=robot)
-    if isinstance(value, list) and len(value) == 2 and all(type(v) is int for v in value):
-        return value[0], value[1]
-    return None
+def _working_teammate_beside(board: MappingBoard) -> bool:
+    """Whether a teammate that will move again stands next to the robot (it is no wall)."""
+    stopped = board.stopped_teammates()
+    return any((r := board.teammate_at(step(board.cell, h))) is not None and r not in stopped for h in Heading)
 
 
 def _fresh_wall_side(board: MappingBoard) -> str | None:
@@ -242,7 +386,6 @@ def _fresh_wall_side(board: MappingBoard) -> str | None:
 
 
 def turn_toward(heading: Heading, here: Cell, nxt: Cell) -> str:
-    """The motion (``forward``, ``left`` or ``right``) that starts the robot toward the neighbour ``nxt``."""
     dx, dy = nxt[0] - here[0], nxt[1] - here[1]
     want = next(h for h in Heading if (h.dx, h.dy) == (dx, dy))
     if want is heading:

@@ -25,7 +25,8 @@ import numpy as np
 
 from collective.grid import EMPTY, OccupancyGrid
 from collective.heading import SIDES, Heading, step
-from collective.mapping.frontier import frontier_mask, is_stand, path_from, reach
+from collective.mapping.frontier import frontier_mask, is_stand
+from collective.search.paths import path_from, reach
 from collective.mapping.recognition import choose_anchor, turn_toward
 from collective.search.board import Cell, SearchBoard, Sighting, chebyshev
 from collective.search.sensing import SAME_LIGHT

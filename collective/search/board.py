@@ -84,8 +84,9 @@ SEARCH_PATHS = Schema((
     BoardPath("claim", "the cell this robot is heading for (exploring or homing in)", _is_claim),
     BoardPath("estimate", "where this cycle's light says a target is: [x, y, cells away]", _is_estimate),
 ))
-#: Every path of a search robot's board besides the runtime's: the mapping task's, then the search's.
-SCHEMA = MAPPING_SCHEMA + SEARCH_PATHS
+#: Every path of a search robot's board besides the runtime's: the search's, then the mapping task's.
+# The search's own declarations first: where both name a path (claim), the search's holds.
+SCHEMA = SEARCH_PATHS + MAPPING_SCHEMA
 
 
 @dataclass
