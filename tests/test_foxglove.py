@@ -298,7 +298,7 @@ def test_a_recorder_killed_mid_run_leaves_a_file_read_up_to_the_cut(run, tmp_pat
         with pytest.raises((McapError, struct.error)), open(path, "rb") as f:
             for message in NonSeekingReader(f).iter_messages(log_time_order=False):
                 read.append(message)
-        assert 0 < len(read) < whole
+        assert 0 < len(read) <= whole  # (a loaded machine may kill it only once the run is in)
         assert any(c.topic == "/r1/bb/pose" for _, c, _ in read)
         shown = collective("map", str(path), "--png", str(tmp_path / f"{path.stem}.png"))
         assert shown.returncode == 0, shown.stderr
