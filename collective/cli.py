@@ -8,22 +8,29 @@ import signal
 import sys
 from pathlib import Path
 
+from typing import TYPE_CHECKING
+
 from collective.arbiter import ARBITERS
-from collective.drivers.brainstem.errors import BrainStemError
+from collective.sim import BUNDLED
 from collective.sim.models import NOISE
-from collective.sim.world import BUNDLED, WorldError, load_world
-from collective.sim.zenoh_team import FaultError
-from collective.recording import RecordingError
-from collective.task import OptionError, Task
 from collective.tasks import DEFAULT_TASK, TaskError, load_task
-from collective.transport.config import ConfigError
-from collective.transport.link import TransportError
+
+if TYPE_CHECKING:
+    from collective.task import Task
+
+# Only what the parser itself needs is imported above: Zenoh, numpy, the simulator and
+# the tasks load in the commands that use them, so `--help` and light commands start fast.
+#: Commands (and ``bench`` subcommands) whose options depend on the task.
+TASK_COMMANDS = {("sim",), ("world",), ("bench", "sim")}
 
 
-def _task_arguments(p: argparse.ArgumentParser, task: Task) -> None:
-    """``--task`` and the chosen task's own options, as ``--<option>`` flags."""
+def _task_arguments(p: argparse.ArgumentParser, task: Task | None) -> None:
+    """``--task`` and the chosen task's own options, as ``--<option>`` flags (``task`` is
+    ``None`` when the command line is not for this parser: then its options are not needed)."""
     p.add_argument("--task", default=DEFAULT_TASK, metavar="NAME",
                    help=f"the team's task: a registered name or package.module:attr (default: {DEFAULT_TASK})")
+    if task is None:
+        return
     group = p.add_argument_group(f"options of the {task.name} task")
     for o in task.options:
         flag, dest = f"--{o.name.replace('_', '-')}", f"task_{o.name}"
@@ -44,14 +51,18 @@ def task_options_given(args: argparse.Namespace, task: Task) -> dict[str, object
     return {o.name: v for o in task.options if (v := getattr(args, f"task_{o.name}", None)) is not None}
 
 
-def _chosen_task(argv: list[str]) -> Task:
+def _chosen_task(argv: list[str]) -> Task | None:
+    """The task the command line names, if its command takes one; ``None`` otherwise."""
+    words = [a for a in argv if not a.startswith("-")]
+    if tuple(words[:1]) not in TASK_COMMANDS and tuple(words[:2]) not in TASK_COMMANDS:
+        return None
     pre = argparse.ArgumentParser(add_help=False)
     pre.add_argument("--task", default=DEFAULT_TASK)
     known, _ = pre.parse_known_args(argv)
     return load_task(known.task)
 
 
-def _parser(task: Task) -> argparse.ArgumentParser:
+def _parser(task: Task | None) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="collective", description=__doc__)
     parser.add_argument("-v", "--verbose", action="store_true", help="log what the robots reject and why")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -202,22 +213,48 @@ def main(argv: list[str] | None = None) -> int:
                 config.task = args.task
             return run_robot(config)
         return _bench(args)
-    except (WorldError, ConfigError, FaultError, RecordingError, TaskError, OptionError) as err:
-        print(f"collective: error: {err}", file=sys.stderr)
-        return 2
-    except BrainStemError as err:
-        print(f"collective: brainstem: {err}", file=sys.stderr)
-        return 1
-    except TransportError as err:  # e.g. the listen endpoint is taken
-        print(f"collective: error: {err}", file=sys.stderr)
-        return 2
     except KeyboardInterrupt:
         return 130
+    except Exception as err:
+        said = _said(err)
+        if said is None:
+            raise
+        prefix, code = said
+        print(f"collective: {prefix}: {err}", file=sys.stderr)
+        return code
+
+
+#: Errors that are the user's to fix: (module, class, prefix, exit code). A TransportError
+#: is, say, a listen endpoint that is taken.
+_USER_ERRORS = (
+    ("collective.sim.world", "WorldError", "error", 2),
+    ("collective.transport.config", "ConfigError", "error", 2),
+    ("collective.sim.zenoh_team", "FaultError", "error", 2),
+    ("collective.recording", "RecordingError", "error", 2),
+    ("collective.tasks", "TaskError", "error", 2),
+    ("collective.task", "OptionError", "error", 2),
+    ("collective.drivers.brainstem.errors", "BrainStemError", "brainstem", 1),
+    ("collective.transport.link", "TransportError", "error", 2),
+)
+
+
+def _said(err: Exception) -> tuple[str, int] | None:
+    """How to report ``err`` if it is one of :data:`_USER_ERRORS` (prefix, exit code).
+
+    Looked up in ``sys.modules``: an error class whose module was never imported cannot
+    have been raised, so checking costs no import.
+    """
+    for module, name, prefix, code in _USER_ERRORS:
+        cls = getattr(sys.modules.get(module), name, None)
+        if cls is not None and isinstance(err, cls):
+            return prefix, code
+    return None
 
 
 def _sim(args: argparse.Namespace) -> int:
     from collective.sim.run import run_sim
     from collective.sim.team import LocalTeam, SimOptions
+    from collective.sim.world import load_world
 
     if args.robots < 1 or args.max_steps < 1:
         print("collective: error: --robots and --max-steps must be at least 1", file=sys.stderr)
@@ -267,6 +304,8 @@ def _monitor(args: argparse.Namespace) -> int:
 
 
 def _existing(path: str) -> Path:
+    from collective.recording import RecordingError
+
     if not Path(path).is_file():
         raise RecordingError(f"{path}: no such recording")
     return Path(path)
@@ -291,6 +330,7 @@ def _world(args: argparse.Namespace) -> int:
     from collective.transport.config import ZenohSettings
     from collective.transport.keys import TeamKeys
     from collective.transport.link import open_session
+    from collective.sim.world import load_world
 
     world = load_world(args.world)
     starts = world.with_robots(args.robots, args.seed)
@@ -315,6 +355,7 @@ def _router(args: argparse.Namespace) -> int:
 
 def _bench(args: argparse.Namespace) -> int:
     from collective.bench import bench_bytes_per_hop, bench_ring_size, bench_sim
+    from collective.sim.world import load_world
 
     if args.what == "sim":
         figures = bench_sim(load_world(args.world), args.robots, args.seconds, task=args.task,

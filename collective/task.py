@@ -22,15 +22,16 @@ task" section walks through a complete example.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Callable, Iterable, Mapping, Protocol, Sequence, runtime_checkable
-
-import numpy as np
+from typing import TYPE_CHECKING, Any, Callable, Iterable, Mapping, Protocol, Sequence, runtime_checkable
 
 from collective.arbiter import Arbiter, Cycle
 from collective.behavior import Behavior, Manager
 from collective.blackboard import Blackboard, Entry
 from collective.body import Body, BodyError, BodySpec
 from collective.heading import Heading
+
+if TYPE_CHECKING:  # numpy loads where a drawing is made: declaring a task stays light
+    import numpy as np
 
 __all__ = ["Behavior", "Manager", "Cycle", "Arbiter", "Body", "BodyError", "BodySpec", "Option", "OptionError",
            "BoardPath", "Schema", "CORE_SCHEMA", "RobotSetup", "TaskRobot", "TeamView", "Drawing", "Task",
@@ -273,6 +274,8 @@ class Drawing:
 
     def window(self, x0: int, y0: int, w: int, h: int) -> np.ndarray:
         """The cells over the team-frame window at ``(x0, y0)``, unknown where not drawn."""
+        import numpy as np
+
         from collective.grid import UNKNOWN
 
         out = np.full((h, w), UNKNOWN, dtype=np.int8)

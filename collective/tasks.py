@@ -12,10 +12,10 @@ An entry point (or ``module:attr``) names a task object, or a class to instantia
 from __future__ import annotations
 
 import importlib
-from importlib.metadata import entry_points
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from collective.task import Task
+if TYPE_CHECKING:  # collective.task brings numpy in; looking names up must stay light
+    from collective.task import Task
 
 GROUP = "collective.tasks"
 DEFAULT_TASK = "mapping"
@@ -27,6 +27,8 @@ class TaskError(ValueError):
 
 def known_tasks() -> list[str]:
     """The names registered under the ``collective.tasks`` entry-point group."""
+    from importlib.metadata import entry_points  # slow to import: only when a task is looked up
+
     return sorted({ep.name for ep in entry_points(group=GROUP)})
 
 
@@ -46,6 +48,8 @@ def load_task(name: str) -> Task:
         except AttributeError:
             raise _unknown(name, f"task {name!r}: {module!r} has no {attr!r}") from None
     else:
+        from importlib.metadata import entry_points
+
         eps = [ep for ep in entry_points(group=GROUP) if ep.name == name]
         if not eps:
             raise _unknown(name, f"no task {name!r}")

@@ -11,10 +11,6 @@ import argparse
 import sys
 import time
 
-from collective.drivers.brainstem.emulator import EmulatorConfig, team_stems, world_physics
-from collective.drivers.brainstem.errors import BrainStemError
-from collective.drivers.brainstem.link import Link
-from collective.drivers.brainstem.ptyserver import PtyServer
 from collective.sim.models import NOISE
 
 
@@ -39,7 +35,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def _probe(args: argparse.Namespace) -> int:
     from collective.drivers.brainstem.devices import probe
-    from collective.drivers.brainstem.link import LinkConfig
+    from collective.drivers.brainstem.errors import BrainStemError
+    from collective.drivers.brainstem.link import Link, LinkConfig
 
     try:
         with Link.open(args.port, LinkConfig(baud=args.baud)) as link:
@@ -56,6 +53,8 @@ def _probe(args: argparse.Namespace) -> int:
 
 
 def _emulate(args: argparse.Namespace) -> int:
+    from collective.drivers.brainstem.emulator import EmulatorConfig, team_stems, world_physics
+    from collective.drivers.brainstem.ptyserver import PtyServer
     from collective.sim.world import WorldError, load_world
 
     try:

@@ -62,6 +62,26 @@ def test_an_option_a_task_does_not_declare_is_refused_naming_its_options():
         resolve_options(task.options, {"merge": "sideways"}, task.name)
 
 
+def test_the_merge_option_offers_exactly_the_merge_rules():
+    from collective.teammap import MergeRule
+
+    (merge,) = load_task("mapping").options
+    assert merge.choices == tuple(r.value for r in MergeRule) and merge.default == MergeRule.MASTER_COPY.value
+
+
+def test_naming_a_task_and_asking_for_help_import_no_numpy_or_zenoh():
+    # What `--help` costs is mostly imports: numpy and zenoh load only where they are used.
+    probe = ("import sys; from collective.cli import main; from collective.tasks import load_task; "
+             "load_task('mapping')\n"
+             "for argv in ([], ['sim'], ['bench', 'sim'], ['watch'], ['world']):\n"
+             "    try: main([*argv, '--help'])\n"
+             "    except SystemExit: pass\n"
+             "print(sorted(m for m in ('numpy', 'zenoh', 'collective.sim.world') if m in sys.modules))")
+    run = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=60)
+    assert run.returncode == 0, run.stderr
+    assert run.stdout.strip().splitlines()[-1] == "[]", run.stdout[-300:]
+
+
 def test_no_runtime_module_imports_the_mapping_task():
     hits = subprocess.run(["grep", "-rln", "collective.mapping", "collective", "transport", "drivers"],
                           capture_output=True, text=True, cwd=ROOT).stdout.split()

@@ -5,8 +5,10 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import zenoh
+if TYPE_CHECKING:  # zenoh loads in to_config: reading settings (and `--help`) stays light
+    import zenoh
 
 MODES = ("peer", "client", "router")
 #: A killed robot vanishes within milliseconds; a hung one only when its lease runs out.
@@ -47,6 +49,8 @@ class ZenohSettings:
 
     def to_config(self) -> zenoh.Config:
         """The zenoh.Config these settings describe."""
+        import zenoh
+
         if self.config_file:
             path = Path(self.config_file)
             if not path.is_file():

@@ -7,20 +7,19 @@ listed first, so it wins ties), then actuator management.
 
 from __future__ import annotations
 
-from collective.arbiter import Arbiter, Cycle, WinnerTakeAll
-from collective.body import Body
-from collective.mapping.actuation import ActuatorManagement
-from collective.mapping.board import MappingBoard, MappingConfig
-from collective.mapping.mapper import MapBuilder, Mapping
-from collective.mapping.recognition import ObjectRecognition
-from collective.mapping.sensing import SensorManagement
+from typing import Any
 
 __all__ = ["MappingBoard", "MappingConfig", "mapping_cycle"]
+#: Where each public name lives: they load on first use (PEP 562), so importing a light
+#: part of the package (its declarations, say) does not bring numpy and the cycle in.
+_HOMES = {"MappingBoard": "collective.mapping.board", "MappingConfig": "collective.mapping.board",
+          "mapping_cycle": "collective.mapping.cycle"}
 
 
-def mapping_cycle(body: Body, arbiter: Arbiter | None = None) -> Cycle[MappingBoard]:
-    """The four behaviors of the mapping task over ``body``."""
-    return Cycle(sensors=[SensorManagement(body), MapBuilder()],
-                 behaviors=[ObjectRecognition(), Mapping()],
-                 actuators=[ActuatorManagement(body)],
-                 arbiter=arbiter or WinnerTakeAll())
+def __getattr__(name: str) -> Any:
+    home = _HOMES.get(name)
+    if home is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    import importlib
+
+    return getattr(importlib.import_module(home), name)

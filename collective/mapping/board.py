@@ -16,27 +16,11 @@ from collective.blackboard import Entry
 from collective.body import BodySpec
 from collective.grid import DEFAULT_BOUND, FULL, Tile, TileError
 from collective.heading import Heading, step
-from collective.task import BoardPath, RobotSetup, Schema, is_pose, is_track
+from collective.mapping.declarations import SCHEMA
+from collective.task import RobotSetup, is_pose, is_track
 from collective.taskboard import TaskBoard
 from collective.teammap import MAP_SECTION, MergeRule, TeamMap, parse_tile_path
 
-#: The mapping task's own board paths (the runtime's pose, track, done ... come on top).
-SCHEMA = Schema((
-    BoardPath("map/*/*", "this robot's observations: a map tile of int8 cells (checked by the board)"),
-    BoardPath("sonar/*", "the side's sonar in inches this cycle (None: no echo)"),
-    BoardPath("light/*", "the side's light sensor this cycle"),
-    BoardPath("compass", "the compass bearing in degrees"),
-    BoardPath("heading", "the cardinal heading the compass says"),
-    BoardPath("mode", "perimeter, explore or done"),
-    BoardPath("met", "whether the robot met a teammate on the perimeter"),
-    BoardPath("hand", "which hand follows the wall on the perimeter pass"),
-    BoardPath("anchor", "the object that measures the robot's progress"),
-    BoardPath("motion", "the motion behaviors ask actuator management for"),
-    BoardPath("last_motion", "how the last motion went"),
-    BoardPath("target", "the cell exploration is heading for"),
-    BoardPath("status", "a few words on what the robot is doing"),
-    BoardPath("error", "the latest thing that went wrong"),
-))
 
 
 @dataclass

@@ -8,15 +8,19 @@ coverage summed, minus one). Pictures: the composed map.
 
 from __future__ import annotations
 
-from typing import Sequence
+from typing import TYPE_CHECKING, Sequence
 
-from collective.arbiter import Arbiter
-from collective.body import Body
-from collective.grid import OccupancyGrid
-from collective.mapping import mapping_cycle
-from collective.mapping.board import SCHEMA, MappingBoard, MappingConfig
+from collective.mapping.declarations import MERGE_RULES, SCHEMA
 from collective.task import BaseTask, Drawing, Option, RobotSetup, TaskRobot, TeamView
-from collective.teammap import MergeRule, TeamMap, compose
+
+if TYPE_CHECKING:
+    from collective.arbiter import Arbiter
+    from collective.body import Body
+    from collective.grid import OccupancyGrid
+    from collective.mapping.board import MappingBoard
+
+# The machinery (numpy, the map, the cycle) loads when a robot is built or a map shown:
+# looking the task up for its options (`collective sim --help`) must stay fast.
 
 
 class MappingTask(BaseTask):
@@ -24,12 +28,16 @@ class MappingTask(BaseTask):
 
     name = "mapping"
     summary = "map the world: follow the outer wall, then explore what is left (the thesis's task)"
-    options = (Option("merge", MergeRule.MASTER_COPY.value,
+    options = (Option("merge", MERGE_RULES[0],
                       "how robots compose each other's maps (master-copy: the thesis's own-copy-wins)",
-                      tuple(r.value for r in MergeRule)),)
+                      MERGE_RULES),)
     schema = SCHEMA
 
     def build(self, setup: RobotSetup, body: Body, arbiter: Arbiter) -> TaskRobot:
+        from collective.mapping.board import MappingBoard, MappingConfig
+        from collective.mapping.cycle import mapping_cycle
+        from collective.teammap import MergeRule
+
         config = MappingConfig(setup.robot, setup.members, setup.start, setup.body.cell_inches,
                                setup.body.sonar_range_inches, rule=MergeRule(setup.options.get("merge", "master-copy")))
         kwargs = {} if setup.clock is None else {"clock": setup.clock}
@@ -47,6 +55,9 @@ class MappingTask(BaseTask):
     # -- what a run shows ----------------------------------------------------------------------
     def layers(self, view: TeamView) -> list[OccupancyGrid]:
         """Each robot's own map layer (team order), from its tiles."""
+        from collective.grid import OccupancyGrid
+        from collective.teammap import TeamMap
+
         merged = TeamMap("view", view.members)
         for robot in view.members:
             for e in view.own(robot, "map/"):
@@ -68,6 +79,8 @@ class MappingTask(BaseTask):
         return f"coverage {100 * coverage_of(view.world, view.starts, self.layers(view)):5.1f}%"
 
     def draw(self, view: TeamView) -> Drawing:
+        from collective.teammap import compose
+
         layers = [g for g in self.layers(view) if g.cells.size]
         if not layers:
             return Drawing()

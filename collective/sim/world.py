@@ -20,11 +20,11 @@ from pathlib import Path
 import numpy as np
 
 from collective.heading import Heading, step
+from collective.sim import BUNDLED
 
 Cell = tuple[int, int]
 #: ``; key: value`` settings a world file may carry, with their defaults.
 SETTINGS: dict[str, float] = {"cell_inches": 16, "sonar_range_ft": 20}
-BUNDLED = ("tabletop", "office", "nested", "hall")
 _MOVINGAI_BLOCKED, _MOVINGAI_FREE = set("@OTW"), set(".GS")
 
 
@@ -135,40 +135,41 @@ def outer_wall_walk(world: World, start: Cell | None = None) -> list[Cell]:
     """
     outside = _exterior_blocked(world)
     reach = world.reachable([(*start, Heading.NORTH)]) if start else _largest_region(world)
-    candidates = [(x, y) for y in range(world.height) for x in range(world.width)
-                  if reach[y, x] and any(_outside(outside, world, *step((x, y), h)) for h in Heading)]
+    # A free reachable cell with the exterior (or the grid's edge) beside it, as a set:
+    # the walk below asks about every cell it passes, so placement stays linear.
+    padded = np.pad(outside, 1, constant_values=True)
+    beside = padded[:-2, 1:-1] | padded[2:, 1:-1] | padded[1:-1, :-2] | padded[1:-1, 2:]
+    ys, xs = np.nonzero(reach & beside)
+    candidates = set(zip(xs.tolist(), ys.tolist()))
     if not candidates:
         return []
-    first = start if start in candidates else candidates[0]
+    first = start if start in candidates else min(candidates, key=lambda c: (c[1], c[0]))
     # Face so the exterior wall is on the left, then keep the left hand on it.
     heading = next((h for h in Heading if _outside(outside, world, *step(first, h.left()))), Heading.NORTH)
-    cell, order, seen = first, [first], {first}
+    free = ~np.pad(world.blocked, 1, constant_values=True)  # index = cell + 1: no bounds checks
+    # Per heading, the turns to try in order (left, ahead, right, back) as (heading, dx, dy).
+    tries = {h: [(t, t.dx, t.dy) for t in (h.left(), h, h.right(), h.back())] for h in Heading}
+    (x, y), order, seen = first, [first], {first}
     for _ in range(8 * len(candidates) + 8):
-        for turn in (heading.left(), heading, heading.right(), heading.back()):
-            nxt = step(cell, turn)
-            if not world.is_blocked(*nxt):
-                cell, heading = nxt, turn
+        for turn, dx, dy in tries[heading]:
+            if free[y + dy + 1, x + dx + 1]:
+                x, y, heading = x + dx, y + dy, turn
                 break
-        if cell == first:
+        if (x, y) == first:
             break
-        if cell not in seen and cell in candidates:
-            seen.add(cell)
-            order.append(cell)
+        if (x, y) not in seen and (x, y) in candidates:
+            seen.add((x, y))
+            order.append((x, y))
     return order
 
 
 def _largest_region(world: World) -> np.ndarray:
-    """The largest 4-connected set of free cells (where a team without markers starts)."""
-    best = np.zeros_like(world.blocked, dtype=bool)
-    covered = world.blocked.copy()
-    for y in range(world.height):
-        for x in range(world.width):
-            if not covered[y, x]:
-                region = world.reachable([(x, y, Heading.NORTH)])
-                covered |= region
-                if region.sum() > best.sum():
-                    best = region
-    return best
+    """The largest 4-connected set of free cells (where a team without markers starts);
+    of equal ones, the first in reading order."""
+    labels, sizes = _components(~world.blocked)
+    if not sizes:
+        return np.zeros_like(world.blocked, dtype=bool)
+    return labels == 1 + sizes.index(max(sizes))
 
 
 def _outside(outside: np.ndarray, world: World, x: int, y: int) -> bool:
@@ -178,42 +179,59 @@ def _outside(outside: np.ndarray, world: World, x: int, y: int) -> bool:
 def _exterior_blocked(world: World) -> np.ndarray:
     """Blocked cells joined (4-connected, through blocked cells) to beyond the grid."""
     h, w = world.blocked.shape
-    edge = [(x, y) for y in range(h) for x in range(w)
-            if world.blocked[y, x] and (x in (0, w - 1) or y in (0, h - 1))]
-    return _flood(world.blocked, edge)
+    ring = np.zeros((h, w), dtype=bool)
+    ring[[0, -1], :] = ring[:, [0, -1]] = True
+    ys, xs = np.nonzero(world.blocked & ring)
+    return _flood(world.blocked, list(zip(xs.tolist(), ys.tolist())))
 
 
 def _flood(passable: np.ndarray, seeds: list[Cell]) -> np.ndarray:
     """The cells of ``passable`` 4-connected to the (passable) seeds, inside the grid."""
+    labels, _ = _components(passable)
+    wanted = {int(labels[y, x]) for x, y in seeds} - {0}
+    return np.isin(labels, sorted(wanted))
+
+
+def _components(passable: np.ndarray) -> tuple[np.ndarray, list[int]]:
+    """Every 4-connected component of ``passable``: labels (0 where not passable, then
+    1, 2, ... in reading order of each component's first cell) and each one's size.
+
+    One breadth-first pass over flat bytes, so a grid costs time linear in its area
+    (numpy's per-element indexing would cost ten times as much)."""
     h, w = passable.shape
-    seen = np.zeros((h, w), dtype=bool)
-    queue = deque(seeds)
-    for x, y in seeds:
-        seen[y, x] = True
-    while queue:
-        cx, cy = queue.popleft()
-        for hd in Heading:
-            nx, ny = step((cx, cy), hd)
-            if 0 <= nx < w and 0 <= ny < h and passable[ny, nx] and not seen[ny, nx]:
-                seen[ny, nx] = True
-                queue.append((nx, ny))
-    return seen
+    width = w + 2  # a border of walls: neighbours never leave the array
+    open_ = bytearray(np.pad(passable, 1, constant_values=False).astype(np.uint8).tobytes())
+    labels = [0] * len(open_)
+    sizes: list[int] = []
+    for first in range(width, len(open_) - width):
+        if not open_[first] or labels[first]:
+            continue
+        label = len(sizes) + 1
+        labels[first], queue, size = label, deque([first]), 1
+        while queue:
+            i = queue.popleft()
+            for j in (i + 1, i - 1, i + width, i - width):
+                if open_[j] and not labels[j]:
+                    labels[j] = label
+                    size += 1
+                    queue.append(j)
+        sizes.append(size)
+    grid = np.array(labels, dtype=np.int32).reshape(h + 2, width)
+    return grid[1:-1, 1:-1], sizes
 
 
 def _reach_table(blocked: np.ndarray, heading: Heading) -> np.ndarray:
-    """For every cell, the number of steps along ``heading`` to the first blocked cell."""
-    h, w = blocked.shape
-    table = np.zeros((h, w), dtype=np.int32)
-    xs = range(w) if heading.dx <= 0 else range(w - 1, -1, -1)
-    ys = range(h) if heading.dy <= 0 else range(h - 1, -1, -1)
-    for y in ys:
-        for x in xs:
-            nx, ny = x + heading.dx, y + heading.dy
-            if not (0 <= nx < w and 0 <= ny < h) or blocked[ny, nx]:
-                table[y, x] = 1
-            else:
-                table[y, x] = table[ny, nx] + 1
-    return table
+    """For every cell, the number of steps along ``heading`` to the first blocked cell
+    (beyond the grid counts as blocked)."""
+    # Turn the grid so ``heading`` points east, then per row: the next blocked column at
+    # or after x + 1, by a running minimum from the east edge.
+    turns = {Heading.EAST: 0, Heading.NORTH: 3, Heading.WEST: 2, Heading.SOUTH: 1}[heading]
+    grid = np.rot90(blocked, turns)
+    h, w = grid.shape
+    cols = np.where(grid, np.arange(w), w)
+    ahead = np.full((h, w), w, dtype=np.int64)
+    ahead[:, :-1] = np.minimum.accumulate(cols[:, :0:-1], axis=1)[:, ::-1]
+    return np.rot90((ahead - np.arange(w)).astype(np.int32), -turns)
 
 
 # -- loading ------------------------------------------------------------------------------
