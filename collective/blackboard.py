@@ -106,6 +106,46 @@ class MergeResult:
     rejected: list[tuple[Entry, str]] = field(default_factory=list)
 
 
+@dataclass
+class Publication:
+    """One owner's entries as they stand after a turn, for many boards in one process.
+
+    A team in one process hands every teammate the same publication; a board holding
+    exactly what the owner had published before (``base``) takes the owner's section in
+    one step and hears of ``delta`` only (:meth:`Blackboard.adopt`), so what is the same
+    for every receiver (the section, the delta, which entries a listener wants) is
+    worked out once. Never changed once made; boards copy a section before writing to it.
+    """
+
+    owner: str
+    #: (seq, digest) of the owner's section at the previous publication.
+    base: tuple[int, int]
+    #: (seq, digest) now.
+    top: tuple[int, int]
+    section: dict[str, Entry]
+    #: Entries newer than ``base``, in seq order.
+    delta: list[Entry]
+    _wanted: dict[tuple[str, ...], list[Entry]] = field(default_factory=dict, repr=False)
+
+    def wanted(self, prefixes: tuple[str, ...] | None) -> list[Entry]:
+        """The delta's entries whose paths start with one of ``prefixes`` (all for ``None``)."""
+        if prefixes is None:
+            return self.delta
+        found = self._wanted.get(prefixes)
+        if found is None:
+            found = self._wanted[prefixes] = [e for e in self.delta if e.path.startswith(prefixes)]
+        return found
+
+    def since(self, seq: int) -> list[Entry]:
+        """The section's entries newer than ``seq``, in seq order (for a board that is not at ``base``)."""
+        newer = []
+        for e in reversed(self.section.values()):
+            if e.seq <= seq:
+                break
+            newer.append(e)
+        return newer[::-1]
+
+
 class Blackboard:
     """One robot's blackboard: its own entries and its copies of the team's."""
 
@@ -125,8 +165,11 @@ class Blackboard:
         # entries of an owner exactly when their digests agree (to 1 in 2^32), which the
         # highest seq alone cannot tell when an update in the middle went missing.
         self._digests: dict[str, int] = {}
-        self._listeners: list[Listener] = []
+        self._listeners: list[tuple[Listener, tuple[str, ...] | None]] = []
         self._valid_paths: set[str] = set()
+        # Owners whose section dict is a publication's, shared with other boards: copied
+        # before this board first writes to it (see adopt).
+        self._borrowed: set[str] = set()
 
     # -- the thesis's routines ----------------------------------------------------------
     def put(self, path: str, value: Any, writer: str = "") -> Entry:
@@ -275,11 +318,52 @@ class Blackboard:
             result.accepted.append(e)
         return result
 
+    def publication(self, base: tuple[int, int] = (0, 0)) -> Publication:
+        """This robot's own entries now, and those written since ``base`` (the (seq, digest)
+        of the previous publication), for :meth:`adopt` on teammates' boards."""
+        section = dict(self._entries.get(self.owner, {}))
+        top = (self._seq, self._digests.get(self.owner, 0))
+        return Publication(self.owner, base, top, section, self.delta({self.owner: base[0]}, owners=[self.owner]))
+
+    def adopt(self, pub: Publication, checked: bool = False) -> MergeResult:
+        """Take in a teammate's :class:`Publication`: what :meth:`merge` of its new entries does.
+
+        A board that holds exactly the owner's section as of ``pub.base`` takes the
+        published section as its own copy (shared until this board writes to it) and
+        tells its listeners of the delta; any other board merges the entries it lacks.
+        ``checked`` says the delta has passed a validator like this board's (one task's
+        boards in one process), so it is not checked again; otherwise entries are checked
+        and, if any is refused, merged one by one so that only the bad ones are left out.
+        """
+        owner = pub.owner
+        if owner == self.owner:
+            return self.merge(pub.delta)
+        held = (self._vv.get(owner, 0), self._digests.get(owner, 0))
+        if held != pub.base:
+            return self.merge(pub.since(held[0]))
+        if not checked and self.refused(pub.delta):
+            return self.merge(pub.delta)
+        self._entries[owner] = pub.section
+        self._borrowed.add(owner)
+        self._vv[owner], self._digests[owner] = pub.top
+        for listener, prefixes in self._listeners:
+            for e in pub.wanted(prefixes):
+                listener(e)
+        return MergeResult(accepted=list(pub.delta))
+
+    def refused(self, entries: Iterable[Entry]) -> list[tuple[Entry, str]]:
+        """Which of ``entries`` this board's validator refuses, and why (nothing is stored)."""
+        if self._validator is None:
+            return []
+        return [(e, why) for e in entries if not e.deleted and (why := self._validator(e)) is not None]
+
     # -- change notification -------------------------------------------------------------
-    def subscribe(self, listener: Listener) -> Callable[[], None]:
-        """Call ``listener(entry)`` after every stored change; returns an unsubscribe function."""
-        self._listeners.append(listener)
-        return lambda: self._listeners.remove(listener)
+    def subscribe(self, listener: Listener, prefixes: tuple[str, ...] | None = None) -> Callable[[], None]:
+        """Call ``listener(entry)`` after every stored change (only of paths starting with
+        one of ``prefixes``, when given); returns an unsubscribe function."""
+        item = (listener, prefixes)
+        self._listeners.append(item)
+        return lambda: self._listeners.remove(item)
 
     # -- internals -----------------------------------------------------------------------
     def _write(self, path: str, value: Any, writer: str, deleted: bool) -> Entry:
@@ -292,6 +376,9 @@ class Blackboard:
         mine = self._entries.get(e.owner)
         if mine is None:
             mine = self._entries[e.owner] = {}
+        elif e.owner in self._borrowed:
+            mine = self._entries[e.owner] = dict(mine)
+            self._borrowed.discard(e.owner)
         old = mine.pop(e.path, None)
         digest = self._digests.get(e.owner, 0) ^ _version_hash(e)
         self._digests[e.owner] = digest ^ _version_hash(old) if old is not None else digest
@@ -301,5 +388,6 @@ class Blackboard:
         else:
             # Arrived out of order: keep the owner's entries in seq order for delta().
             self._entries[e.owner] = dict(sorted(mine.items(), key=lambda kv: kv[1].seq))
-        for listener in self._listeners:
-            listener(e)
+        for listener, prefixes in self._listeners:
+            if prefixes is None or e.path.startswith(prefixes):
+                listener(e)

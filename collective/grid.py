@@ -70,6 +70,14 @@ class Tile:
         return cls(x // TILE, y // TILE, np.frombuffer(bytes(raw), dtype=np.int8).reshape(TILE, TILE).copy())
 
 
+    @classmethod
+    def from_checked(cls, value: dict[str, object]) -> Tile:
+        """A tile from a wire value :meth:`from_wire` has accepted before, without checking
+        it again (its cells are read-only: they are the message's bytes)."""
+        cells = np.frombuffer(value["cells"], dtype=np.int8).reshape(TILE, TILE)  # type: ignore[arg-type]
+        return cls(value["x"] // TILE, value["y"] // TILE, cells)  # type: ignore[operator]
+
+
 def run_box(x: int, y: int, dx: int, dy: int, length: int) -> tuple[int, int, int, int]:
     """The inclusive box (x0, y0, x1, y1) of ``length`` cells from (x, y) stepping (dx, dy)."""
     ex, ey = x + dx * (length - 1), y + dy * (length - 1)
@@ -184,6 +192,14 @@ class OccupancyGrid:
         if 0 <= i < h and 0 <= j < w:
             return Tile(tx, ty, self.cells[i:i + TILE, j:j + TILE].copy())
         return Tile(tx, ty, np.full((TILE, TILE), UNKNOWN, dtype=np.int8))
+
+    def block(self, tx: int, ty: int) -> np.ndarray | None:
+        """The stored cells of one tile (a view: do not write), or ``None`` if never stored."""
+        h, w = self.cells.shape
+        i, j = ty * TILE - self._oy, tx * TILE - self._ox
+        if 0 <= i < h and 0 <= j < w:
+            return self.cells[i:i + TILE, j:j + TILE]
+        return None
 
     def load_tile(self, tile: Tile) -> None:
         """Overwrite one tile's cells (used for other robots' layers)."""

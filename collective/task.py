@@ -102,6 +102,8 @@ def resolve_options(declared: Sequence[Option], given: Mapping[str, object], tas
 
 # -- the board's schema ----------------------------------------------------------------------
 Checker = Callable[[Any], "str | None"]
+#: How many looked-up paths a schema remembers.
+SCHEMA_MEMO = 4096
 
 
 @dataclass(frozen=True)
@@ -116,6 +118,8 @@ class BoardPath:
 
     def matches(self, path: str) -> bool:
         want, got = self.pattern.split("/"), path.split("/")
+        if "*" not in self.pattern:
+            return path == self.pattern
         if want[-1] == "**":
             return len(got) >= len(want) - 1 and all(w in ("*", g) for w, g in zip(want[:-1], got))
         return len(want) == len(got) and all(w in ("*", g) for w, g in zip(want, got))
@@ -126,13 +130,24 @@ class Schema:
     """The paths of a board. A teammate's entry on a path nobody declared is rejected."""
 
     paths: tuple[BoardPath, ...] = ()
+    # Paths looked up before: every entry a board takes in is checked, and a team writes
+    # the same few dozen paths over and over. Bounded (a rogue peer may send many).
+    _found: dict[str, BoardPath | None] = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def __add__(self, other: Schema) -> Schema:
         return Schema(self.paths + other.paths)
 
     def owner(self, path: str) -> BoardPath | None:
         """The declaration that covers ``path`` (the first that matches)."""
-        return next((p for p in self.paths if p.matches(path)), None)
+        try:
+            return self._found[path]
+        except KeyError:
+            pass
+        found = next((p for p in self.paths if p.matches(path)), None)
+        if len(self._found) >= SCHEMA_MEMO:
+            self._found.clear()
+        self._found[path] = found
+        return found
 
     def check(self, entry: Entry) -> str | None:
         """Why ``entry`` must not be stored, or ``None``. Tombstones pass when the path is declared."""

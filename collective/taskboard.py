@@ -27,6 +27,11 @@ REJECTIONS_KEPT = 100
 class TaskBoard:
     """A robot's blackboard, its pose and track, and its teammates' positions."""
 
+    #: Prefixes of the teammates' paths :meth:`on_entry` derives knowledge from (the
+    #: runtime's own pose, track and liveliness come on top). ``None``: every entry. A
+    #: board that overrides ``on_entry`` and leaves this unset gets every entry.
+    watched: tuple[str, ...] | None = None
+
     def __init__(self, setup: RobotSetup, schema: Schema = Schema()) -> None:
         self.setup = setup
         self.robot = setup.robot
@@ -43,7 +48,10 @@ class TaskBoard:
         # The latest reasons only: a rogue peer must not grow a robot's memory.
         self.rejected: deque[str] = deque(maxlen=REJECTIONS_KEPT)
         self._mates: dict[str, Pose] | None = None  # teammates(), until a pose or liveliness changes
-        self.blackboard.subscribe(self._on_entry)
+        # Each teammate's track chunk as last heard: a chunk only grows, so what is new in
+        # the next version is its tail (see _walked).
+        self._chunks: dict[tuple[str, str], list[int]] = {}
+        self.blackboard.subscribe(self._on_entry, self._wanted())
         for e in self.blackboard.restore_own(setup.recovered):
             if not e.deleted:
                 self.recover(e)
@@ -56,7 +64,11 @@ class TaskBoard:
         return self.schema.check(e)
 
     def on_entry(self, e: Entry) -> None:
-        """A teammate's entry was stored (own writes and tombstones never reach here)."""
+        """A teammate's entry was stored (own writes and tombstones never reach here);
+        only entries under :attr:`watched` reach it, when that is set."""
+
+    def on_walked(self, robot: str, cells: list[Cell]) -> None:
+        """Teammate ``robot`` has stood on ``cells`` (heard of for the first time now)."""
 
     def recover(self, e: Entry) -> None:
         """Take back one of this robot's own entries after a restart."""
@@ -73,6 +85,12 @@ class TaskBoard:
         return 0
 
     # -- derived knowledge ---------------------------------------------------------------------
+    def _wanted(self) -> tuple[str, ...] | None:
+        """What this board's listener needs to hear: the runtime's paths and the task's."""
+        if self.watched is None and type(self).on_entry is not TaskBoard.on_entry:
+            return None
+        return (*_RUNTIME_PATHS, *(self.watched or ()))
+
     def _on_entry(self, e: Entry) -> None:
         if e.path in _MATE_PATHS and (e.owner != self.robot or e.path == "team/alive"):
             self._mates = None
@@ -80,10 +98,24 @@ class TaskBoard:
             return
         if e.path == "pose":
             x, y, h = e.value
-            self.poses[e.owner] = (x, y, Heading(h))
+            self.poses[e.owner] = (x, y, _HEADINGS[h])
         elif e.path.startswith("track/"):
-            self.team_walked.update(_cells(e.value))
-        self.on_entry(e)
+            cells = self._walked(e)
+            if cells:
+                self.team_walked.update(cells)
+                self.on_walked(e.owner, cells)
+        if self.watched is None or e.path.startswith(self.watched):
+            self.on_entry(e)
+
+    def _walked(self, e: Entry) -> list[Cell]:
+        """The cells of a teammate's track chunk not in the version heard before."""
+        value = e.value if isinstance(e.value, list) else []
+        key = (e.owner, e.path)
+        before = self._chunks.get(key, [])
+        self._chunks[key] = value
+        if value[:len(before)] == before:
+            return _cells(value[len(before):])
+        return _cells(value)  # not a longer version of the chunk: take it whole
 
     def reject(self, why: str) -> None:
         """Note a rejection (kept bounded) and log it."""
@@ -146,6 +178,9 @@ class TaskBoard:
 
 
 _MATE_PATHS = frozenset({"pose", "team/alive"})
+_HEADINGS = tuple(Heading)
+#: The paths the runtime derives knowledge from, as listener prefixes.
+_RUNTIME_PATHS = ("pose", "track/", "team/alive")
 
 
 def _cells(value: Any) -> list[Cell]:

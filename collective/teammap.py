@@ -23,6 +23,12 @@ from collective.blackboard import Blackboard, Entry
 from collective.grid import DEFAULT_BOUND, TILE, UNKNOWN, OccupancyGrid, Tile, TileError, run_box
 
 MAP_SECTION = "map"
+#: The view's record of which layer a cell comes from is int8: positions in the order
+#: from here on are one value, and a tile from one of those is always composed afresh.
+_FAR = 127
+_UNKNOWN_TILE = np.full((TILE, TILE), UNKNOWN, dtype=np.int8)
+#: A tile filled with each position, to compare and copy against.
+_POSITIONS = [np.full((TILE, TILE), p, dtype=np.int8) for p in range(_FAR + 1)]
 #: How many rejection reasons a map or board keeps (they are logged as they happen).
 REJECTIONS_KEPT = 100
 _RAY_PATTERNS: dict[tuple[int, bool], bytes] = {}
@@ -82,6 +88,14 @@ class TeamMap:
         self.view = OccupancyGrid(bound)
         self.layers: dict[str, OccupancyGrid] = {owner: self.own}
         self._tile_time: dict[tuple[str, int, int], float] = {}
+        # Per tile, the teammates whose layers hold it (composing a tile looks at those
+        # only), and per view cell the position in ``order`` of the layer the view takes
+        # it from (-1: none; capped at _FAR): under the master-copy rule a teammate's new
+        # tile then updates the view by itself, in a few array operations whatever the
+        # team's size, instead of the tile being composed from every layer.
+        self._holders: dict[tuple[int, int], set[str]] = {}
+        self._source = OccupancyGrid(bound)
+        self._position = {r: i for i, r in enumerate(self.order)}
         # The latest reasons only: a rogue peer must not grow a robot's memory.
         self.rejected: deque[str] = deque(maxlen=REJECTIONS_KEPT)
 
@@ -110,6 +124,7 @@ class TeamMap:
         count = int(news.sum())
         self.own.region(*box)[news] = values[news]
         seen[news] = values[news]
+        self._source.region(*box)[news] = 0  # our own layer, first in the order
         self.own.touch(*box)
         for ty in range(box[1] // TILE, box[3] // TILE + 1):
             for tx in range(box[0] // TILE, box[2] // TILE + 1):
@@ -146,23 +161,60 @@ class TeamMap:
             layer = self.layers[owner] = OccupancyGrid(self.bound)
             if owner not in self.order:
                 self.order.append(owner)
-        layer.load_tile(tile)
-        layer.take_dirty()
-        self._tile_time[(owner, tile.tx, tile.ty)] = observed
-        self.recompose(tile.tx, tile.ty)
+                self._position[owner] = len(self.order) - 1
+        tx, ty = tile.tx, tile.ty
+        x0, y0 = tx * TILE, ty * TILE
+        box = (x0, y0, x0 + TILE - 1, y0 + TILE - 1)
+        layer.region(*box)[...] = tile.cells  # a teammate's layer is never published: no dirty mark
+        self._tile_time[(owner, tx, ty)] = observed
+        self._holders.setdefault((tx, ty), set()).add(owner)
+        if not self._update(self._position[owner], tile.cells, box):
+            self.recompose(tx, ty)
+
+    def _update(self, position: int, cells: np.ndarray, box: tuple[int, int, int, int]) -> bool:
+        """Bring a teammate's new tile (its ``cells`` over ``box``; ``position`` in the order)
+        into the view by itself; ``False`` if the tile must be composed afresh instead.
+
+        Under the master-copy rule a layer only learns (a known cell never becomes unknown
+        again), so the new tile changes exactly the cells it knows that are supplied by
+        its own layer, by one after it in the order, or by none. A tile that forgets a
+        cell it supplied is composed afresh, and so is every tile under the latest rule
+        (whose own observations go straight into the view: only composing the whole
+        tile gives what it always gave).
+        """
+        if position >= _FAR or self.rule is not MergeRule.MASTER_COPY:
+            return False
+        source = self._source.region(*box)
+        mine = _POSITIONS[position]
+        # Array against array throughout: a numpy scalar operand costs as much again.
+        known = cells != _UNKNOWN_TILE
+        if 1 in ((source == mine) > known).tobytes():
+            return False  # it forgot a cell it supplied
+        known &= source.view(np.uint8) >= mine.view(np.uint8)  # -1 (none) is 255 unsigned: last
+        np.copyto(self.view.region(*box), cells, where=known)
+        np.copyto(source, mine, where=known)
+        return True
 
     def recompose(self, tx: int, ty: int) -> None:
         """Rebuild one tile of the view from the layers, by the merge rule."""
+        holders = self._holders.get((tx, ty), set())
         if self.rule is MergeRule.MASTER_COPY:
-            ranked = [r for r in self.order if r in self.layers]
+            ranked = [r for r in self.order if r == self.owner or r in holders]
         else:
-            ranked = sorted(self.layers, key=lambda r: -self._tile_time.get((r, tx, ty), float("-inf")))
-        out = np.full((TILE, TILE), UNKNOWN, dtype=np.int8)
-        for r in reversed(ranked):
-            cells = self.layers[r].tile(tx, ty).cells
-            np.copyto(out, cells, where=cells != UNKNOWN)
-        self.view.load_tile(Tile(tx, ty, out))
-        self.view.take_dirty()
+            held = [r for r in self.layers if r == self.owner or r in holders]
+            ranked = sorted(held, key=lambda r: -self._tile_time.get((r, tx, ty), float("-inf")))
+        x0, y0 = tx * TILE, ty * TILE
+        box = (x0, y0, x0 + TILE - 1, y0 + TILE - 1)
+        out, source = self.view.region(*box), self._source.region(*box)
+        out[...] = UNKNOWN
+        source[...] = -1
+        for r in ranked:  # each fills only what the ones before it left unknown
+            block = self.layers[r].block(tx, ty)
+            if block is None:
+                continue
+            gaps = (out == UNKNOWN) & (block != UNKNOWN)
+            out[gaps] = block[gaps]
+            source[gaps] = min(self._position[r], _FAR)
 
     def layer_known(self, owner: str) -> int:
         """How many cells ``owner``'s layer knows (0 for a robot not heard from)."""

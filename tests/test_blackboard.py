@@ -174,3 +174,76 @@ def test_digests_agree_exactly_when_the_same_versions_are_held():
     assert c.digests()["r2"] != r2.digests()["r2"]
     c.merge(entries[-1:])
     assert c.digests()["r2"] == r2.digests()["r2"]
+
+
+def _team_of(names: list[str]) -> dict[str, Blackboard]:
+    return {n: Blackboard(n, clock_from()) for n in names}
+
+
+def test_adopting_a_publication_is_merging_its_new_entries():
+    boards = _team_of(["r1", "r2", "r3"])
+    r1 = boards["r1"]
+    r1.put("pose", [1, 2, 0])
+    r1.put("sonar/front", 40)
+    first = r1.publication()
+    for other in ("r2", "r3"):
+        boards[other].adopt(first, checked=True)
+    r1.put("sonar/front", 24)
+    r1.take("pose")
+    second = r1.publication(first.top)
+    assert [e.path for e in second.delta] == ["sonar/front", "pose"]
+    by_merge = Blackboard("r9", clock_from())
+    by_merge.merge(r1.delta({}))
+    for other in ("r2", "r3"):
+        result = boards[other].adopt(second, checked=True)
+        assert result.accepted == second.delta
+        b = boards[other]
+        assert b.read("sonar/front", "r1") == 24 and b.read("pose", "r1") is None
+        assert b.version_vector()["r1"] == by_merge.version_vector()["r1"] == r1.seq
+        assert b.digests()["r1"] == by_merge.digests()["r1"] == r1.digests()["r1"]
+        assert b.delta({}, owners=["r1"]) == by_merge.delta({}, owners=["r1"])
+
+
+def test_an_adopted_section_is_copied_before_the_board_changes_it():
+    boards = _team_of(["r1", "r2", "r3"])
+    boards["r1"].put("sonar/front", 40)
+    pub = boards["r1"].publication()
+    boards["r2"].adopt(pub, checked=True)
+    boards["r3"].adopt(pub, checked=True)
+    # r2 hears a newer entry of r1 on its own (over the network, say): r3 and the
+    # publication must not see it.
+    newer = Entry("sonar/front", 12, "r1", 5, 200.0)
+    assert boards["r2"].merge([newer]).accepted == [newer]
+    assert boards["r2"].read("sonar/front", "r1") == 12
+    assert boards["r3"].read("sonar/front", "r1") == 40 and pub.section["sonar/front"].value == 40
+
+
+def test_a_board_behind_the_publication_merges_what_it_lacks_and_bad_entries_are_refused():
+    def no_negatives(e: Entry) -> str | None:
+        return "negative" if isinstance(e.value, int) and e.value < 0 else None
+
+    r1 = Blackboard("r1", clock_from())
+    late = Blackboard("r2", clock_from(), validator=no_negatives)
+    r1.put("a", 1)
+    first = r1.publication()
+    r1.put("b", 2)
+    r1.put("c", -3)
+    second = r1.publication(first.top)
+    result = late.adopt(second)  # never saw the first one, and must check for itself
+    assert {e.path for e in result.accepted} == {"a", "b"} and [e.path for e, _ in result.rejected] == ["c"]
+    assert late.read("a", "r1") == 1 and late.read("c", "r1") is None
+    assert late.refused(second.delta) == [(second.delta[-1], "negative")]
+
+
+def test_listeners_hear_only_the_paths_they_ask_for():
+    r1, r2 = Blackboard("r1", clock_from()), Blackboard("r2", clock_from())
+    heard: list[str] = []
+    everything: list[str] = []
+    r2.subscribe(lambda e: heard.append(e.path), ("pose", "map/"))
+    r2.subscribe(lambda e: everything.append(e.path))
+    for path in ("pose", "sonar/left", "map/0/0", "mode"):
+        r1.put(path, 1)
+    r2.adopt(r1.publication(), checked=True)
+    r2.merge([Entry("map/1/0", 1, "r3", 1, 1.0), Entry("winner", "x", "r3", 2, 1.0)])
+    assert heard == ["pose", "map/0/0", "map/1/0"]
+    assert everything == ["pose", "sonar/left", "map/0/0", "mode", "map/1/0", "winner"]

@@ -91,3 +91,18 @@ def test_the_same_seed_gives_the_same_noisy_readings():
         return [body.sonar(s) for s in ("front", "right") * 20] + [round(body.compass(), 3)]
     assert readings(3) == readings(3)
     assert readings(3) != readings(4)
+
+
+def test_sonar_sees_the_nearest_robot_on_its_line_as_robots_move():
+    world = parse_world("\n".join(["." * 12] * 5), "open", "open")
+    physics = Physics(world)
+    for x, y, h in ((1, 2, Heading.EAST), (6, 2, Heading.WEST), (1, 0, Heading.SOUTH), (9, 4, Heading.NORTH)):
+        physics.add(x, y, h)
+    assert physics.cells_to_obstacle(0, Heading.EAST) == 5      # r2, five cells on
+    assert physics.cells_to_obstacle(0, Heading.NORTH) == 2     # r3, two cells up
+    assert physics.cells_to_obstacle(1, Heading.EAST) == 6      # the east wall
+    assert physics.occupied((6, 2), besides=0) and not physics.occupied((6, 2), besides=1)
+    physics.move(1, (6, 3))
+    assert physics.cells_to_obstacle(0, Heading.EAST) == 11 and not physics.occupied((6, 2), besides=0)
+    physics.move(3, (4, 2))
+    assert physics.cells_to_obstacle(0, Heading.EAST) == 3 and physics.cells_to_obstacle(3, Heading.WEST) == 3

@@ -123,3 +123,41 @@ def test_publish_puts_changed_tiles_on_the_board():
     assert tm.publish(bb) == 2
     assert set(bb.section("map")) == {"map/0/0", "map/1/0"}
     assert tm.publish(bb) == 0
+
+
+@pytest.mark.parametrize("rule", list(MergeRule))
+def test_the_view_kept_tile_by_tile_is_the_view_composed_afresh(rule):
+    """A teammate's tile updates the view by itself (see TeamMap._update); the view must be
+    exactly the one composing the whole tile from every layer each time gives."""
+    rng = np.random.default_rng(7)
+    team = [f"r{i}" for i in range(1, 7)]
+    m, afresh = TeamMap("r3", team, rule), TeamMap("r3", team, rule)
+    afresh._update = lambda *args: False  # always compose the tile from every layer
+    latest: dict[tuple[str, int], np.ndarray] = {}
+    for step in range(600):
+        owner = team[int(rng.integers(len(team)))]
+        # A teammate's tile sometimes arrives late; our own observations are made now.
+        now = float(step) if owner == "r3" or rng.random() < 0.9 else float(rng.integers(step + 1))
+        if owner == "r3":
+            x, y, length = int(rng.integers(2 * TILE - 3)), int(rng.integers(TILE)), int(rng.integers(1, 4))
+            hit = bool(rng.integers(2))
+            for team_map in (m, afresh):
+                team_map.observe(x, y, 1, 0, length - int(hit), hit, now)
+        else:
+            tx = int(rng.integers(2))
+            old = latest.get((owner, tx), np.full((TILE, TILE), UNKNOWN, dtype=np.int8))
+            new = np.where(rng.random((TILE, TILE)) < 0.1, rng.integers(0, 2, (TILE, TILE)), old).astype(np.int8)
+            if rng.random() < 0.05:
+                new[rng.random((TILE, TILE)) < 0.5] = UNKNOWN  # a tile that forgets (a buggy peer)
+            latest[(owner, tx)] = new
+            for team_map in (m, afresh):
+                team_map.add_tile(owner, Tile(tx, 0, new), now)
+        for t in (0, 1):
+            assert (m.view.tile(t, 0).cells == afresh.view.tile(t, 0).cells).all(), (step, t)
+    if rule is MergeRule.MASTER_COPY:  # own first, then the team's order: a plain composition
+        for t in (0, 1):
+            expected = np.full((TILE, TILE), UNKNOWN, dtype=np.int8)
+            for r in reversed([r for r in m.order if r in m.layers]):
+                cells = m.layers[r].tile(t, 0).cells
+                np.copyto(expected, cells, where=cells != UNKNOWN)
+            assert (m.view.tile(t, 0).cells == expected).all()

@@ -31,3 +31,21 @@ def test_a_teammates_track_clears_cells_we_wrongly_thought_full():
     assert b.map.view.get(2, 0) == 1
     b.blackboard.merge([Entry("track/0", [2, 0, 3, 0], "r2", 1, 2.0)])
     assert b.map.view.get(2, 0) == 0 and (2, 0) in b.team_walked
+
+
+def test_a_growing_track_chunk_adds_only_its_new_cells_and_a_rewritten_one_counts_whole():
+    b = board()
+    walked: list[list[tuple[int, int]]] = []
+    b.on_walked = lambda robot, cells: walked.append(cells)  # type: ignore[method-assign]
+    b.blackboard.merge([Entry("track/0", [2, 0, 3, 0], "r2", 1, 2.0)])
+    b.blackboard.merge([Entry("track/0", [2, 0, 3, 0, 4, 0], "r2", 2, 3.0)])
+    b.blackboard.merge([Entry("track/0", [7, 7], "r2", 3, 4.0)])  # not a longer version: taken whole
+    assert walked == [[(2, 0), (3, 0)], [(4, 0)], [(7, 7)]]
+    assert {(2, 0), (3, 0), (4, 0), (7, 7)} <= b.team_walked
+
+
+def test_a_map_path_that_names_no_tile_is_refused():
+    b = board()
+    tile = OccupancyGrid().tile(0, 0).to_wire()
+    result = b.blackboard.merge([Entry("map/a/b", tile, "r2", 1, 1.0)])
+    assert not result.accepted and "not a tile" in result.rejected[0][1]

@@ -3,6 +3,7 @@
 import os
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from collective.heading import Heading
@@ -103,3 +104,38 @@ def test_a_team_always_gets_as_many_robots_as_asked(markers, robots):
     w = parse_world("\n".join(rows) + "\n", "box", "box.world")
     poses = w.with_robots(robots, seed=3)
     assert len(poses) == robots and len({(x, y) for x, y, _ in poses}) == robots
+
+
+def test_generated_maps_are_seeded_connected_and_load_by_name():
+    from collective.sim.mazes import generated, to_movingai
+
+    rooms = load_world("room-64-64-8")
+    assert rooms.blocked.shape == (64, 64) and rooms.name == "room-64-64-8"
+    assert (rooms.blocked == load_world("room-64-64-8").blocked).all()
+    assert not (rooms.blocked == load_world("room-64-64-8@2").blocked).all()
+    free = ~rooms.blocked
+    assert rooms.reachable(rooms.with_robots(2, 1)).sum() == free.sum()  # every room has a way in
+    maze = generated("maze-40-30-3")
+    assert maze is not None and maze.blocked.shape == (30, 40)
+    assert maze.reachable(maze.with_robots(1, 1)).sum() == (~maze.blocked).sum()
+    again = parse_movingai(to_movingai(maze.blocked), "again", "again.map")
+    assert (again.blocked == maze.blocked).all()
+    assert generated("room-8-8-20") is None and generated("rooms-64-64-8") is None
+
+
+def test_sonar_reach_tables_count_cells_to_the_first_wall():
+    from collective.sim.world import _reach_table
+
+    rng = np.random.default_rng(5)
+    for _ in range(30):
+        blocked = rng.random((int(rng.integers(1, 9)), int(rng.integers(1, 9)))) < 0.3
+        h, w = blocked.shape
+        for heading in Heading:
+            table = _reach_table(blocked, heading)
+            for y in range(h):
+                for x in range(w):
+                    k = 1
+                    while 0 <= x + k * heading.dx < w and 0 <= y + k * heading.dy < h \
+                            and not blocked[y + k * heading.dy, x + k * heading.dx]:
+                        k += 1
+                    assert table[y, x] == k, (blocked, heading, x, y)

@@ -47,11 +47,12 @@ class MappingConfig:
 class MappingBoard(TaskBoard):
     """A task board plus the team map derived from the teammates' tiles."""
 
+    watched = (MAP_SECTION + "/",)
+
     def __init__(self, config: MappingConfig, clock: Callable[[], float] = time.time,
                  recovered: Iterable[Entry] = (), options: dict[str, object] | None = None) -> None:
         self.config = config
         self.map = TeamMap(config.robot, config.team, config.rule, config.bound)
-        self._checked: tuple[Entry, Tile] | None = None
         setup = RobotSetup(config.robot, list(config.team), config.start,
                            BodySpec(config.cell_inches, config.sonar_range_inches),
                            dict(options or {}), clock, list(recovered))
@@ -61,6 +62,8 @@ class MappingBoard(TaskBoard):
         """Take back this robot's own map layer and track after a restart."""
         super().recover(e)
         where = parse_tile_path(e.path)
+        if where is None and e.path.startswith(MAP_SECTION + "/"):
+            return f"{e.owner}/{e.path}: not a tile's path (map/<tx>/<ty>)"
         if where is not None:
             try:
                 tile = Tile.from_wire(e.value, self.config.bound)
@@ -79,6 +82,8 @@ class MappingBoard(TaskBoard):
             return why
         bound = self.config.bound
         where = parse_tile_path(e.path)
+        if where is None and e.path.startswith(MAP_SECTION + "/"):
+            return f"{e.owner}/{e.path}: not a tile's path (map/<tx>/<ty>)"
         if where is not None:
             try:
                 tile = Tile.from_wire(e.value, bound)
@@ -86,7 +91,6 @@ class MappingBoard(TaskBoard):
                 return f"{e.owner}/{e.path}: {err}"
             if (tile.tx, tile.ty) != where:
                 return f"{e.owner}/{e.path}: tile origin does not match its path"
-            self._checked = (e, tile)  # decoded once: on_entry takes it from here
         elif e.path == "pose":
             return None if is_pose(e.value, bound) is None else f"{e.owner}/pose: {is_pose(e.value, bound)}"
         elif e.path.startswith("track/") and is_track(e.value, bound) is not None:
@@ -94,18 +98,16 @@ class MappingBoard(TaskBoard):
         return None
 
     def on_entry(self, e: Entry) -> None:
-        if e.path.startswith(MAP_SECTION + "/"):
-            checked, self._checked = self._checked, None
-            if checked is not None and checked[0] is e:
-                self.map.add_tile(e.owner, checked[1], e.time)
-            else:
-                self.map.accept(e)
-        elif e.path.startswith("track/"):
-            for x, y in zip(e.value[::2], e.value[1::2]):
-                # Somebody drove through it, so it is free, whatever an echo said (a
-                # teammate seen before its pose arrived looks like a wall).
-                if self.map.own.get(x, y) == FULL:
-                    self.map.observe(x, y, 1, 0, 1, False, self.clock())
+        # Only teammates' stored tiles get here (watched), and those are checked before
+        # they are stored (check above): decoded without checking them again.
+        self.map.add_tile(e.owner, Tile.from_checked(e.value), e.time)
+
+    def on_walked(self, robot: str, cells: list[tuple[int, int]]) -> None:
+        for x, y in cells:
+            # Somebody drove through it, so it is free, whatever an echo said (a
+            # teammate seen before its pose arrived looks like a wall).
+            if self.map.own.get(x, y) == FULL:
+                self.map.observe(x, y, 1, 0, 1, False, self.clock())
 
     # -- own state ------------------------------------------------------------------------
     def set_pose(self, x: int, y: int, heading: Heading, writer: str = "actuators") -> None:

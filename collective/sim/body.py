@@ -31,29 +31,52 @@ class Physics:
 
     #: Bumped on every motion, so bodies can cache what they measured since.
     version: int = 0
+    # Robots by row and by column (indices): a sonar looks only along its own line, so a
+    # ping costs the same in a team of 2 or of 16. Kept by add and move.
+    _rows: dict[int, set[int]] = field(default_factory=dict, repr=False)
+    _cols: dict[int, set[int]] = field(default_factory=dict, repr=False)
+
+    def __post_init__(self) -> None:
+        for i, (x, y) in enumerate(self.cells):
+            self._rows.setdefault(y, set()).add(i)
+            self._cols.setdefault(x, set()).add(i)
 
     def add(self, x: int, y: int, heading: Heading) -> int:
         self.version += 1
         self.cells.append((x, y))
         self.headings.append(heading)
         self.offsets.append((0.0, 0.0))
-        return len(self.cells) - 1
+        index = len(self.cells) - 1
+        self._rows.setdefault(y, set()).add(index)
+        self._cols.setdefault(x, set()).add(index)
+        return index
+
+    def move(self, index: int, cell: tuple[int, int]) -> None:
+        """Put robot ``index`` on ``cell`` (the one way a robot's cell changes)."""
+        x, y = self.cells[index]
+        self._rows[y].discard(index)
+        self._cols[x].discard(index)
+        self.cells[index] = cell
+        self._rows.setdefault(cell[1], set()).add(index)
+        self._cols.setdefault(cell[0], set()).add(index)
 
     def occupied(self, cell: tuple[int, int], besides: int) -> bool:
-        return any(c == cell for i, c in enumerate(self.cells) if i != besides)
+        return any(self.cells[i] == cell for i in self._rows.get(cell[1], ()) if i != besides)
 
     def cells_to_obstacle(self, index: int, heading: Heading) -> int:
         """Cells along ``heading`` to the nearest wall or robot (1 = adjacent)."""
         x, y = self.cells[index]
         k = self.world.cells_to_wall(x, y, heading)
-        for i, (ox, oy) in enumerate(self.cells):
-            if i == index:
-                continue
-            dx, dy = ox - x, oy - y
-            if heading.dx and dy == 0 and dx * heading.dx > 0:
-                k = min(k, abs(dx))
-            elif heading.dy and dx == 0 and dy * heading.dy > 0:
-                k = min(k, abs(dy))
+        if heading.dx:
+            for i in self._rows.get(y, ()):
+                d = (self.cells[i][0] - x) * heading.dx
+                if 0 < d < k:
+                    k = d
+        else:
+            for i in self._cols.get(x, ()):
+                d = (self.cells[i][1] - y) * heading.dy
+                if 0 < d < k:
+                    k = d
         return k
 
 
@@ -130,7 +153,7 @@ class SimBody:
         # moves (no anchor in range) are trusted as made.
         pulses = self._pulses() if anchor else 1
         self.physics.version += 1
-        self.physics.cells[self.index] = target
+        self.physics.move(self.index, target)
         err = self.noise.stop_error_inches
         along = self.rng.uniform(-err, err) if err else 0.0
         ox, oy = self.physics.offsets[self.index]

@@ -33,15 +33,14 @@ def rooms(width: int, height: int, room: int, seed: int = 1) -> np.ndarray:
     blocked = np.zeros((height, width), dtype=bool)
     blocked[::room, :] = True
     blocked[:, ::room] = True
-    cols, rows = -(-width // room), -(-height // room)
-    walls = _spanning_walls(cols, rows, rng)
-    for (cx, cy), (nx, ny) in walls:
+    # Rooms start one cell past each wall; the last may be cut short by the edge.
+    cols, rows = (width - 2) // room + 1, (height - 2) // room + 1
+    for (cx, cy), (nx, ny) in _spanning_walls(cols, rows, rng):
         if nx != cx:  # between east-west neighbours: a door in the wall column between them
-            x, y = max(cx, nx) * room, cy * room + rng.randrange(1, room)
+            x, y = max(cx, nx) * room, cy * room + rng.randrange(1, min(room, height - cy * room))
         else:
-            x, y = cx * room + rng.randrange(1, room), max(cy, ny) * room
-        if x < width and y < height:
-            blocked[y, x] = False
+            x, y = cx * room + rng.randrange(1, min(room, width - cx * room)), max(cy, ny) * room
+        blocked[y, x] = False
     return blocked
 
 

@@ -83,6 +83,8 @@ class LocalTeam:
     paths: dict[str, list[tuple[int, int]]] = field(default_factory=dict)
     #: When a list, each robot cycle's duration (cycle and publication) is appended.
     cycle_seconds: list[float] | None = None
+    #: Per robot, (seq, digest) of its last publication: what every teammate holds of it.
+    published: dict[str, tuple[int, int]] = field(default_factory=dict)
 
     @classmethod
     def build(cls, options: SimOptions, clock: Callable[[], float] = time.time,
@@ -105,14 +107,22 @@ class LocalTeam:
         return team
 
     def _share(self, sender: SimRobot) -> None:
-        """Merge the sender's new own entries into every teammate's board."""
-        bb = sender.board.blackboard
-        for other in self.robots:
-            if other is sender:
-                continue
+        """Merge the sender's new own entries into every teammate's board.
+
+        What is the same for every receiver is done once: the sender's publication (its
+        section and what is new in it) and checking the new entries (every board runs
+        the same task); each teammate then takes in only what changed since it last
+        heard from the sender, and composes it into its own view.
+        """
+        others = [r for r in self.robots if r is not sender]
+        if not others:
+            return
+        pub = sender.board.blackboard.publication(self.published.get(sender.name, (0, 0)))
+        self.published[sender.name] = pub.top
+        checked = not others[0].board.blackboard.refused(pub.delta)
+        for other in others:
             t0 = time.perf_counter()
-            seen = other.board.blackboard.version_vector()
-            other.board.blackboard.merge(bb.delta(seen, owners=[sender.name]))
+            other.board.blackboard.adopt(pub, checked)
             self.hop_seconds.append(time.perf_counter() - t0)
 
     def step(self) -> bool:

@@ -236,11 +236,18 @@ def _reach_table(blocked: np.ndarray, heading: Heading) -> np.ndarray:
 
 # -- loading ------------------------------------------------------------------------------
 def load_world(name_or_path: str) -> World:
-    """A bundled world by name, or a `.world` / `.map` file by path."""
+    """A bundled world by name, a `.world` / `.map` file by path, or a generated MovingAI-style
+    map by name (``room-64-64-8``, ``maze-128-128-2``: see :mod:`collective.sim.mazes`)."""
     if name_or_path in BUNDLED:
         text = resources.files("collective.sim").joinpath(f"worlds/{name_or_path}.world").read_text()
         return parse_world(text, name_or_path, name_or_path)
     path = Path(name_or_path)
+    if not path.exists():
+        from collective.sim.mazes import generated  # mazes builds on this module
+
+        made = generated(name_or_path)
+        if made is not None:
+            return made
     try:
         text = path.read_text()
     except FileNotFoundError:

@@ -505,7 +505,7 @@ class EmulatedStem:
                 ahead = math.copysign(half - self.config.drive.bumper_inches, ahead)
                 self.bumped = True
                 break
-            p.cells[i] = target
+            p.move(i, target)
             ahead -= math.copysign(p.world.cell_inches, ahead)
         ahead = max(-half, min(half, ahead))
         p.offsets[i] = (ahead * h.dx + ox * (1 - abs(h.dx)), ahead * h.dy + oy * (1 - abs(h.dy)))
