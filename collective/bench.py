@@ -116,7 +116,7 @@ def open_world(side: int, seed: int = 1) -> World:
 
 @dataclass
 class RingFigures:
-    """What ``bench ring`` measured for one team size."""
+    """What ``bench ring`` measured for one team size, idle or while mapping."""
 
     robots: int
     hops: int
@@ -126,14 +126,19 @@ class RingFigures:
     kill_to_rotation_ms: float
     hang_to_rotation_ms: float
     rss_mb_max: float
+    #: The world the robots mapped while measured (``""``: idle, each boxed in).
+    mapping: str = ""
+    #: Robot cycles per second and robot over the measured window.
+    cycles_per_s: float = 0.0
 
     def line(self) -> str:
         def ms(v: float) -> str:
             return "n/a (one robot left: no ring)" if v != v else f"{v:.0f} ms"  # NaN: not measurable
+        busy = f", {self.cycles_per_s:.0f} cycles/s each" if self.mapping else ""
         return (f"{self.robots:3d} robots: hop p50 {self.hop_ms_p50:.2f} ms, p99 {self.hop_ms_p99:.2f} ms "
                 f"({self.hops} hops); rotation p50 {self.rotation_ms_p50:.1f} ms; SIGKILL -> rotating again "
                 f"{ms(self.kill_to_rotation_ms)}; SIGSTOP -> {ms(self.hang_to_rotation_ms)}; "
-                f"robot RSS <= {self.rss_mb_max:.0f} MB")
+                f"robot RSS <= {self.rss_mb_max:.0f} MB{busy}")
 
 
 def _rotation_after(team: object, since: float, survivors: list[str], limit: float = 10.0) -> float:
@@ -148,18 +153,22 @@ def _rotation_after(team: object, since: float, survivors: list[str], limit: flo
     return float("inf")
 
 
-def bench_ring_size(robots: int, seconds: float = 2.0, idle_hold: float = 0.0) -> RingFigures:
-    """An idle team of ``robots`` processes: hop latency, rotation time, fault recovery, RSS.
+def bench_ring_size(robots: int, seconds: float = 2.0, idle_hold: float = 0.0,
+                    world: World | None = None) -> RingFigures:
+    """A team of ``robots`` processes: hop latency, rotation time, fault recovery, RSS.
 
-    With ``idle_hold`` 0 holders pass the token on at once, as a team with changes to
-    publish does, so the rotation is the ring's own; the default hold paces idle teams.
+    Idle (``world`` ``None``), every robot is boxed in a cell of its own and finishes at
+    once; with ``world`` they map it while measured, and the window ends early when the
+    first robot is done. With ``idle_hold`` 0 holders pass the token on at once, as a
+    team with changes to publish does, so the rotation is the ring's own; the default
+    hold paces idle teams.
     """
     import threading
 
     from collective.sim.zenoh_team import ZenohTeam, free_endpoint
 
-    team = ZenohTeam(SimOptions(pockets_world(robots), robots, 1, "none", max_steps=10 ** 6), free_endpoint(),
-                     idle_hold=idle_hold)
+    team = ZenohTeam(SimOptions(world or pockets_world(robots), robots, 1, "none", max_steps=10 ** 6),
+                     free_endpoint(), idle_hold=idle_hold)
     hold = threading.Event()
     runner = threading.Thread(target=team.run, kwargs={"hold": hold}, daemon=True)
     runner.start()
@@ -169,11 +178,15 @@ def bench_ring_size(robots: int, seconds: float = 2.0, idle_hold: float = 0.0) -
         while time.monotonic() < deadline and len(team.ring.taken_at) < robots:
             time.sleep(0.05)
         team.ring.hops.clear()
+        cycles = dict(team.world.cycles)
         t0 = time.monotonic()
-        time.sleep(seconds)
-        hops = [h for h in team.ring.hops]
-        first = team.ring.taken_at.get("r1", [])
-        window = [t for t in first if t >= t0]
+        end = t0 + seconds
+        while time.monotonic() < end and not (world is not None and _anyone_done(team)):
+            time.sleep(0.02)
+        t1 = time.monotonic()
+        hops = list(team.ring.hops)
+        done_cycles = sum(team.world.cycles[r] - cycles[r] for r in cycles)
+        window = [t for t in team.ring.taken_at.get("r1", []) if t0 <= t <= t1]
         rotations = [b - a for a, b in zip(window, window[1:])]
         rss = max(team.rss_mb().values(), default=0.0)
         # A ring needs two survivors to be seen turning: kill the last robot, then hang the
@@ -193,7 +206,13 @@ def bench_ring_size(robots: int, seconds: float = 2.0, idle_hold: float = 0.0) -
     rot = sorted(rotations) or [0.0]
     return RingFigures(robots, len(hops), 1000 * ordered[len(ordered) // 2],
                        1000 * ordered[min(len(ordered) - 1, int(len(ordered) * 0.99))],
-                       1000 * rot[len(rot) // 2], kill_ms, hang_ms, rss)
+                       1000 * rot[len(rot) // 2], kill_ms, hang_ms, rss, world.name if world else "",
+                       done_cycles / robots / max(t1 - t0, 1e-9))
+
+
+def _anyone_done(team: Any) -> bool:
+    with team._lock:
+        return any(v.done is not None for v in team.watcher.robots.values())
 
 
 def bench_bytes_per_hop(side: int, cycles: int = 200) -> float:

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass, field
-from typing import Any, Iterable, Sequence, Union
+from typing import Any, Callable, Iterable, Sequence, TypeVar, Union
 
 from collective.blackboard import Entry
 from collective.ring import Announce, Effect, Fetch, Log, Message, PublishOwn, Ring, RingError, SendToken, Token, \
@@ -113,6 +113,29 @@ class Intake:
         return out
 
 
+def _is_entry(key: str) -> bool:
+    """Whether ``key`` is a board entry's (``collective/<team>/<robot>/bb/...``)."""
+    return key.split("/", 4)[3:4] == ["bb"]
+
+
+S = TypeVar("S")
+
+
+def messages_first(samples: Iterable[S], key: Callable[[S], str]) -> tuple[list[S], list[S]]:
+    """A drained batch split into ring and liveliness samples, then board entries.
+
+    A driver hands the first part to its member and carries the outputs out before the
+    second: a token's new holder says it took it at once, and the entries that came in
+    with the token (its sender's and the ones before it published just ahead of it)
+    then complete the turn (see :meth:`collective.ring.Ring.arrived`), instead of the
+    announcement waiting for every entry to be merged.
+    """
+    messages, entries = [], []
+    for s in samples:
+        (entries if _is_entry(key(s)) else messages).append(s)
+    return messages, entries
+
+
 # -- what a member asks its driver to do ----------------------------------------------------------
 @dataclass(frozen=True)
 class Put:
@@ -163,6 +186,11 @@ class Member:
         self.stats = MemberStats()
 
     @property
+    def holding(self) -> bool:
+        """Whether this robot holds the token (then a cycle's changes are worth a wake-up)."""
+        return self.ring.holding is not None
+
+    @property
     def bb(self):  # noqa: ANN201 (a Blackboard; typed loosely to keep tasks' boards duck-typed)
         return self.board.blackboard
 
@@ -209,9 +237,18 @@ class Member:
             else:
                 for _, why in bb.merge([e]).rejected:
                     self.intake.reject(f"{key}: {why}")
+                if self.ring.awaiting is not None:  # holding the token, waiting for entries like this
+                    out = self._ring(self.ring.arrived(now, bb.version_vector(), bb.seq))
         elif isinstance(heard, HeardRing):
             out = self._ring(self.ring.receive(heard.message, now, bb.version_vector(), bb.seq))
         return self._rejected() + out
+
+    def heard_all(self, samples: Iterable[tuple[str, bytes, str]], now: float) -> list[Output]:
+        """Samples (key, payload, kind) in the order given (see :func:`messages_first`)."""
+        out: list[Output] = []
+        for key, payload, kind in samples:
+            out += self.heard(key, payload, kind, now)
+        return out
 
     def _own_echo(self, e: Entry) -> list[Output]:
         """An entry under our own name: our publication coming back, or somebody forging it.

@@ -33,6 +33,11 @@ SUSPICION_LAPSES = 4
 #: A holder with nothing new to publish keeps the token up to this long before passing
 #: it on, so an idle team does not spin the token as fast as the network allows.
 IDLE_HOLD = 0.005
+#: How long a holder missing entries the token says exist waits for them to arrive
+#: before it asks for them. Entries travel on their owners' keys and the token on its
+#: sender's, so under load the token often overtakes them by a few milliseconds; a
+#: query would cost every teammate an answer, and the holder more time than waiting.
+IN_FLIGHT = 0.05
 
 
 class RingError(ValueError):
@@ -177,12 +182,15 @@ class Ring:
 
     def __init__(self, team: str, me: str, order: list[str], hop_timeout: float = HOP_TIMEOUT,
                  loss_timeout: float | None = None, now: float = 0.0, idle_hold: float = IDLE_HOLD,
-                 eager: bool = False, digests: Callable[[], dict[str, int]] | None = None) -> None:
+                 eager: bool = False, digests: Callable[[], dict[str, int]] | None = None,
+                 in_flight: float = 0.0) -> None:
         if me not in order:
             raise ValueError(f"{me!r} is not in the ring order {order}")
         self.team, self.me, self.order = team, me, tuple(order)
         self.hop_timeout = hop_timeout
         self.idle_hold = idle_hold
+        #: How long to wait for missing entries before fetching them (0: fetch at once).
+        self.in_flight = in_flight
         self._digests = digests  # our board's digests, when the caller keeps them
         self.held_since = now
         self.loss_timeout = loss_timeout if loss_timeout is not None else (len(order) + 1) * hop_timeout
@@ -191,6 +199,8 @@ class Ring:
         self.newest: tuple[int, int, str] = (0, 0, "")
         self.holding: Token | None = None
         self.fetching = False
+        #: Holding, missing entries, and waiting for them until this time (see IN_FLIGHT).
+        self.awaiting: float | None = None
         self.passing: tuple[Token, float, float] | None = None  # token, sent at, deadline
         # A team starting together has no token: with ``eager`` the lowest robot issues
         # the first one on its first tick instead of waiting out a loss timeout.
@@ -250,21 +260,39 @@ class Ring:
         self.holding = message
         self.held_since = now
         effects: list[Effect] = [Announce(Taken(self.team, message.epoch, message.seq, self.me))]
-        missing = {r: have.get(r, 0) for r, s in message.vv.items() if r != self.me and s > have.get(r, 0)}
-        if self._digests is not None:
-            ours = self._digests()
-            for r, d in message.dg.items():
-                # Up to the owner's newest seq, yet not the same entries: an update in the
-                # middle went missing (a partition, a dropped sample). Fetch the owner whole.
-                if r != self.me and r not in missing and have.get(r, 0) == message.vv.get(r, 0) \
-                        and ours.get(r, 0) != d:
-                    missing[r] = 0
+        missing = self._missing(message, have)
+        if missing and self.in_flight > 0:
+            self.awaiting = now + self.in_flight
+            return effects  # see arrived and tick
         if missing:
             self.fetching = True
             return effects + [Fetch(missing)]
         if own_seq == self.published:
             return effects  # nothing new yet: hold on (see tick)
         return effects + self._finish_turn(now, have, own_seq)
+
+    def _missing(self, token: Token, have: VersionVector) -> dict[str, int]:
+        """Per owner, the seq we hold where ``token`` says its owner has published more
+        (0: fetch the owner whole, its digest says a version in the middle is missing)."""
+        missing = {r: have.get(r, 0) for r, s in token.vv.items() if r != self.me and s > have.get(r, 0)}
+        if self._digests is not None:
+            ours = self._digests()
+            for r, d in token.dg.items():
+                # Up to the owner's newest seq, yet not the same entries: an update in the
+                # middle went missing (a partition, a dropped sample). Fetch the owner whole.
+                if r != self.me and r not in missing and have.get(r, 0) == token.vv.get(r, 0) \
+                        and ours.get(r, 0) != d:
+                    missing[r] = 0
+        return missing
+
+    def arrived(self, now: float, have: VersionVector, own_seq: int) -> list[Effect]:
+        """Entries came in while we hold the token waiting for some: go on if they were the ones."""
+        if self.awaiting is None or self.holding is None or self._missing(self.holding, have):
+            return []
+        self.awaiting = None
+        if own_seq == self.published:
+            return []
+        return self._finish_turn(now, have, own_seq)
 
     def fetched(self, now: float, have: VersionVector, own_seq: int) -> list[Effect]:
         """The entries asked for with :class:`Fetch` are in (or the asking gave up)."""
@@ -277,6 +305,14 @@ class Ring:
 
     def tick(self, now: float, have: VersionVector, own_seq: int) -> list[Effect]:
         """Time passes: hop timeouts, token loss, and a lone robot's turns."""
+        if self.awaiting is not None and self.holding is not None:
+            if now < self.awaiting:
+                return []
+            self.awaiting = None
+            missing = self._missing(self.holding, have)
+            if missing:  # they did not come: ask for them
+                self.fetching = True
+                return [Fetch(missing)]
         if self.passing and now >= self.passing[2]:
             token = self.passing[0]
             self.passing = None
@@ -303,6 +339,8 @@ class Ring:
         if self.holding is not None:
             if self.fetching:
                 return now + self.hop_timeout  # the fetch's own answer wakes us first
+            if self.awaiting is not None:
+                return self.awaiting
             return now if own_seq > self.published else self.held_since + self.idle_hold
         if self.passing is not None:
             return self.passing[2]
@@ -323,7 +361,7 @@ class Ring:
         if rank > self.newest:
             self.newest = rank
         if self.holding is not None and rank > _key(self.holding):
-            self.holding, self.fetching = None, False  # a newer token exists: ours is void
+            self.holding, self.fetching, self.awaiting = None, False, None  # a newer token: ours is void
         if self.passing and rank > _key(self.passing[0]) and rank[2] != self.passing[0].holder:
             self.passing = None  # the ring moved on without our successor's "taken"
 

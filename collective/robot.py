@@ -2,11 +2,18 @@
 
 Two threads share the board under one lock. The control thread runs the task's cycle
 as fast as the body answers (a simulated body prefetches each cycle's readings before
-the lock is taken, so a cycle holds it only for the thinking and one motion). The
-asyncio loop thread carries the network: it feeds what Zenoh delivers and the clock to
-the :class:`~collective.member.Member` (pure: intake, ring, publishing, answers) and
-carries out what the member says (puts, fetches, log lines), sleeping until the ring's
-next deadline or the next sample, whichever comes first.
+the lock is taken, and the lock is let go while the body moves, so a cycle holds it
+only for the thinking). The asyncio loop thread carries the network: it feeds what
+Zenoh delivers and the clock to the :class:`~collective.member.Member` (pure: intake,
+ring, publishing, answers) and carries out what the member says (puts, fetches, log
+lines), sleeping until the ring's next deadline or the next sample, whichever comes
+first.
+
+The network goes first. A cycle is all Python and would keep the interpreter (and, with
+several robots on a few cores, the processor) from the thread a token arrives on: the
+control thread runs at a lower scheduling priority and the interpreter switches threads
+more often than its default (see CONTROL_NICE and SWITCH_INTERVAL), so that a robot busy
+mapping hands the token on about as fast as an idle one (``collective bench ring``).
 
 The process is composed by the command line (:func:`run_robot`): the task, the body and
 the Zenoh session are handed in, so the same node runs a simulated body, a BrainStem on
@@ -21,13 +28,13 @@ import os
 import threading
 import time
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Callable
 
 from collective.blackboard import Entry
-from collective.body import Body, BodyError, BodySpec
+from collective.body import Body, BodyError, BodySpec, MoveResult
 from collective.heading import Heading
-from collective.member import Ask, Intake, Member, Output, Put, Say
-from collective.ring import Ring
+from collective.member import Ask, Intake, Member, Output, Put, Say, messages_first
+from collective.ring import IN_FLIGHT, Ring
 from collective.robot_config import RobotConfig
 from collective.task import RobotSetup, Task
 from collective.transport.bridge import Inbox
@@ -47,6 +54,55 @@ BODY_RETRIES = 2
 STOP_WAIT = 1.0
 #: A sample that only wakes the loop (the control thread wrote something worth a turn).
 _WAKE = Sample("", b"", "wake")
+#: How much lower the control thread's scheduling priority is than the network's (a
+#: nice increment, Linux): a token's arrival preempts thinking, in this robot and in its
+#: teammates on the same machine. Its cycles still get most of the processor when
+#: nothing else wants it.
+CONTROL_NICE = 10
+#: The interpreter's thread switch interval in a robot process (default 5 ms): how long a
+#: thread that Zenoh wakes with a token may wait for a CPU-bound cycle to let it run.
+SWITCH_INTERVAL = 0.001
+
+
+class _LetGo:
+    """The body as the task's cycle sees it: the board lock is let go while the body works.
+
+    A motion takes as long as the body takes (a cell's drive on a real robot, a query to
+    the world in simulation); holding the board through it would keep teammates' entries
+    and the token waiting. Only the control thread calls the body, and only inside a
+    cycle, where it holds the lock (``node.in_cycle``).
+    """
+
+    def __init__(self, body: Body, node: RobotNode) -> None:
+        self._body, self._node = body, node
+
+    def _call(self, method: Callable[..., Any], *args: Any) -> Any:
+        node = self._node
+        if not node.in_cycle:
+            return method(*args)
+        node.lock.release()
+        try:
+            return method(*args)
+        finally:
+            node.lock.acquire()
+
+    def sonar(self, side: str) -> int:
+        return self._call(self._body.sonar, side)
+
+    def light(self, side: str) -> int:
+        return self._call(self._body.light, side)
+
+    def compass(self) -> float:
+        return self._call(self._body.compass)
+
+    def forward(self, anchor: str | None) -> MoveResult:
+        return self._call(self._body.forward, anchor)
+
+    def turn(self, direction: int) -> MoveResult:
+        return self._call(self._body.turn, direction)
+
+    def stop(self) -> None:
+        self._call(self._body.stop)
 
 
 @dataclass
@@ -71,6 +127,8 @@ class RobotNode:
         self._stop = threading.Event()
         self.member: Member | None = None
         self.faulted: str | None = None
+        #: Whether the control thread is in a cycle, holding the lock (see _LetGo).
+        self.in_cycle = False
 
     # -- bringing a robot up ------------------------------------------------------------------------
     async def run(self, stop: asyncio.Event) -> int:
@@ -88,7 +146,7 @@ class RobotNode:
                 if own:
                     log.info("%s recovered %d own entries; resuming at %s", c.robot, len(own), start)
                 setup = RobotSetup(c.robot, list(c.members), start, self.spec, dict(self.options), None, own)
-                built = self.task.build(setup, self.body, _arbiter(c.arbiter))
+                built = self.task.build(setup, _LetGo(self.body, self), _arbiter(c.arbiter))
                 self.board, self.cycle = built.board, built.cycle
                 options = ", ".join(f"{k}={v}" for k, v in self.options.items())
                 print(f"{c.robot}: task {self.task.name}{f' ({options})' if options else ''}, arbiter "
@@ -98,7 +156,7 @@ class RobotNode:
                 bb.merge(others)
                 # A fresh team starts its ring at once; a restarted robot joins the running one.
                 ring = Ring(c.team, c.robot, c.members, c.hop_timeout, c.loss_timeout, now=time.time(),
-                            idle_hold=c.idle_hold, eager=not own, digests=bb.digests)
+                            idle_hold=c.idle_hold, eager=not own, digests=bb.digests, in_flight=IN_FLIGHT)
                 with self.lock:
                     self.member = Member(self.keys, c.robot, self.board, ring)
                     for robot in alive:  # heard while waiting: the ring and the board learn it now
@@ -186,6 +244,7 @@ class RobotNode:
     # -- the control thread -------------------------------------------------------------------------
     def _control(self, link: TeamLink, loop: asyncio.AbstractEventLoop) -> None:
         """One cycle after another until stopped, done or faulted."""
+        _lower_priority(CONTROL_NICE)
         failures = 0
         while not self._stop.is_set():
             if self.board.finished:
@@ -201,11 +260,16 @@ class RobotNode:
                 if begin is not None:
                     begin()  # this cycle's readings, fetched before taking the lock
                 with self.lock:
-                    self.cycle.run(self.board)
+                    self.in_cycle = True
+                    try:
+                        self.cycle.run(self.board)
+                    finally:
+                        self.in_cycle = False
                     self.board.publish()
                     reason = self.task.done(self.board)
                     if reason is not None:
                         self.board.blackboard.put("done", reason, "runtime")
+                    holding = self.member is not None and self.member.holding
                 self.counters.cycles += 1
                 if self.faulted:
                     loop.call_soon_threadsafe(self._rejoin, link)
@@ -225,7 +289,8 @@ class RobotNode:
                 # across a PAN dropout) or a stem power-cycled may come back.
                 self._stop.wait(0.1 if failures <= BODY_RETRIES else 0.5)
                 continue
-            self._inbox.push(_WAKE)  # something to publish: the ring may pass the token now
+            if holding:  # something new to publish: the token may be passed on now
+                self._inbox.push(_WAKE)
 
     def _fault(self, link: TeamLink, why: str) -> None:
         """The body is gone: say so on the board and the log, publish it, leave the ring.
@@ -276,11 +341,13 @@ class RobotNode:
                 samples = pending + (await inbox.batch(timeout=max(wait, 0.0)) if wait > 0 else inbox.drain())
                 pending = []
                 now = time.time()
+                messages, entries = messages_first((s for s in samples if s.kind != "wake"), _key)
+                if messages:  # a token's "taken" goes out before the entries that came with it are read
+                    with self.lock:
+                        outputs = member.heard_all(((s.key, s.payload, s.kind) for s in messages), now)
+                    await self._carry_out(link, outputs)
                 with self.lock:
-                    outputs: list[Output] = []
-                    for s in samples:
-                        if s.kind != "wake":
-                            outputs += member.heard(s.key, s.payload, s.kind, now)
+                    outputs = member.heard_all(((s.key, s.payload, s.kind) for s in entries), now)
                     outputs += member.tick(now)
                 await self._carry_out(link, outputs)
         finally:
@@ -304,6 +371,20 @@ class RobotNode:
             await self._carry_out(link, more)
 
 
+def _key(sample: Sample) -> str:
+    return sample.key
+
+
+def _lower_priority(increment: int) -> None:
+    """Lower the calling thread's scheduling priority by ``increment`` (Linux: a thread has
+    a nice value of its own; elsewhere nothing changes)."""
+    try:
+        tid = threading.get_native_id()
+        os.setpriority(os.PRIO_PROCESS, tid, os.getpriority(os.PRIO_PROCESS, tid) + increment)
+    except (AttributeError, OSError) as err:
+        log.info("could not lower the control thread's priority: %s", err)
+
+
 def _arbiter(name: str) -> Any:
     from collective.arbiter import ARBITERS
 
@@ -319,8 +400,11 @@ def run_robot(config: RobotConfig) -> int:
     from collective.tasks import load_task
     from collective.transport.link import open_session
 
+    import sys
+
     task = load_task(config.task)
     options = resolve_options(task.options, config.task_options, task.name)
+    sys.setswitchinterval(SWITCH_INTERVAL)
 
     async def main(body: Body, spec: BodySpec, session: Any) -> int:
         stop = asyncio.Event()

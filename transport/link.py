@@ -54,6 +54,10 @@ class Sample:
     key: str
     payload: bytes
     kind: str
+    #: Wall-clock seconds of the sample's Zenoh timestamp, when asked for and present: a
+    #: router stamps what it receives (in Zenoh, before any Python runs), so a busy
+    #: process still learns when a message really arrived.
+    stamp: float | None = None
 
 
 class TeamLink:
@@ -61,9 +65,10 @@ class TeamLink:
 
     def __init__(self, session: zenoh.Session, keys: TeamKeys, sink: Callable[[Sample], None],
                  robot: str | None = None, provider: Provider | None = None,
-                 watch: Iterable[str] = ("bb", "ring", "alive")) -> None:
+                 watch: Iterable[str] = ("bb", "ring", "alive"), stamps: bool = False) -> None:
         self.session, self.keys, self.robot = session, keys, robot
         self._sink = sink  # e.g. an Inbox's push: called on Zenoh's threads
+        self._stamps = stamps
         self._declared: list[object] = []
         self.bytes_sent = 0
         watch = set(watch)
@@ -100,7 +105,8 @@ class TeamLink:
     # -- from Zenoh's threads -------------------------------------------------------------
     def _on_sample(self, sample: zenoh.Sample) -> None:
         kind = "delete" if sample.kind == zenoh.SampleKind.DELETE else "put"
-        self._sink(Sample(str(sample.key_expr), sample.payload.to_bytes(), kind))
+        stamp = sample.timestamp.get_time().timestamp() if self._stamps and sample.timestamp is not None else None
+        self._sink(Sample(str(sample.key_expr), sample.payload.to_bytes(), kind, stamp))
 
     def _on_liveliness(self, sample: zenoh.Sample) -> None:
         kind = "gone" if sample.kind == zenoh.SampleKind.DELETE else "alive"

@@ -103,7 +103,12 @@ class Fault:
 
 @dataclass
 class RingWatch:
-    """Hop latency as seen from the world: a token sent to X until X says it took it."""
+    """Hop latency as seen from the world: a token sent to X until X says it took it.
+
+    Times are the moment each message reached the world's router (its Zenoh timestamp,
+    turned into this clock) when the sample has one, so that a busy world process
+    does not count its own delays as the ring's.
+    """
 
     sent: dict[tuple[int, int, str], float] = field(default_factory=dict)
     hops: list[float] = field(default_factory=list)
@@ -111,7 +116,10 @@ class RingWatch:
     #: When each robot took the token, in order (for rotation times and recovery).
     taken_at: dict[str, list[float]] = field(default_factory=dict)
 
-    def saw(self, message: Token | Taken, now: float) -> None:
+    def saw(self, message: Token | Taken, now: float, stamp: float | None = None) -> None:
+        """``message`` seen at monotonic ``now``; ``stamp``: when it arrived, wall clock."""
+        if stamp is not None:
+            now = min(now, now - (time.time() - stamp))
         if isinstance(message, Token):
             self.sent.setdefault((message.epoch, message.seq, message.holder), now)
             return
@@ -262,7 +270,7 @@ class ZenohTeam:
         with self._lock:
             heard = self.watcher.take(sample.key, sample.payload, sample.kind)
             if isinstance(heard, HeardRing):
-                self.ring.saw(heard.message, time.monotonic())
+                self.ring.saw(heard.message, time.monotonic(), sample.stamp)
         if isinstance(heard, HeardRing) and isinstance(heard.message, Taken) and self._pending:
             threading.Thread(target=self._trigger, args=(heard.message.by,), daemon=True).start()
 
@@ -280,7 +288,7 @@ class ZenohTeam:
                                               self._on_cycle)
             try:
                 with BodyServer(session, self.keys, world.handle), \
-                        TeamLink(session, self.keys, self._on_sample, watch=("bb", "ring")) as link:
+                        TeamLink(session, self.keys, self._on_sample, watch=("bb", "ring"), stamps=True) as link:
                     self.link = link
                     if self._before_robots is not None:
                         self._before_robots()
