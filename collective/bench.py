@@ -1,8 +1,17 @@
 """`collective bench`: figures, never assertions.
 
-``sim``: how many robot cycles per second the simulator runs (whole cycles: sensing,
-map building, arbitration, behaviors, actuation, publishing and the merge), and the
-median time of one control cycle with the body's sensing taken out.
+``sim``: what one robot-step costs (whole cycles: sensing, map building, arbitration,
+behaviors, actuation, publishing and the merge into teammates' boards) in teams of
+several sizes and on a small and a large map, as ratios measured in the same run, and
+the median time of one control cycle with the body's sensing taken out.
+
+``ring``: the token ring of robot processes on loopback, idle and while the robots map,
+with the ratio busy/idle, and how long the ring takes to turn again after a robot is
+killed or hung.
+
+Absolute figures vary from machine to machine by several times; ratios measured in one
+run on one machine are what to compare. Every report starts with the machine's
+processor count and a reference timing (``python3 -m timeit -n 20 "sum(range(10**6))"``).
 """
 
 from __future__ import annotations
@@ -80,6 +89,55 @@ def bench_sim(world: World, robots: int = 2, seconds: float = 3.0, seed: int = 1
     control = sorted(t - s for t, s in zip(team.cycle_seconds, sensing))
     return SimFigures(world.name, team.task.name, robots, runs, cycles, cycles / elapsed,
                       1e6 * statistics.median(control), 1e6 * control[int(0.9 * (len(control) - 1))])
+
+
+def machine_line() -> str:
+    """The processor count and a reference timing, to put beside absolute figures."""
+    import os
+    import timeit
+
+    best = min(timeit.repeat("sum(range(10**6))", number=20, repeat=5)) / 20
+    return f"machine: {os.cpu_count()} processors; sum(range(10**6)) takes {1000 * best:.1f} ms"
+
+
+@dataclass
+class StepCost:
+    """The cost of one robot-step on one map with one team size (the median over rounds)."""
+
+    world: str
+    robots: int
+    us_per_robot_step: float
+    robot_steps: int
+    rounds: int
+
+
+def step_costs(cases: list[tuple[World, int]], rounds: int = 3, seed: int = 1, task: str = "mapping",
+               task_options: dict[str, object] | None = None) -> list[StepCost]:
+    """Per case (a world and a team size), the processor time of one robot-step over whole
+    missions (noise none), the median of ``rounds`` rounds; the cases take turns within a
+    round, so a machine that slows down for a while slows them all alike."""
+    seen: list[list[float]] = [[] for _ in cases]
+    steps = [0] * len(cases)
+    for _ in range(max(rounds, 1)):
+        for i, (world, robots) in enumerate(cases):
+            options = SimOptions(world, robots, seed, "none", max_steps=20000, task=task,
+                                 task_options=dict(task_options or {}))
+            team = LocalTeam.build(options)
+            t0 = time.process_time()
+            team.run()
+            spent = time.process_time() - t0
+            n = sum(r.steps for r in team.robots)
+            seen[i].append(spent / max(n, 1))
+            steps[i] = n
+    return [StepCost(w.name, r, 1e6 * statistics.median(v), n, len(v)) for (w, r), v, n in zip(cases, seen, steps)]
+
+
+def scaling_lines(costs: list[StepCost], label: str) -> list[str]:
+    """A heading, then each cost with its ratio to the first."""
+    base = costs[0].us_per_robot_step
+    return [f"{label}:"] + [
+        f"  {c.world:>16s}, {c.robots:2d} robot{'s' if c.robots > 1 else ' '}: {c.us_per_robot_step:7,.0f} us per "
+        f"robot-step  x{c.us_per_robot_step / base:.2f}  ({c.robot_steps} robot-steps a mission)" for c in costs]
 
 
 # -- the ring --------------------------------------------------------------------------------

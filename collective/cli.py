@@ -161,15 +161,27 @@ def _parser(task: Task | None) -> argparse.ArgumentParser:
 
     bench = sub.add_parser("bench", help="measure performance figures (printed, never asserted)")
     bench_sub = bench.add_subparsers(dest="what", required=True)
-    bsim = bench_sub.add_parser("sim", help="simulator robot-cycles/s and control-cycle time")
-    bsim.add_argument("--world", default="office")
-    bsim.add_argument("--robots", type=int, default=2)
-    bsim.add_argument("--seconds", type=float, default=3.0, help="how long to run missions for")
+    bsim = bench_sub.add_parser("sim", help="what a robot-step costs by team size and by map size; the control cycle",
+                                description="Processor time per robot-step (noise none, local transport) for "
+                                            "several team sizes on one map and for one team on a small and a "
+                                            "large map, each with its ratio to the first; then the control cycle.")
+    bsim.add_argument("--world", default="room-64-64-8",
+                      help="the map for team sizes: a bundled world, a .world/.map file (any MovingAI map) or a "
+                           "generated room-W-H-S / maze-W-H-S (default: room-64-64-8)")
+    bsim.add_argument("--robots", type=int, action="append", help="team sizes (repeatable; default 1, 4, 16)")
+    bsim.add_argument("--small", default="room-32-32-4", help="the small map (default: room-32-32-4)")
+    bsim.add_argument("--large", default="room-194-194-8", help="the large map (default: room-194-194-8)")
+    bsim.add_argument("--map-robots", type=int, default=2, help="team size on the small and large maps (default 2)")
+    bsim.add_argument("--rounds", type=int, default=3, help="missions per case; the median counts (default 3)")
+    bsim.add_argument("--seconds", type=float, default=1.0, help="how long to run missions for the control cycle")
     _task_arguments(bsim, task)
     bring = bench_sub.add_parser("ring", help="token ring latency, rotation, recovery, bytes per hop, RSS")
     bring.add_argument("--robots", type=int, action="append",
                        help="team sizes to measure (repeatable; default 2, 4, 8, 16)")
-    bring.add_argument("--seconds", type=float, default=2.0, help="how long to watch each idle ring")
+    bring.add_argument("--seconds", type=float, default=2.0, help="how long to watch each ring")
+    bring.add_argument("--world", default="room-128-128-8",
+                       help="what the robots map for the busy figures (default: room-128-128-8, big enough to "
+                            "keep 16 robots busy while measured)")
     return parser
 
 
@@ -358,13 +370,35 @@ def _bench(args: argparse.Namespace) -> int:
     from collective.sim.world import load_world
 
     if args.what == "sim":
-        figures = bench_sim(load_world(args.world), args.robots, args.seconds, task=args.task,
-                            task_options=task_options_given(args, args.task_object))
+        from collective.bench import machine_line, scaling_lines, step_costs
+
+        options = task_options_given(args, args.task_object)
+        world = load_world(args.world)
+        sizes = args.robots or [1, 4, 16]
+        print(machine_line(), flush=True)
+        costs = step_costs([(world, n) for n in sizes], args.rounds, task=args.task, task_options=options)
+        print(f"processor time per robot-step, task {args.task}, noise none, local transport, median of "
+              f"{args.rounds} missions", flush=True)
+        print("\n".join(scaling_lines(costs, "team size")), flush=True)
+        maps = step_costs([(load_world(args.small), args.map_robots), (load_world(args.large), args.map_robots)],
+                          args.rounds, task=args.task, task_options=options)
+        print("\n".join(scaling_lines(maps, "map size")), flush=True)
+        figures = bench_sim(world, sizes[0], args.seconds, task=args.task, task_options=options)
         print("\n".join(figures.lines()))
         return 0
-    print("token ring over Zenoh on loopback (idle robots, one process each):", flush=True)
+    from collective.bench import machine_line
+
+    print(machine_line(), flush=True)
+    busy = load_world(args.world)
+    print(f"token ring over Zenoh on loopback (one process per robot): idle (each boxed in), then mapping "
+          f"{busy.name}", flush=True)
     for n in args.robots or [2, 4, 8, 16]:
-        print(bench_ring_size(n, args.seconds).line(), flush=True)
+        idle = bench_ring_size(n, args.seconds)
+        print("idle    " + idle.line(), flush=True)
+        mapping = bench_ring_size(n, args.seconds, world=busy)
+        print("mapping " + mapping.line(), flush=True)
+        print(f"        busy/idle: hop p50 x{mapping.hop_ms_p50 / max(idle.hop_ms_p50, 1e-9):.2f}, "
+              f"rotation p50 x{mapping.rotation_ms_p50 / max(idle.rotation_ms_p50, 1e-9):.2f}", flush=True)
     small, large = bench_bytes_per_hop(32), bench_bytes_per_hop(256)
     print(f"bytes per hop while mapping: {small:.0f} on a 32x32 hall, {large:.0f} on a 256x256 hall "
           f"(ratio {large / max(small, 1):.2f})")

@@ -56,6 +56,10 @@ def test_missing_and_malformed_worlds_exit_2_with_one_line(tmp_path):
 
 
 def test_bench_sim_prints_figures():
-    run = collective("bench", "sim", "--world", "tabletop", "--seconds", "0.2")
+    run = collective("bench", "sim", "--world", "tabletop", "--robots", "1", "--robots", "2", "--small", "tabletop",
+                     "--large", "room-40-40-8", "--rounds", "1", "--seconds", "0.2")
     assert run.returncode == 0, run.stderr
-    assert "robot-cycles/s" in run.stdout and "control cycle" in run.stdout
+    assert run.stdout.startswith("machine: ") and "processors" in run.stdout.splitlines()[0]
+    sizes = [line for line in run.stdout.splitlines() if line.endswith("a mission)")]
+    assert len(sizes) == 4 and " x1.00 " in sizes[0] and "tabletop,  2 robots" in sizes[1]
+    assert "room-40-40-8" in sizes[3] and "robot-cycles/s" in run.stdout and "control cycle" in run.stdout

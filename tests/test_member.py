@@ -144,3 +144,29 @@ def test_published_entries_decode_to_what_the_board_holds():
     status = [o for o in puts if o.key.endswith("/status")]
     assert status and decode(status[0].payload)["v"] == "x"
     assert status[0].payload == encode_entry(m.board.blackboard.entry("status"))
+
+
+def test_a_batch_splits_into_messages_then_entries_and_late_entries_finish_the_turn():
+    from collective.member import messages_first
+
+    keys = ["collective/t/r2/bb/pose", "collective/t/r2/ring", "collective/t/bb/alive", "collective/t/r3/bb/map/0/0"]
+    assert messages_first(keys, str) == (["collective/t/r2/ring", "collective/t/bb/alive"],
+                                         ["collective/t/r2/bb/pose", "collective/t/r3/bb/map/0/0"])
+    # r1 passes the token with its new entries right behind it; r2 hears the token first.
+    members = ["r1", "r2"]
+    r1 = _member("r1", members)
+    board = MappingBoard(MappingConfig("r2", members, (2, 2, Heading.NORTH)))
+    r2 = Member(KEYS, "r2", board, Ring("t", "r2", members, now=1000.0, in_flight=0.05))
+    now = 1000.0
+    for m, other in ((r1, "r2"), (r2, "r1")):
+        m.heard(KEYS.alive(other), b"", "alive", now)
+    r1.board.blackboard.put("status", "news", "test")
+    puts = [o for o in r1.tick(now) if isinstance(o, Put)]
+    token = [p for p in puts if p.key.endswith("/ring")][-1]
+    said = r2.heard(token.key, token.payload, "put", now)
+    assert [o.key for o in said if isinstance(o, Put)] == [KEYS.ring("r2")]  # "taken", nothing asked
+    assert not any(isinstance(o, Ask) for o in said)
+    outputs = r2.heard_all([(p.key, p.payload, "put") for p in puts if not p.key.endswith("/ring")], now)
+    assert r2.board.blackboard.read("status", owner="r1") == "news"
+    assert any(isinstance(o, Put) and o.key == KEYS.ring("r2") for o in outputs)  # the token, passed on
+    assert not any(isinstance(o, Ask) for o in outputs)

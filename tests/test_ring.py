@@ -271,3 +271,23 @@ def test_a_gap_under_the_newest_seq_is_found_by_the_digest_and_fetched_whole():
     assert not any(isinstance(e, Fetch) for e in effects)
     sent = next(e.token for e in effects if isinstance(e, SendToken))
     assert sent.dg == {"r1": 222, "r2": 7}
+
+
+def test_a_holder_waits_for_entries_in_flight_and_fetches_only_those_that_never_come():
+    ring = Ring("t", "r2", ["r1", "r2", "r3"], HOP, in_flight=0.05)
+    for r in ("r1", "r3"):
+        ring.membership(r, True, 0.0, {}, 0)
+    token = Token("t", 1, 1, "r2", ("r1", "r2", "r3"), {"r1": 10, "r3": 4})
+    effects = ring.receive(token, 0.0, {"r1": 7, "r3": 4}, 3)
+    assert effects == [Announce(Taken("t", 1, 1, "r2"))]  # said at once; no query yet
+    assert ring.next_deadline(0.0, 3) == 0.05
+    assert ring.arrived(0.01, {"r1": 9, "r3": 4}, 3) == []  # some of r1's, not all
+    effects = ring.arrived(0.02, {"r1": 10, "r3": 4}, 3)  # the rest: the turn goes on
+    assert effects[0] == PublishOwn(0) and effects[1].token.holder == "r3"
+    # Next time r1's entries are lost: after the wait, only they are asked for.
+    token = Token("t", 1, 5, "r2", ("r1", "r2", "r3"), {"r1": 12, "r2": 3, "r3": 4})
+    ring.receive(token, 1.0, {"r1": 10, "r3": 4}, 5)
+    assert ring.tick(1.04, {"r1": 10, "r3": 4}, 5) == []
+    assert ring.tick(1.05, {"r1": 10, "r3": 4}, 5) == [Fetch({"r1": 10})]
+    effects = ring.fetched(1.06, {"r1": 12, "r3": 4}, 5)
+    assert effects[0] == PublishOwn(3) and effects[1].token.vv["r1"] == 12
