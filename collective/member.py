@@ -113,27 +113,21 @@ class Intake:
         return out
 
 
-def _is_entry(key: str) -> bool:
-    """Whether ``key`` is a board entry's (``collective/<team>/<robot>/bb/...``)."""
-    return key.split("/", 4)[3:4] == ["bb"]
-
-
 S = TypeVar("S")
 
 
-def messages_first(samples: Iterable[S], key: Callable[[S], str]) -> tuple[list[S], list[S]]:
-    """A drained batch split into ring and liveliness samples, then board entries.
+def ring_first(samples: Iterable[S], key: Callable[[S], str]) -> tuple[list[S], list[S]]:
+    """A drained batch split into ring samples, then the rest (liveliness and board entries) in order.
 
-    A driver hands the first part to its member and carries the outputs out before the
-    second: a token's new holder says it took it at once, and the entries that came in
-    with the token (its sender's and the ones before it published just ahead of it)
-    then complete the turn (see :meth:`collective.ring.Ring.arrived`), instead of the
-    announcement waiting for every entry to be merged.
+    A driver hands the first part to :meth:`Member.heard_ring` without the board lock and
+    carries the outputs out at once: a token's new holder says it took it however long
+    the control cycle keeps the board. The rest, the entries that came with the token
+    among them, then complete the turn.
     """
-    messages, entries = [], []
+    ring, rest = [], []
     for s in samples:
-        (entries if _is_entry(key(s)) else messages).append(s)
-    return messages, entries
+        (ring if key(s).split("/", 4)[3:4] == ["ring"] else rest).append(s)
+    return ring, rest
 
 
 # -- what a member asks its driver to do ----------------------------------------------------------
@@ -243,8 +237,21 @@ class Member:
             out = self._ring(self.ring.receive(heard.message, now, bb.version_vector(), bb.seq))
         return self._rejected() + out
 
+    def heard_ring(self, key: str, payload: bytes, now: float) -> list[Output]:
+        """A sample of a ring key, taken without touching the board, so a driver need not
+        wait for the control cycle to let the board go: a token for us is announced at
+        once, and whether we hold what it speaks of is decided with the board, at the
+        next :meth:`tick` or entry heard. Any other sample is refused (a driver's mistake)."""
+        heard = self.intake.take(key, payload)
+        out: list[Output] = []
+        if isinstance(heard, HeardRing):
+            out = self._ring(self.ring.receive(heard.message, now, None, None))
+        elif heard is not None:
+            self.intake.reject(f"{key}: not a ring message, taken as one")
+        return self._rejected() + out
+
     def heard_all(self, samples: Iterable[tuple[str, bytes, str]], now: float) -> list[Output]:
-        """Samples (key, payload, kind) in the order given (see :func:`messages_first`)."""
+        """Samples (key, payload, kind) in the order given (see :func:`ring_first`)."""
         out: list[Output] = []
         for key, payload, kind in samples:
             out += self.heard(key, payload, kind, now)

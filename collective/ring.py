@@ -232,8 +232,14 @@ class Ring:
             return self._issue(now, have, own_seq, f"{holder} died with the token")
         return []
 
-    def receive(self, message: Message, now: float, have: VersionVector, own_seq: int) -> list[Effect]:
-        """A ring message seen on any robot's ring key (we watch the whole team's)."""
+    def receive(self, message: Message, now: float, have: VersionVector | None, own_seq: int | None) -> list[Effect]:
+        """A ring message seen on any robot's ring key (we watch the whole team's).
+
+        ``have`` and ``own_seq`` may be ``None`` when the board is not at hand: a token
+        for us is then announced at once, and whether we have what it speaks of is
+        decided at the next :meth:`tick` or :meth:`arrived` (waiting for entries in
+        flight as usual).
+        """
         if message.team != self.team:
             return [Log(f"dropped a ring message of team {message.team!r}")]
         if isinstance(message, Taken):
@@ -260,6 +266,9 @@ class Ring:
         self.holding = message
         self.held_since = now
         effects: list[Effect] = [Announce(Taken(self.team, message.epoch, message.seq, self.me))]
+        if have is None or own_seq is None:
+            self.awaiting = now + self.in_flight
+            return effects
         missing = self._missing(message, have)
         if missing and self.in_flight > 0:
             self.awaiting = now + self.in_flight
@@ -306,10 +315,10 @@ class Ring:
     def tick(self, now: float, have: VersionVector, own_seq: int) -> list[Effect]:
         """Time passes: hop timeouts, token loss, and a lone robot's turns."""
         if self.awaiting is not None and self.holding is not None:
-            if now < self.awaiting:
+            missing = self._missing(self.holding, have)
+            if missing and now < self.awaiting:
                 return []
             self.awaiting = None
-            missing = self._missing(self.holding, have)
             if missing:  # they did not come: ask for them
                 self.fetching = True
                 return [Fetch(missing)]

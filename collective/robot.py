@@ -33,7 +33,7 @@ from typing import Any, Callable
 from collective.blackboard import Entry
 from collective.body import Body, BodyError, BodySpec, MoveResult
 from collective.heading import Heading
-from collective.member import Ask, Intake, Member, Output, Put, Say, messages_first
+from collective.member import Ask, Intake, Member, Output, Put, Say, ring_first
 from collective.ring import IN_FLIGHT, Ring
 from collective.robot_config import RobotConfig
 from collective.task import RobotSetup, Task
@@ -341,19 +341,24 @@ class RobotNode:
                 samples = pending + (await inbox.batch(timeout=max(wait, 0.0)) if wait > 0 else inbox.drain())
                 pending = []
                 now = time.time()
-                messages, entries = messages_first((s for s in samples if s.kind != "wake"), _key)
-                if messages:  # a token's "taken" goes out before the entries that came with it are read
-                    with self.lock:
-                        outputs = member.heard_all(((s.key, s.payload, s.kind) for s in messages), now)
-                    await self._carry_out(link, outputs)
+                ring, rest = ring_first((s for s in samples if s.kind != "wake"), _key)
+                for s in ring:  # without the board: a token's "taken" goes out at once
+                    self._send(link, member.heard_ring(s.key, s.payload, now))
                 with self.lock:
-                    outputs = member.heard_all(((s.key, s.payload, s.kind) for s in entries), now)
-                    outputs += member.tick(now)
-                await self._carry_out(link, outputs)
+                    outputs = member.heard_all(((s.key, s.payload, s.kind) for s in rest), now)
+                    asks = self._send(link, outputs + member.tick(now))
+                await self._ask(link, asks)
         finally:
             stopping.cancel()
 
-    async def _carry_out(self, link: TeamLink, outputs: list[Output]) -> None:
+    def _send(self, link: TeamLink, outputs: list[Output]) -> list[Ask]:
+        """Put and say what the member says; returns its questions, to be asked without the lock.
+
+        A turn is put on the wire holding the board lock, which keeps the control thread
+        out meanwhile: every put lets the interpreter go, and a cycle running then would
+        make each one wait for it to come back (a turn's few dozen puts took ten times
+        as long).
+        """
         asks: list[Ask] = []
         for o in outputs:
             if isinstance(o, Put):
@@ -362,13 +367,16 @@ class RobotNode:
                 link.log(o.message, kind=o.kind)
             else:
                 asks.append(o)
-        if asks:
+        return asks
+
+    async def _ask(self, link: TeamLink, asks: list[Ask]) -> None:
+        """Ask the team's queryables (our own among them, so without the lock) and take the replies in."""
+        while asks:
             replies: list[tuple[str, bytes]] = []
             for ask in asks:
                 replies += await asyncio.to_thread(link.fetch, ask.selector, 0.5)
             with self.lock:
-                more = self.member.fetched(replies, time.time())  # type: ignore[union-attr]
-            await self._carry_out(link, more)
+                asks = self._send(link, self.member.fetched(replies, time.time()))  # type: ignore[union-attr]
 
 
 def _key(sample: Sample) -> str:

@@ -146,13 +146,13 @@ def test_published_entries_decode_to_what_the_board_holds():
     assert status[0].payload == encode_entry(m.board.blackboard.entry("status"))
 
 
-def test_a_batch_splits_into_messages_then_entries_and_late_entries_finish_the_turn():
-    from collective.member import messages_first
+def test_a_token_is_announced_without_the_board_and_the_entries_behind_it_finish_the_turn():
+    from collective.member import ring_first
 
     keys = ["collective/t/r2/bb/pose", "collective/t/r2/ring", "collective/t/bb/alive", "collective/t/r3/bb/map/0/0"]
-    assert messages_first(keys, str) == (["collective/t/r2/ring", "collective/t/bb/alive"],
-                                         ["collective/t/r2/bb/pose", "collective/t/r3/bb/map/0/0"])
-    # r1 passes the token with its new entries right behind it; r2 hears the token first.
+    assert ring_first(keys, str) == (["collective/t/r2/ring"],
+                                     ["collective/t/r2/bb/pose", "collective/t/bb/alive", "collective/t/r3/bb/map/0/0"])
+    # r1 passes the token with its new entries just ahead of it; r2 hears the token first.
     members = ["r1", "r2"]
     r1 = _member("r1", members)
     board = MappingBoard(MappingConfig("r2", members, (2, 2, Heading.NORTH)))
@@ -163,10 +163,16 @@ def test_a_batch_splits_into_messages_then_entries_and_late_entries_finish_the_t
     r1.board.blackboard.put("status", "news", "test")
     puts = [o for o in r1.tick(now) if isinstance(o, Put)]
     token = [p for p in puts if p.key.endswith("/ring")][-1]
-    said = r2.heard(token.key, token.payload, "put", now)
-    assert [o.key for o in said if isinstance(o, Put)] == [KEYS.ring("r2")]  # "taken", nothing asked
-    assert not any(isinstance(o, Ask) for o in said)
-    outputs = r2.heard_all([(p.key, p.payload, "put") for p in puts if not p.key.endswith("/ring")], now)
+    seq = r2.board.blackboard.seq
+    said = r2.heard_ring(token.key, token.payload, now)
+    assert [o.key for o in said] == [KEYS.ring("r2")] and decode(said[0].payload)["kind"] == "taken"
+    assert r2.board.blackboard.seq == seq and r2.holding  # the board untouched; the turn not done
+    assert r2.tick(now) == []  # r1's entries are not in yet: wait for them
+    outputs = r2.heard_all([(p.key, p.payload, "put") for p in puts if not p.key.endswith("/ring")], now + 0.001)
     assert r2.board.blackboard.read("status", owner="r1") == "news"
-    assert any(isinstance(o, Put) and o.key == KEYS.ring("r2") for o in outputs)  # the token, passed on
-    assert not any(isinstance(o, Ask) for o in outputs)
+    passed = [o for o in outputs if isinstance(o, Put) and o.key == KEYS.ring("r2")]
+    assert passed and decode(passed[-1].payload)["holder"] == "r1" and not r2.holding
+    assert not any(isinstance(o, Ask) for o in said + outputs)
+    entry = next(p for p in puts if p.key == "collective/t/r1/bb/status")
+    said = r2.heard_ring(entry.key, entry.payload, now)  # not a ring sample: refused, and said
+    assert r2.intake.rejected == 1 and any(isinstance(o, Say) and "not a ring message" in o.message for o in said)

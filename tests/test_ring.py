@@ -291,3 +291,12 @@ def test_a_holder_waits_for_entries_in_flight_and_fetches_only_those_that_never_
     assert ring.tick(1.05, {"r1": 10, "r3": 4}, 5) == [Fetch({"r1": 10})]
     effects = ring.fetched(1.06, {"r1": 12, "r3": 4}, 5)
     assert effects[0] == PublishOwn(3) and effects[1].token.vv["r1"] == 12
+
+
+def test_a_token_taken_without_the_board_is_announced_at_once_and_decided_with_it():
+    ring = Ring("t", "r2", ["r1", "r2"], HOP, in_flight=0.05)
+    ring.membership("r1", True, 0.0, {}, 0)
+    effects = ring.receive(Token("t", 1, 1, "r2", ("r1", "r2"), {"r1": 10}), 0.0, None, None)
+    assert effects == [Announce(Taken("t", 1, 1, "r2"))] and ring.holding is not None
+    effects = ring.tick(0.001, {"r1": 10}, 3)  # nothing missing after all: on with the turn
+    assert effects[0] == PublishOwn(0) and effects[1].token.holder == "r1"
