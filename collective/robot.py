@@ -25,6 +25,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import os
+import signal
 import threading
 import time
 from dataclasses import dataclass
@@ -35,7 +36,7 @@ from collective.body import Body, BodyError, BodySpec, MoveResult
 from collective.heading import Heading
 from collective.member import Ask, Intake, Member, Output, Put, Say, ring_first
 from collective.ring import IN_FLIGHT, Ring
-from collective.robot_config import RobotConfig
+from collective.robot_config import PARENT_ENV, RobotConfig
 from collective.task import RobotSetup, Task
 from collective.transport.bridge import Inbox
 from collective.transport.codec import encode_entry
@@ -43,11 +44,10 @@ from collective.transport.keys import TeamKeys
 from collective.transport.link import Sample, TeamLink
 
 log = logging.getLogger(__name__)
-#: How long a starting robot waits to hear from a teammate before it goes on alone.
+#: How long a starting robot waits to hear from its teammates before it goes on with
+#: those it heard; once one has answered, the others get :data:`STRAGGLER_WAIT` more.
 PEER_WAIT = 3.0
-#: Set by a parent (``collective sim``) to its pid: the robot stops when that parent is gone,
-#: so a killed sim leaves no robots behind.
-PARENT_ENV = "COLLECTIVE_PARENT_PID"
+STRAGGLER_WAIT = 0.5
 #: Failed cycles in a row before a robot gives its body up as faulted.
 BODY_RETRIES = 2
 #: How long stopping waits for the control thread (a body call is interrupted, not awaited).
@@ -225,16 +225,19 @@ class RobotNode:
         return self.config.start
 
     async def _wait_for_peers(self, inbox: Inbox[Sample]) -> tuple[set[str], list[Sample]]:
-        """Declarations travel asynchronously: hear a teammate's liveliness before putting.
-        Returns who is alive and what else arrived meanwhile (kept for the member)."""
+        """Declarations travel asynchronously: hear the teammates' liveliness before putting,
+        so the board's ``team/alive`` starts with everyone who is up. Returns who is alive
+        and what else arrived meanwhile (kept for the member)."""
         alive: set[str] = set()
         early: list[Sample] = []
         deadline = time.monotonic() + PEER_WAIT
         others = set(self.config.members) - {self.config.robot}
-        while others and time.monotonic() < deadline and not (alive & others):
+        while time.monotonic() < deadline and alive != others:
             for s in await inbox.batch(timeout=0.05):
                 if s.kind == "alive":
                     robot = s.key.split("/")[2] if s.key.count("/") >= 3 else ""
+                    if robot in others and not alive:
+                        deadline = min(deadline, time.monotonic() + STRAGGLER_WAIT)
                     if robot in others:
                         alive.add(robot)
                 elif s.kind != "gone":
@@ -320,8 +323,6 @@ class RobotNode:
         member = self.member
         assert member is not None
         pending = early
-        parent = int(os.environ.get(PARENT_ENV, "0") or 0)
-        checked = time.monotonic()
         async def wake_on_stop() -> None:
             await stop.wait()
             inbox.push(_WAKE)
@@ -329,12 +330,6 @@ class RobotNode:
         stopping = asyncio.ensure_future(wake_on_stop())
         try:
             while not stop.is_set():
-                if parent and time.monotonic() - checked > 0.5:
-                    checked = time.monotonic()
-                    if os.getppid() != parent:
-                        log.warning("%s: the process that started it (%d) is gone; stopping", self.config.robot,
-                                    parent)
-                        return
                 now = time.time()
                 with self.lock:
                     wait = min(member.next_deadline(now) - now, 0.5)
@@ -393,33 +388,64 @@ def _lower_priority(increment: int) -> None:
         log.info("could not lower the control thread's priority: %s", err)
 
 
+def _follow_parent(robot: str) -> None:
+    """A robot started by ``collective sim`` (its pid in :data:`PARENT_ENV`) stops itself,
+    with a SIGTERM as a service manager would send, once that process is gone: a SIGKILLed
+    sim leaves no robots behind, whatever they were doing (even waiting for their world)."""
+    parent = int(os.environ.get(PARENT_ENV, "0") or 0)
+    if not parent:
+        return
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(0.5)
+        log.warning("%s: the process that started it (%d) is gone; stopping", robot, parent)
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    threading.Thread(target=watch, name="parent-watch", daemon=True).start()
+
+
 def _arbiter(name: str) -> Any:
     from collective.arbiter import ARBITERS
 
     return ARBITERS[name]()
 
 
-def run_robot(config: RobotConfig) -> int:
-    """``collective run``: compose the robot (task, session, body) and run until SIGTERM or Ctrl-C."""
-    import signal
+def run_robot(config: RobotConfig, stopping: Any) -> int:
+    """``collective run``: compose the robot (task, session, body) and run until SIGTERM or Ctrl-C.
+
+    ``stopping`` (a graceful :class:`collective.stopping.Stop`) carries the signals, also
+    one that comes while the robot is still being composed (opening its session, waiting
+    for its world). A signal interrupts the body at once, from the signal handler itself:
+    the loop may be waiting for the board lock that a cycle in the middle of a drive
+    pulse holds, and stopping must not wait for a body.
+    """
+    import sys
 
     from collective.bodies import body_spec, open_body
     from collective.task import resolve_options
     from collective.tasks import load_task
     from collective.transport.link import open_session
 
-    import sys
-
     task = load_task(config.task)
     options = resolve_options(task.options, config.task_options, task.name)
     sys.setswitchinterval(SWITCH_INTERVAL)
+    _follow_parent(config.robot)
 
     async def main(body: Body, spec: BodySpec, session: Any) -> int:
         stop = asyncio.Event()
         loop = asyncio.get_running_loop()
-        for sig in (signal.SIGTERM, signal.SIGINT):
-            loop.add_signal_handler(sig, stop.set)
+        interrupt = getattr(body, "interrupt", None)
+
+        def on_signal() -> None:
+            if interrupt is not None:
+                interrupt()
+            loop.call_soon_threadsafe(stop.set)
+
+        stopping.on_stop(on_signal)
         return await RobotNode(config, task, options, body, spec, session).run(stop)
 
-    with open_session(config.zenoh) as session, open_body(config, session) as body:
+    with open_session(config.zenoh) as session, open_body(config, session, stopping) as body:
+        if stopping.is_set():
+            return 0
         return asyncio.run(main(body, body_spec(config, body), session))

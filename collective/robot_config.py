@@ -7,6 +7,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import tomli_w
+
 from collective.arbiter import ARBITERS
 from collective.blackboard import ID_PATTERN
 from collective.body import BodySpec
@@ -16,6 +18,9 @@ from collective.tasks import DEFAULT_TASK
 from collective.transport.config import ConfigError, ZenohSettings
 
 BODIES = ("sim", "brainstem")
+#: Set by a parent (``collective sim``) to its pid: the robot stops when that parent is gone,
+#: so a killed sim leaves no robots behind.
+PARENT_ENV = "COLLECTIVE_PARENT_PID"
 
 
 @dataclass
@@ -140,32 +145,30 @@ def _from_table(t: dict[str, Any]) -> RobotConfig:
 
 
 def robot_toml(c: RobotConfig) -> str:
-    """The TOML text of a config (how ``collective sim`` writes its robots' configs)."""
-    def q(v: object) -> str:
-        if isinstance(v, bool):
-            return "true" if v else "false"
-        if isinstance(v, str):
-            return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-        if isinstance(v, list):
-            return "[" + ", ".join(q(i) for i in v) + "]"
-        return str(v)
+    """The TOML text of a config (how ``collective sim`` writes its robots' configs);
+    :func:`load_robot_config` reads it back to an equal config."""
     x, y, h = c.start
     z = c.zenoh
-    lines = [f"robot = {q(c.robot)}", f"arbiter = {q(c.arbiter)}", "", "[team]", f"name = {q(c.team)}",
-             f"members = {q(c.members)}", "",
-             "[start]", f"x = {x}", f"y = {y}", f"heading = {q(h.name.lower())}", "",
-             "[task]", f"name = {q(c.task)}", *(f"{k} = {q(v)}" for k, v in c.task_options.items()), "",
-             "[ring]", f"hop_timeout_ms = {c.hop_timeout * 1000:g}", f"idle_hold_ms = {c.idle_hold * 1000:g}"]
+    ring: dict[str, Any] = {"hop_timeout_ms": c.hop_timeout * 1000, "idle_hold_ms": c.idle_hold * 1000}
     if c.loss_timeout is not None:
-        lines.append(f"loss_timeout_ms = {c.loss_timeout * 1000:g}")
-    lines += ["", "[zenoh]", f"mode = {q(z.mode)}", f"listen = {q(z.listen)}", f"connect = {q(z.connect)}",
-              f"multicast_scouting = {q(z.multicast_scouting)}", f"lease_ms = {z.lease_ms}"]
+        ring["loss_timeout_ms"] = c.loss_timeout * 1000
+    zenoh: dict[str, Any] = {"mode": z.mode, "listen": z.listen, "connect": z.connect,
+                             "multicast_scouting": z.multicast_scouting, "lease_ms": z.lease_ms}
     if z.config_file:
-        lines.append(f"config_file = {q(z.config_file)}")
-    lines += ["", "[body]", f"kind = {q(c.body)}"]
+        zenoh["config_file"] = z.config_file
+    body: dict[str, Any] = {"kind": c.body}
     if c.port:
-        lines.append(f"port = {q(c.port)}")
+        body["port"] = c.port
     if c.spec is not None:
-        lines += [f"cell_inches = {c.spec.cell_inches}", f"sonar_range_ft = {c.spec.sonar_range_inches / 12}",
-                  f"light_range_cells = {c.spec.light_range_cells}"]
-    return "\n".join(lines) + "\n"
+        body.update(cell_inches=c.spec.cell_inches, sonar_range_ft=c.spec.sonar_range_inches / 12,
+                    light_range_cells=c.spec.light_range_cells)
+    table: dict[str, Any] = {
+        "robot": c.robot, "arbiter": c.arbiter,
+        "team": {"name": c.team, "members": c.members},
+        "start": {"x": x, "y": y, "heading": h.name.lower()},
+        "task": {"name": c.task, **c.task_options},
+        "ring": ring, "zenoh": zenoh, "body": body,
+    }
+    if c.calibration:
+        table["calibration"] = c.calibration
+    return tomli_w.dumps(table)
