@@ -71,5 +71,10 @@ class ZenohSettings:
         config.insert_json5("listen/endpoints", json.dumps(self.listen))
         config.insert_json5("connect/endpoints", json.dumps(self.connect))
         config.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast_scouting))
+        if self.mode == "router" and not self.multicast_scouting:
+            # A router waits this long on opening for what scouting finds (500 ms by
+            # default); with multicast off nothing comes, and `collective sim` would start
+            # its robots half a second late.
+            config.insert_json5("scouting/delay", "0")
         config.insert_json5("transport/link/tx/lease", json.dumps(self.lease_ms))
         return config

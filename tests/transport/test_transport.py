@@ -49,6 +49,10 @@ def test_zenoh_settings_make_a_config_or_pass_a_file_through(tmp_path):
     assert json.loads(config.get_json("mode")) == "peer"
     assert json.loads(config.get_json("scouting/multicast/enabled")) is False
     assert json.loads(config.get_json("transport/link/tx/lease")) == 1000
+    # A router without multicast scouting does not wait on opening for what it cannot find.
+    router = ZenohSettings(mode="router", listen=["tcp/127.0.0.1:0"]).to_config()
+    assert json.loads(router.get_json("scouting/delay")) == 0
+    assert json.loads(config.get_json("scouting/delay")) is None  # a peer's is left as zenoh has it
     file = tmp_path / "router.json5"
     file.write_text('{ mode: "router", listen: { endpoints: ["tcp/127.0.0.1:0"] } }')
     assert json.loads(ZenohSettings(config_file=str(file)).to_config().get_json("mode")) == "router"
