@@ -21,7 +21,7 @@ from collective.sim import BUNDLED
 from collective.sim.models import NOISE
 from collective.stopping import Stop
 from collective.transport.config import ConfigError
-from collective.tasks import DEFAULT_TASK, TaskError, load_task
+from collective.tasks import DEFAULT_TASK, TaskError, briefed, load_task
 
 if TYPE_CHECKING:
     from collective.task import Task
@@ -29,7 +29,7 @@ if TYPE_CHECKING:
 # Only what the parser itself needs is imported above: Zenoh, numpy, the simulator and
 # the tasks load in the commands that use them, so `--help` and light commands start fast.
 #: Commands (and ``bench`` subcommands) whose options depend on the task.
-TASK_COMMANDS = {("sim",), ("world",), ("bench", "sim")}
+TASK_COMMANDS = {("sim",), ("world",), ("bench", "sim"), ("bench", "speedup")}
 
 DESCRIPTION = ("A team of small robots acting as one mind: simulate a team (sim), run one robot (run), serve a "
                "simulated world (world), watch, record and replay a team, open it in Foxglove (foxglove, "
@@ -131,6 +131,8 @@ def _parser(task: Task | None) -> argparse.ArgumentParser:
                          ("restart", "SIGKILL and start again")):
         sim.add_argument(f"--{action}", action="append", default=[], metavar="R@STEP",
                          help=f"{what} robot R's process at its step STEP (repeatable)")
+    sim.add_argument("--targets", type=int, default=0, metavar="K",
+                     help="place K light targets on reachable cells chosen by the seed, besides the world's own")
     sim.add_argument("--json", action="store_true", help="print the report as JSON on the last line")
     sim.add_argument("--png", metavar="PATH", help="write a picture of the final map")
     sim.add_argument("--logs", metavar="DIR",
@@ -159,6 +161,8 @@ def _parser(task: Task | None) -> argparse.ArgumentParser:
                        help="where robots and monitors reach the world (default: tcp/127.0.0.1:7447)")
     world.add_argument("--zenoh-config", metavar="PATH",
                        help="join with this zenoh JSON5 instead (e.g. `collective certs`' world/zenoh.json5)")
+    world.add_argument("--targets", type=int, default=0, metavar="K",
+                       help="place K light targets on reachable cells chosen by the seed, besides the world's own")
     _task_arguments(world, task)
 
     router = sub.add_parser("router", help="run a Zenoh router for teams that span networks",
@@ -221,23 +225,43 @@ def _parser(task: Task | None) -> argparse.ArgumentParser:
                                 description="Processor time per robot-step (noise none, local transport) for "
                                             "several team sizes on one map and for one team on a small and a "
                                             "large map, each with its ratio to the first; then the control cycle.")
-    bsim.add_argument("--world", default="room-64-64-8",
+    bsim.add_argument("--world", default="rooms:64:7:1",
                       help="the map for team sizes: a bundled world, a .world/.map file (any MovingAI map) or a "
-                           "generated room-W-H-S / maze-W-H-S (default: room-64-64-8)")
+                           "generated map, KIND:SIDE:SIZE:SEED (default: rooms:64:7:1, like MovingAI's room-64-64-8)")
     bsim.add_argument("--robots", type=int, action="append", help="team sizes (repeatable; default 1, 4, 16)")
-    bsim.add_argument("--small", default="room-32-32-4", help="the small map (default: room-32-32-4)")
-    bsim.add_argument("--large", default="room-194-194-8", help="the large map (default: room-194-194-8)")
+    bsim.add_argument("--small", default="rooms:32:3:1", help="the small map (default: rooms:32:3:1, 32x32)")
+    bsim.add_argument("--large", default="rooms:194:7:1", help="the large map (default: rooms:194:7:1, 194x194)")
     bsim.add_argument("--map-robots", type=int, default=2, help="team size on the small and large maps (default 2)")
     bsim.add_argument("--rounds", type=int, default=3, help="missions per case; the median counts (default 3)")
     bsim.add_argument("--seconds", type=float, default=1.0, help="how long to run missions for the control cycle")
+    bsim.add_argument("--targets", type=int, default=0, metavar="K", help="place K light targets (as sim does)")
     _task_arguments(bsim, task)
+    bspeed = bench_sub.add_parser("speedup", help="any task: how much sooner bigger teams finish, over seeds "
+                                                  "(steps, not time)")
+    bspeed.add_argument("--world", action="append", help="a world (repeatable; default office)")
+    bspeed.add_argument("--robots", type=int, action="append", help="team sizes (repeatable; default 1, 2, 4)")
+    bspeed.add_argument("--seeds", type=int, default=5, help="seeds 1..N (default 5)")
+    bspeed.add_argument("--noise", choices=sorted(NOISE), default="realistic",
+                        help="sensor and motion noise (default: realistic)")
+    bspeed.add_argument("--targets", type=int, default=0, metavar="K",
+                        help="place K light targets per seed where a world has none")
+    _task_arguments(bspeed, task)
     bring = bench_sub.add_parser("ring", help="token ring latency, rotation, recovery, bytes per hop, RSS")
     bring.add_argument("--robots", type=int, action="append",
                        help="team sizes to measure (repeatable; default 2, 4, 8, 16)")
     bring.add_argument("--seconds", type=float, default=2.0, help="how long to watch each ring")
-    bring.add_argument("--world", default="room-128-128-8",
-                       help="what the robots map for the busy figures (default: room-128-128-8, big enough to "
+    bring.add_argument("--world", default="rooms:128:7:1",
+                       help="what the robots map for the busy figures (default: rooms:128:7:1, big enough to "
                             "keep 16 robots busy while measured)")
+    # -- bench team (collective.teambench): how mapping scales with the team ------------------
+    bteam = bench_sub.add_parser("team", help="steps x N against one robot, t90, travel overlap, straggler")
+    bteam.add_argument("--world", action="append", metavar="NAME|PATH|SPEC",
+                       help="a world, map file or generated map (rooms:64:7:1); repeatable "
+                            "(default: the bundled worlds, ../shared/worlds/movingai, and generated maps)")
+    bteam.add_argument("--robots", type=int, action="append", help="team sizes (repeatable; default 1 2 4 8 16)")
+    bteam.add_argument("--noise", choices=["none", "realistic"], default="none", help="sensor and motion noise")
+    bteam.add_argument("--seed", type=int, default=1, help="seed of every run")
+    bteam.add_argument("--png", metavar="OUT", help="also plot the ratio against team size to this PNG")
     return parser
 
 
@@ -353,9 +377,9 @@ def _sim(args: argparse.Namespace) -> int:
         return 2
     if args.png:
         _writable_file(args.png, "--png")
-    world = load_world(args.world)
+    world = load_world(args.world).with_targets(args.targets, args.seed)
     options = SimOptions(world, args.robots, args.seed, args.noise, args.max_steps, args.arbiter,
-                         args.task, task_options_given(args, args.task_object))
+                         args.task, briefed(args.task_object, world, task_options_given(args, args.task_object)))
     options.load()  # an option the task does not take is an error before anything starts
     transport = args.transport or ("local" if args.body == "brainstem" else "zenoh")
     if transport == "local" and (args.kill or args.stop or args.restart):
@@ -453,7 +477,7 @@ def _world(args: argparse.Namespace) -> int:
     from collective.transport.link import open_session
     from collective.sim.world import load_world
 
-    world = load_world(args.world)
+    world = load_world(args.world).with_targets(args.targets, args.seed)
     starts = world.with_robots(args.robots, args.seed)
     names = [f"r{i + 1}" for i in range(len(starts))]
     service = WorldService(world, starts, names, NOISE[args.noise], args.seed)
@@ -476,14 +500,25 @@ def _router(args: argparse.Namespace) -> int:
 
 
 def _bench(args: argparse.Namespace) -> int:
-    from collective.bench import bench_bytes_per_hop, bench_ring_size, bench_sim
+    from collective.bench import bench_bytes_per_hop, bench_ring_size, bench_sim, bench_team
     from collective.sim.world import load_world
 
+    if args.what == "team":
+        from collective.teambench import run_bench
+
+        return run_bench(args.world, args.robots, args.noise, args.seed, args.png)
+    if args.what == "speedup":
+        for name in args.world or ["office"]:
+            world = load_world(name)
+            figures = bench_team(world, args.robots or [1, 2, 4], args.seeds, args.noise, args.task,
+                                 task_options_given(args, args.task_object), 0 if world.targets else args.targets)
+            print("\n".join(figures.lines()), flush=True)
+        return 0
     if args.what == "sim":
         from collective.bench import machine_line, scaling_lines, step_costs
 
-        options = task_options_given(args, args.task_object)
-        world = load_world(args.world)
+        world = load_world(args.world).with_targets(args.targets, 1)
+        options = briefed(args.task_object, world, task_options_given(args, args.task_object))
         sizes = args.robots or [1, 4, 16]
         print(machine_line(), flush=True)
         costs = step_costs([(world, n) for n in sizes], args.rounds, task=args.task, task_options=options)

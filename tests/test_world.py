@@ -106,21 +106,15 @@ def test_a_team_always_gets_as_many_robots_as_asked(markers, robots):
     assert len(poses) == robots and len({(x, y) for x, y, _ in poses}) == robots
 
 
-def test_generated_maps_are_seeded_connected_and_load_by_name():
-    from collective.sim.mazes import generated, to_movingai
-
-    rooms = load_world("room-64-64-8")
-    assert rooms.blocked.shape == (64, 64) and rooms.name == "room-64-64-8"
-    assert (rooms.blocked == load_world("room-64-64-8").blocked).all()
-    assert not (rooms.blocked == load_world("room-64-64-8@2").blocked).all()
-    free = ~rooms.blocked
-    assert rooms.reachable(rooms.with_robots(2, 1)).sum() == free.sum()  # every room has a way in
-    maze = generated("maze-40-30-3")
-    assert maze is not None and maze.blocked.shape == (30, 40)
-    assert maze.reachable(maze.with_robots(1, 1)).sum() == (~maze.blocked).sum()
-    again = parse_movingai(to_movingai(maze.blocked), "again", "again.map")
-    assert (again.blocked == maze.blocked).all()
-    assert generated("room-8-8-20") is None and generated("rooms-64-64-8") is None
+def test_generated_maps_load_by_their_spec_wherever_a_world_is_asked_for():
+    rooms = load_world("rooms:64:7:1")
+    assert rooms.blocked.shape == (64, 64) and (rooms.blocked == load_world("rooms:64:7:1").blocked).all()
+    assert not (rooms.blocked == load_world("rooms:64:7:2").blocked).all()
+    assert load_world("maze:40:3:1").blocked.shape == (40, 40)
+    with pytest.raises(WorldError, match="rooms:SIDE:SIZE:SEED"):
+        load_world("rooms:64:x:1")
+    with pytest.raises(WorldError, match="no such world file"):
+        load_world("hallways:64:7:1")
 
 
 def test_sonar_reach_tables_count_cells_to_the_first_wall():

@@ -17,10 +17,9 @@ from collective.body import BodySpec
 from collective.grid import DEFAULT_BOUND, FULL, Tile, TileError
 from collective.heading import Heading, step
 from collective.mapping.declarations import SCHEMA
-from collective.task import RobotSetup, is_pose, is_track
+from collective.task import RobotSetup, Schema, is_pose, is_track
 from collective.taskboard import TaskBoard
 from collective.teammap import MAP_SECTION, MergeRule, TeamMap, parse_tile_path
-
 
 
 @dataclass
@@ -50,13 +49,16 @@ class MappingBoard(TaskBoard):
     watched = (MAP_SECTION + "/",)
 
     def __init__(self, config: MappingConfig, clock: Callable[[], float] = time.time,
-                 recovered: Iterable[Entry] = (), options: dict[str, object] | None = None) -> None:
+                 recovered: Iterable[Entry] = (), options: dict[str, object] | None = None,
+                 schema: Schema = Schema(), body: BodySpec | None = None) -> None:
+        """``schema``: a task's own paths on top of the mapping ones (a task built on the map);
+        ``body``: the body's spec, when it says more than the config's cell and sonar."""
         self.config = config
         self.map = TeamMap(config.robot, config.team, config.rule, config.bound)
         setup = RobotSetup(config.robot, list(config.team), config.start,
-                           BodySpec(config.cell_inches, config.sonar_range_inches),
+                           body or BodySpec(config.cell_inches, config.sonar_range_inches),
                            dict(options or {}), clock, list(recovered))
-        super().__init__(setup, SCHEMA)
+        super().__init__(setup, schema + SCHEMA)  # the task's own declarations win a shared path
 
     def recover(self, e: Entry) -> None:
         """Take back this robot's own map layer and track after a restart."""

@@ -6,6 +6,8 @@ Kept apart from the numpy-backed machinery so that naming the task (``collective
 
 from __future__ import annotations
 
+from typing import Any
+
 from collective.task import BoardPath, Schema
 
 #: The values of :class:`collective.teammap.MergeRule`, the thesis's own-copy-wins first
@@ -26,7 +28,17 @@ SCHEMA = Schema((
     BoardPath("anchor", "the object that measures the robot's progress"),
     BoardPath("motion", "the motion behaviors ask actuator management for"),
     BoardPath("last_motion", "how the last motion went"),
-    BoardPath("target", "the cell exploration is heading for"),
+    BoardPath("claim", "the frontier stand exploration goes for and the steps still to go: [x, y, steps], "
+                       "or none (see collective.mapping.coordination)", lambda v: _is_claim(v)),
+    BoardPath("make_room", "the teammate asked to step out of the way (or none)",
+              lambda v: None if v is None or isinstance(v, str) else f"{v!r} is not a robot name"),
     BoardPath("status", "a few words on what the robot is doing"),
     BoardPath("error", "the latest thing that went wrong"),
 ))
+
+
+def _is_claim(value: Any) -> str | None:
+    # The planner's module (numpy): by the time a board checks a claim, it is loaded.
+    from collective.mapping.coordination import is_claim
+
+    return is_claim(value)

@@ -84,9 +84,9 @@ def brainstem_body(port: str, calibration: dict[str, object] | None = None,
 
 
 def emulated_spec(physics: Physics) -> BodySpec:
-    """What an emulated body is: its world's cell size and sonar reach."""
+    """What an emulated body is: its world's cell size, sonar reach and light reach."""
     world = physics.world
-    return BodySpec(world.cell_inches, world.sonar_range_inches)
+    return BodySpec(world.cell_inches, world.sonar_range_inches, world.light_range_cells)
 
 
 @contextlib.contextmanager
