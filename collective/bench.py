@@ -1,12 +1,21 @@
 """`collective bench`: figures, never assertions.
 
-``sim``: how many robot cycles per second the simulator runs (whole cycles: sensing,
-map building, arbitration, behaviors, actuation, publishing and the merge), and the
-median time of one control cycle with the body's sensing taken out.
+``sim``: what one robot-step costs (whole cycles: sensing, map building, arbitration,
+behaviors, actuation, publishing and the merge into teammates' boards) in teams of
+several sizes and on a small and a large map, as ratios measured in the same run, and
+the median time of one control cycle with the body's sensing taken out.
 
 ``team``: how much sooner bigger teams finish a task: the steps until done per team
 size, over seeds, against the smallest team (deterministic step counts, so the figures
 are the same on any machine).
+
+``ring``: the token ring of robot processes on loopback, idle and while the robots map,
+with the ratio busy/idle, and how long the ring takes to turn again after a robot is
+killed or hung.
+
+Absolute figures vary from machine to machine by several times; ratios measured in one
+run on one machine are what to compare. Every report starts with the machine's
+processor count and a reference timing (``python3 -m timeit -n 20 "sum(range(10**6))"``).
 """
 
 from __future__ import annotations
@@ -84,6 +93,55 @@ def bench_sim(world: World, robots: int = 2, seconds: float = 3.0, seed: int = 1
     control = sorted(t - s for t, s in zip(team.cycle_seconds, sensing))
     return SimFigures(world.name, team.task.name, robots, runs, cycles, cycles / elapsed,
                       1e6 * statistics.median(control), 1e6 * control[int(0.9 * (len(control) - 1))])
+
+
+def machine_line() -> str:
+    """The processor count and a reference timing, to put beside absolute figures."""
+    import os
+    import timeit
+
+    best = min(timeit.repeat("sum(range(10**6))", number=20, repeat=5)) / 20
+    return f"machine: {os.cpu_count()} processors; sum(range(10**6)) takes {1000 * best:.1f} ms"
+
+
+@dataclass
+class StepCost:
+    """The cost of one robot-step on one map with one team size (the median over rounds)."""
+
+    world: str
+    robots: int
+    us_per_robot_step: float
+    robot_steps: int
+    rounds: int
+
+
+def step_costs(cases: list[tuple[World, int]], rounds: int = 3, seed: int = 1, task: str = "mapping",
+               task_options: dict[str, object] | None = None) -> list[StepCost]:
+    """Per case (a world and a team size), the processor time of one robot-step over whole
+    missions (noise none), the median of ``rounds`` rounds; the cases take turns within a
+    round, so a machine that slows down for a while slows them all alike."""
+    seen: list[list[float]] = [[] for _ in cases]
+    steps = [0] * len(cases)
+    for _ in range(max(rounds, 1)):
+        for i, (world, robots) in enumerate(cases):
+            options = SimOptions(world, robots, seed, "none", max_steps=20000, task=task,
+                                 task_options=dict(task_options or {}))
+            team = LocalTeam.build(options)
+            t0 = time.process_time()
+            team.run()
+            spent = time.process_time() - t0
+            n = sum(r.steps for r in team.robots)
+            seen[i].append(spent / max(n, 1))
+            steps[i] = n
+    return [StepCost(w.name, r, 1e6 * statistics.median(v), n, len(v)) for (w, r), v, n in zip(cases, seen, steps)]
+
+
+def scaling_lines(costs: list[StepCost], label: str) -> list[str]:
+    """A heading, then each cost with its ratio to the first."""
+    base = costs[0].us_per_robot_step
+    return [f"{label}:"] + [
+        f"  {c.world:>16s}, {c.robots:2d} robot{'s' if c.robots > 1 else ' '}: {c.us_per_robot_step:7,.0f} us per "
+        f"robot-step  x{c.us_per_robot_step / base:.2f}  ({c.robot_steps} robot-steps a mission)" for c in costs]
 
 
 @dataclass
@@ -168,7 +226,7 @@ def open_world(side: int, seed: int = 1) -> World:
 
 @dataclass
 class RingFigures:
-    """What ``bench ring`` measured for one team size."""
+    """What ``bench ring`` measured for one team size, idle or while mapping."""
 
     robots: int
     hops: int
@@ -178,14 +236,19 @@ class RingFigures:
     kill_to_rotation_ms: float
     hang_to_rotation_ms: float
     rss_mb_max: float
+    #: The world the robots mapped while measured (``""``: idle, each boxed in).
+    mapping: str = ""
+    #: Robot cycles per second and robot over the measured window.
+    cycles_per_s: float = 0.0
 
     def line(self) -> str:
         def ms(v: float) -> str:
             return "n/a (one robot left: no ring)" if v != v else f"{v:.0f} ms"  # NaN: not measurable
+        busy = f", {self.cycles_per_s:.0f} cycles/s each" if self.mapping else ""
         return (f"{self.robots:3d} robots: hop p50 {self.hop_ms_p50:.2f} ms, p99 {self.hop_ms_p99:.2f} ms "
                 f"({self.hops} hops); rotation p50 {self.rotation_ms_p50:.1f} ms; SIGKILL -> rotating again "
                 f"{ms(self.kill_to_rotation_ms)}; SIGSTOP -> {ms(self.hang_to_rotation_ms)}; "
-                f"robot RSS <= {self.rss_mb_max:.0f} MB")
+                f"robot RSS <= {self.rss_mb_max:.0f} MB{busy}")
 
 
 def _rotation_after(team: object, since: float, survivors: list[str], limit: float = 10.0) -> float:
@@ -200,18 +263,22 @@ def _rotation_after(team: object, since: float, survivors: list[str], limit: flo
     return float("inf")
 
 
-def bench_ring_size(robots: int, seconds: float = 2.0, idle_hold: float = 0.0) -> RingFigures:
-    """An idle team of ``robots`` processes: hop latency, rotation time, fault recovery, RSS.
+def bench_ring_size(robots: int, seconds: float = 2.0, idle_hold: float = 0.0,
+                    world: World | None = None) -> RingFigures:
+    """A team of ``robots`` processes: hop latency, rotation time, fault recovery, RSS.
 
-    With ``idle_hold`` 0 holders pass the token on at once, as a team with changes to
-    publish does, so the rotation is the ring's own; the default hold paces idle teams.
+    Idle (``world`` ``None``), every robot is boxed in a cell of its own and finishes at
+    once; with ``world`` they map it while measured, and the window ends early when the
+    first robot is done. With ``idle_hold`` 0 holders pass the token on at once, as a
+    team with changes to publish does, so the rotation is the ring's own; the default
+    hold paces idle teams.
     """
     import threading
 
     from collective.sim.zenoh_team import ZenohTeam, free_endpoint
 
-    team = ZenohTeam(SimOptions(pockets_world(robots), robots, 1, "none", max_steps=10 ** 6), free_endpoint(),
-                     idle_hold=idle_hold)
+    team = ZenohTeam(SimOptions(world or pockets_world(robots), robots, 1, "none", max_steps=10 ** 6),
+                     free_endpoint(), idle_hold=idle_hold)
     hold = threading.Event()
     runner = threading.Thread(target=team.run, kwargs={"hold": hold}, daemon=True)
     runner.start()
@@ -221,11 +288,15 @@ def bench_ring_size(robots: int, seconds: float = 2.0, idle_hold: float = 0.0) -
         while time.monotonic() < deadline and len(team.ring.taken_at) < robots:
             time.sleep(0.05)
         team.ring.hops.clear()
+        cycles = dict(team.world.cycles)
         t0 = time.monotonic()
-        time.sleep(seconds)
-        hops = [h for h in team.ring.hops]
-        first = team.ring.taken_at.get("r1", [])
-        window = [t for t in first if t >= t0]
+        end = t0 + seconds
+        while time.monotonic() < end and not (world is not None and _anyone_done(team)):
+            time.sleep(0.02)
+        t1 = time.monotonic()
+        hops = list(team.ring.hops)
+        done_cycles = sum(team.world.cycles[r] - cycles[r] for r in cycles)
+        window = [t for t in team.ring.taken_at.get("r1", []) if t0 <= t <= t1]
         rotations = [b - a for a, b in zip(window, window[1:])]
         rss = max(team.rss_mb().values(), default=0.0)
         # A ring needs two survivors to be seen turning: kill the last robot, then hang the
@@ -245,7 +316,13 @@ def bench_ring_size(robots: int, seconds: float = 2.0, idle_hold: float = 0.0) -
     rot = sorted(rotations) or [0.0]
     return RingFigures(robots, len(hops), 1000 * ordered[len(ordered) // 2],
                        1000 * ordered[min(len(ordered) - 1, int(len(ordered) * 0.99))],
-                       1000 * rot[len(rot) // 2], kill_ms, hang_ms, rss)
+                       1000 * rot[len(rot) // 2], kill_ms, hang_ms, rss, world.name if world else "",
+                       done_cycles / robots / max(t1 - t0, 1e-9))
+
+
+def _anyone_done(team: Any) -> bool:
+    with team._lock:
+        return any(v.done is not None for v in team.watcher.robots.values())
 
 
 def bench_bytes_per_hop(side: int, cycles: int = 200) -> float:

@@ -14,18 +14,22 @@ import os
 import sys
 from pathlib import Path
 
+from typing import TYPE_CHECKING
+
 from collective.arbiter import ARBITERS
-from collective.body import BodyError
-from collective.drivers.brainstem.errors import BrainStemError
+from collective.sim import BUNDLED
 from collective.sim.models import NOISE
-from collective.sim.world import BUNDLED, WorldError, load_world
-from collective.sim.zenoh_team import FaultError
 from collective.stopping import Stop
-from collective.recording import RecordingError
-from collective.task import OptionError, Task
-from collective.tasks import DEFAULT_TASK, TaskError, briefed, load_task
 from collective.transport.config import ConfigError
-from collective.transport.link import TransportError
+from collective.tasks import DEFAULT_TASK, TaskError, briefed, load_task
+
+if TYPE_CHECKING:
+    from collective.task import Task
+
+# Only what the parser itself needs is imported above: Zenoh, numpy, the simulator and
+# the tasks load in the commands that use them, so `--help` and light commands start fast.
+#: Commands (and ``bench`` subcommands) whose options depend on the task.
+TASK_COMMANDS = {("sim",), ("world",), ("bench", "sim"), ("bench", "speedup")}
 
 DESCRIPTION = ("A team of small robots acting as one mind: simulate a team (sim), run one robot (run), serve a "
                "simulated world (world), watch, record and replay a team, open it in Foxglove (foxglove, "
@@ -33,10 +37,13 @@ DESCRIPTION = ("A team of small robots acting as one mind: simulate a team (sim)
                "`collective COMMAND --help` tells more.")
 
 
-def _task_arguments(p: argparse.ArgumentParser, task: Task) -> None:
-    """``--task`` and the chosen task's own options, as ``--<option>`` flags."""
+def _task_arguments(p: argparse.ArgumentParser, task: Task | None) -> None:
+    """``--task`` and the chosen task's own options, as ``--<option>`` flags (``task`` is
+    ``None`` when the command line is not for this parser: then its options are not needed)."""
     p.add_argument("--task", default=DEFAULT_TASK, metavar="NAME",
                    help=f"the team's task: a registered name or package.module:attr (default: {DEFAULT_TASK})")
+    if task is None:
+        return
     group = p.add_argument_group(f"options of the {task.name} task")
     for o in task.options:
         flag, dest = f"--{o.name.replace('_', '-')}", f"task_{o.name}"
@@ -71,7 +78,11 @@ def task_options_given(args: argparse.Namespace, task: Task) -> dict[str, object
     return {o.name: v for o in task.options if (v := getattr(args, f"task_{o.name}", None)) is not None}
 
 
-def _chosen_task(argv: list[str]) -> Task:
+def _chosen_task(argv: list[str]) -> Task | None:
+    """The task the command line names, if its command takes one; ``None`` otherwise."""
+    words = [a for a in argv if not a.startswith("-")]
+    if tuple(words[:1]) not in TASK_COMMANDS and tuple(words[:2]) not in TASK_COMMANDS:
+        return None
     pre = argparse.ArgumentParser(add_help=False)
     pre.add_argument("--task", default=DEFAULT_TASK)
     known, _ = pre.parse_known_args(argv)
@@ -85,7 +96,7 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see `{self.prog} --help`)\n")
 
 
-def _parser(task: Task) -> argparse.ArgumentParser:
+def _parser(task: Task | None) -> argparse.ArgumentParser:
     parser = _Parser(prog="collective", description=DESCRIPTION)
     parser.add_argument("-v", "--verbose", action="store_true", help="log what the robots reject and why")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -210,10 +221,19 @@ def _parser(task: Task) -> argparse.ArgumentParser:
     bench = sub.add_parser("bench", help="measure performance figures (printed, never asserted)",
                            description="Measure performance figures; they are printed, never asserted.")
     bench_sub = bench.add_subparsers(dest="what", required=True)
-    bsim = bench_sub.add_parser("sim", help="simulator robot-cycles/s and control-cycle time")
-    bsim.add_argument("--world", default="office", help="a bundled world or a .world/.map file (default: office)")
-    bsim.add_argument("--robots", type=int, default=2, help="team size (default: 2)")
-    bsim.add_argument("--seconds", type=float, default=3.0, help="how long to run missions for")
+    bsim = bench_sub.add_parser("sim", help="what a robot-step costs by team size and by map size; the control cycle",
+                                description="Processor time per robot-step (noise none, local transport) for "
+                                            "several team sizes on one map and for one team on a small and a "
+                                            "large map, each with its ratio to the first; then the control cycle.")
+    bsim.add_argument("--world", default="rooms:64:7:1",
+                      help="the map for team sizes: a bundled world, a .world/.map file (any MovingAI map) or a "
+                           "generated map, KIND:SIDE:SIZE:SEED (default: rooms:64:7:1, like MovingAI's room-64-64-8)")
+    bsim.add_argument("--robots", type=int, action="append", help="team sizes (repeatable; default 1, 4, 16)")
+    bsim.add_argument("--small", default="rooms:32:3:1", help="the small map (default: rooms:32:3:1, 32x32)")
+    bsim.add_argument("--large", default="rooms:194:7:1", help="the large map (default: rooms:194:7:1, 194x194)")
+    bsim.add_argument("--map-robots", type=int, default=2, help="team size on the small and large maps (default 2)")
+    bsim.add_argument("--rounds", type=int, default=3, help="missions per case; the median counts (default 3)")
+    bsim.add_argument("--seconds", type=float, default=1.0, help="how long to run missions for the control cycle")
     bsim.add_argument("--targets", type=int, default=0, metavar="K", help="place K light targets (as sim does)")
     _task_arguments(bsim, task)
     bspeed = bench_sub.add_parser("speedup", help="any task: how much sooner bigger teams finish, over seeds "
@@ -229,7 +249,10 @@ def _parser(task: Task) -> argparse.ArgumentParser:
     bring = bench_sub.add_parser("ring", help="token ring latency, rotation, recovery, bytes per hop, RSS")
     bring.add_argument("--robots", type=int, action="append",
                        help="team sizes to measure (repeatable; default 2, 4, 8, 16)")
-    bring.add_argument("--seconds", type=float, default=2.0, help="how long to watch each idle ring")
+    bring.add_argument("--seconds", type=float, default=2.0, help="how long to watch each ring")
+    bring.add_argument("--world", default="rooms:128:7:1",
+                       help="what the robots map for the busy figures (default: rooms:128:7:1, big enough to "
+                            "keep 16 robots busy while measured)")
     # -- bench team (collective.teambench): how mapping scales with the team ------------------
     bteam = bench_sub.add_parser("team", help="steps x N against one robot, t90, travel overlap, straggler")
     bteam.add_argument("--world", action="append", metavar="NAME|PATH|SPEC",
@@ -250,6 +273,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         task = _chosen_task(argv)
         args, extra = _parser(task).parse_known_args(argv)
+        if task is None and args.command != "run" and getattr(args, "task", None):
+            task = load_task(args.task)  # a command that looks at a team: needed now, never for --help
     except TaskError as err:
         print(f"collective: error: {err}", file=sys.stderr)
         return 2
@@ -292,6 +317,8 @@ def main(argv: list[str] | None = None) -> int:
                 config.body, config.port = "brainstem", args.port
             if args.task:
                 config.task = args.task
+            from collective.body import BodyError
+
             args.signals.graceful = True
             try:
                 return run_robot(config, args.signals)
@@ -302,22 +329,48 @@ def main(argv: list[str] | None = None) -> int:
                       file=sys.stderr)
                 return 2
         return _bench(args)
-    except (WorldError, ConfigError, FaultError, RecordingError, TaskError, OptionError) as err:
-        print(f"collective: error: {err}", file=sys.stderr)
-        return 2
-    except BrainStemError as err:
-        print(f"collective: brainstem: {err}", file=sys.stderr)
-        return 1
-    except TransportError as err:  # e.g. the listen endpoint is taken
-        print(f"collective: error: {err}", file=sys.stderr)
-        return 2
     except KeyboardInterrupt:
         return 130
+    except Exception as err:
+        said = _said(err)
+        if said is None:
+            raise
+        prefix, code = said
+        print(f"collective: {prefix}: {err}", file=sys.stderr)
+        return code
+
+
+#: Errors that are the user's to fix: (module, class, prefix, exit code). A TransportError
+#: is, say, a listen endpoint that is taken.
+_USER_ERRORS = (
+    ("collective.sim.world", "WorldError", "error", 2),
+    ("collective.transport.config", "ConfigError", "error", 2),
+    ("collective.sim.zenoh_team", "FaultError", "error", 2),
+    ("collective.recording", "RecordingError", "error", 2),
+    ("collective.tasks", "TaskError", "error", 2),
+    ("collective.task", "OptionError", "error", 2),
+    ("collective.drivers.brainstem.errors", "BrainStemError", "brainstem", 1),
+    ("collective.transport.link", "TransportError", "error", 2),
+)
+
+
+def _said(err: Exception) -> tuple[str, int] | None:
+    """How to report ``err`` if it is one of :data:`_USER_ERRORS` (prefix, exit code).
+
+    Looked up in ``sys.modules``: an error class whose module was never imported cannot
+    have been raised, so checking costs no import.
+    """
+    for module, name, prefix, code in _USER_ERRORS:
+        cls = getattr(sys.modules.get(module), name, None)
+        if cls is not None and isinstance(err, cls):
+            return prefix, code
+    return None
 
 
 def _sim(args: argparse.Namespace) -> int:
     from collective.sim.run import run_sim
     from collective.sim.team import LocalTeam, SimOptions
+    from collective.sim.world import load_world
 
     if args.robots < 1 or args.max_steps < 1:
         print("collective: error: --robots and --max-steps must be at least 1", file=sys.stderr)
@@ -401,6 +454,8 @@ def _writable_dir(path: str) -> str:
 
 
 def _existing(path: str) -> Path:
+    from collective.recording import RecordingError
+
     if not Path(path).is_file():
         raise RecordingError(f"{path}: no such recording")
     return Path(path)
@@ -420,6 +475,7 @@ def _world(args: argparse.Namespace) -> int:
     from collective.transport.config import ZenohSettings
     from collective.transport.keys import TeamKeys
     from collective.transport.link import open_session
+    from collective.sim.world import load_world
 
     world = load_world(args.world).with_targets(args.targets, args.seed)
     starts = world.with_robots(args.robots, args.seed)
@@ -445,6 +501,7 @@ def _router(args: argparse.Namespace) -> int:
 
 def _bench(args: argparse.Namespace) -> int:
     from collective.bench import bench_bytes_per_hop, bench_ring_size, bench_sim, bench_team
+    from collective.sim.world import load_world
 
     if args.what == "team":
         from collective.teambench import run_bench
@@ -458,14 +515,35 @@ def _bench(args: argparse.Namespace) -> int:
             print("\n".join(figures.lines()), flush=True)
         return 0
     if args.what == "sim":
+        from collective.bench import machine_line, scaling_lines, step_costs
+
         world = load_world(args.world).with_targets(args.targets, 1)
-        figures = bench_sim(world, args.robots, args.seconds, task=args.task,
-                            task_options=briefed(args.task_object, world, task_options_given(args, args.task_object)))
+        options = briefed(args.task_object, world, task_options_given(args, args.task_object))
+        sizes = args.robots or [1, 4, 16]
+        print(machine_line(), flush=True)
+        costs = step_costs([(world, n) for n in sizes], args.rounds, task=args.task, task_options=options)
+        print(f"processor time per robot-step, task {args.task}, noise none, local transport, median of "
+              f"{args.rounds} missions", flush=True)
+        print("\n".join(scaling_lines(costs, "team size")), flush=True)
+        maps = step_costs([(load_world(args.small), args.map_robots), (load_world(args.large), args.map_robots)],
+                          args.rounds, task=args.task, task_options=options)
+        print("\n".join(scaling_lines(maps, "map size")), flush=True)
+        figures = bench_sim(world, sizes[0], args.seconds, task=args.task, task_options=options)
         print("\n".join(figures.lines()))
         return 0
-    print("token ring over Zenoh on loopback (idle robots, one process each):", flush=True)
+    from collective.bench import machine_line
+
+    print(machine_line(), flush=True)
+    busy = load_world(args.world)
+    print(f"token ring over Zenoh on loopback (one process per robot): idle (each boxed in), then mapping "
+          f"{busy.name}", flush=True)
     for n in args.robots or [2, 4, 8, 16]:
-        print(bench_ring_size(n, args.seconds).line(), flush=True)
+        idle = bench_ring_size(n, args.seconds)
+        print("idle    " + idle.line(), flush=True)
+        mapping = bench_ring_size(n, args.seconds, world=busy)
+        print("mapping " + mapping.line(), flush=True)
+        print(f"        busy/idle: hop p50 x{mapping.hop_ms_p50 / max(idle.hop_ms_p50, 1e-9):.2f}, "
+              f"rotation p50 x{mapping.rotation_ms_p50 / max(idle.rotation_ms_p50, 1e-9):.2f}", flush=True)
     small, large = bench_bytes_per_hop(32), bench_bytes_per_hop(256)
     print(f"bytes per hop while mapping: {small:.0f} on a 32x32 hall, {large:.0f} on a 256x256 hall "
           f"(ratio {large / max(small, 1):.2f})")

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass, field
-from typing import Any, Iterable, Sequence, Union
+from typing import Any, Callable, Iterable, Sequence, TypeVar, Union
 
 from collective.blackboard import Entry
 from collective.ring import Announce, Effect, Fetch, Log, Message, PublishOwn, Ring, RingError, SendToken, Token, \
@@ -113,6 +113,23 @@ class Intake:
         return out
 
 
+S = TypeVar("S")
+
+
+def ring_first(samples: Iterable[S], key: Callable[[S], str]) -> tuple[list[S], list[S]]:
+    """A drained batch split into ring samples, then the rest (liveliness and board entries) in order.
+
+    A driver hands the first part to :meth:`Member.heard_ring` without the board lock and
+    carries the outputs out at once: a token's new holder says it took it however long
+    the control cycle keeps the board. The rest, the entries that came with the token
+    among them, then complete the turn.
+    """
+    ring, rest = [], []
+    for s in samples:
+        (ring if key(s).split("/", 4)[3:4] == ["ring"] else rest).append(s)
+    return ring, rest
+
+
 # -- what a member asks its driver to do ----------------------------------------------------------
 @dataclass(frozen=True)
 class Put:
@@ -168,6 +185,11 @@ class Member:
         self.stats = MemberStats()
         self._said_in: tuple[int, int] = (0, 0)  # (second, rejections said in it)
         self._unsaid = 0
+
+    @property
+    def holding(self) -> bool:
+        """Whether this robot holds the token (then a cycle's changes are worth a wake-up)."""
+        return self.ring.holding is not None
 
     @property
     def bb(self):  # noqa: ANN201 (a Blackboard; typed loosely to keep tasks' boards duck-typed)
@@ -230,9 +252,31 @@ class Member:
             else:
                 for _, why in bb.merge([e]).rejected:
                     self.intake.reject(f"{key}: {why}")
+                if self.ring.awaiting is not None:  # holding the token, waiting for entries like this
+                    out = self._ring(self.ring.arrived(now, bb.version_vector(), bb.seq))
         elif isinstance(heard, HeardRing):
             out = self._ring(self.ring.receive(heard.message, now, bb.version_vector(), bb.seq))
         return self._rejected(now) + out
+
+    def heard_ring(self, key: str, payload: bytes, now: float) -> list[Output]:
+        """A sample of a ring key, taken without touching the board, so a driver need not
+        wait for the control cycle to let the board go: a token for us is announced at
+        once, and whether we hold what it speaks of is decided with the board, at the
+        next :meth:`tick` or entry heard. Any other sample is refused (a driver's mistake)."""
+        heard = self.intake.take(key, payload)
+        out: list[Output] = []
+        if isinstance(heard, HeardRing):
+            out = self._ring(self.ring.receive(heard.message, now, None, None))
+        elif heard is not None:
+            self.intake.reject(f"{key}: not a ring message, taken as one")
+        return self._rejected(now) + out
+
+    def heard_all(self, samples: Iterable[tuple[str, bytes, str]], now: float) -> list[Output]:
+        """Samples (key, payload, kind) in the order given (see :func:`ring_first`)."""
+        out: list[Output] = []
+        for key, payload, kind in samples:
+            out += self.heard(key, payload, kind, now)
+        return out
 
     def _own_echo(self, e: Entry) -> list[Output]:
         """An entry under our own name: our publication coming back, or somebody forging it.

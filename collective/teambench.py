@@ -19,7 +19,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterable, Sequence
 
-from collective.sim import generate
 from collective.sim.report import steps_x_n
 from collective.sim.team import LocalTeam, SimOptions
 from collective.sim.world import BUNDLED, World, WorldError, load_world
@@ -28,19 +27,8 @@ SIZES = (1, 2, 4, 8, 16)
 #: Generated maps of the default set: three 64x64 room maps (like MovingAI's
 #: room-64-64-8), two random floors and a maze with three-cell corridors.
 GENERATED = ("rooms:64:7:1", "rooms:64:7:2", "rooms:64:7:3", "scatter:48:10:1", "scatter:64:15:2", "maze:64:3:1")
-_GENERATORS: dict[str, Callable[[int, int, int], World]] = {
-    "rooms": generate.rooms, "maze": generate.maze, "scatter": generate.scatter}
-
-
 def bench_world(spec: str) -> World:
     """A bundled world, a world file, or a generated map spec (``rooms:64:7:1``)."""
-    kind, _, rest = spec.partition(":")
-    if kind in _GENERATORS and rest:
-        try:
-            side, size, seed = (int(p) for p in rest.split(":"))
-            return _GENERATORS[kind](side, size, seed)
-        except ValueError as err:
-            raise WorldError(spec, None, f"generated maps are {kind}:SIDE:SIZE:SEED with integers ({err})") from None
     return load_world(spec)
 
 

@@ -146,3 +146,35 @@ def test_published_entries_decode_to_what_the_board_holds():
     status = [o for o in puts if o.key.endswith("/status")]
     assert status and decode(status[0].payload)["v"] == "x"
     assert status[0].payload == encode_entry(m.board.blackboard.entry("status"))
+
+
+def test_a_token_is_announced_without_the_board_and_the_entries_behind_it_finish_the_turn():
+    from collective.member import ring_first
+
+    keys = ["collective/t/r2/bb/pose", "collective/t/r2/ring", "collective/t/bb/alive", "collective/t/r3/bb/map/0/0"]
+    assert ring_first(keys, str) == (["collective/t/r2/ring"],
+                                     ["collective/t/r2/bb/pose", "collective/t/bb/alive", "collective/t/r3/bb/map/0/0"])
+    # r1 passes the token with its new entries just ahead of it; r2 hears the token first.
+    members = ["r1", "r2"]
+    r1 = _member("r1", members)
+    board = MappingBoard(MappingConfig("r2", members, (2, 2, Heading.NORTH)))
+    r2 = Member(KEYS, "r2", board, Ring("t", "r2", members, now=1000.0, in_flight=0.05))
+    now = 1000.0
+    for m, other in ((r1, "r2"), (r2, "r1")):
+        m.heard(KEYS.alive(other), b"", "alive", now)
+    r1.board.blackboard.put("status", "news", "test")
+    puts = [o for o in r1.tick(now) if isinstance(o, Put)]
+    token = [p for p in puts if p.key.endswith("/ring")][-1]
+    seq = r2.board.blackboard.seq
+    said = r2.heard_ring(token.key, token.payload, now)
+    assert [o.key for o in said] == [KEYS.ring("r2")] and decode(said[0].payload)["kind"] == "taken"
+    assert r2.board.blackboard.seq == seq and r2.holding  # the board untouched; the turn not done
+    assert r2.tick(now) == []  # r1's entries are not in yet: wait for them
+    outputs = r2.heard_all([(p.key, p.payload, "put") for p in puts if not p.key.endswith("/ring")], now + 0.001)
+    assert r2.board.blackboard.read("status", owner="r1") == "news"
+    passed = [o for o in outputs if isinstance(o, Put) and o.key == KEYS.ring("r2")]
+    assert passed and decode(passed[-1].payload)["holder"] == "r1" and not r2.holding
+    assert not any(isinstance(o, Ask) for o in said + outputs)
+    entry = next(p for p in puts if p.key == "collective/t/r1/bb/status")
+    said = r2.heard_ring(entry.key, entry.payload, now)  # not a ring sample: refused, and said
+    assert r2.intake.rejected == 1 and any(isinstance(o, Say) and "not a ring message" in o.message for o in said)

@@ -3,6 +3,7 @@
 import os
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from collective.heading import Heading
@@ -103,3 +104,32 @@ def test_a_team_always_gets_as_many_robots_as_asked(markers, robots):
     w = parse_world("\n".join(rows) + "\n", "box", "box.world")
     poses = w.with_robots(robots, seed=3)
     assert len(poses) == robots and len({(x, y) for x, y, _ in poses}) == robots
+
+
+def test_generated_maps_load_by_their_spec_wherever_a_world_is_asked_for():
+    rooms = load_world("rooms:64:7:1")
+    assert rooms.blocked.shape == (64, 64) and (rooms.blocked == load_world("rooms:64:7:1").blocked).all()
+    assert not (rooms.blocked == load_world("rooms:64:7:2").blocked).all()
+    assert load_world("maze:40:3:1").blocked.shape == (40, 40)
+    with pytest.raises(WorldError, match="rooms:SIDE:SIZE:SEED"):
+        load_world("rooms:64:x:1")
+    with pytest.raises(WorldError, match="no such world file"):
+        load_world("hallways:64:7:1")
+
+
+def test_sonar_reach_tables_count_cells_to_the_first_wall():
+    from collective.sim.world import _reach_table
+
+    rng = np.random.default_rng(5)
+    for _ in range(30):
+        blocked = rng.random((int(rng.integers(1, 9)), int(rng.integers(1, 9)))) < 0.3
+        h, w = blocked.shape
+        for heading in Heading:
+            table = _reach_table(blocked, heading)
+            for y in range(h):
+                for x in range(w):
+                    k = 1
+                    while 0 <= x + k * heading.dx < w and 0 <= y + k * heading.dy < h \
+                            and not blocked[y + k * heading.dy, x + k * heading.dx]:
+                        k += 1
+                    assert table[y, x] == k, (blocked, heading, x, y)

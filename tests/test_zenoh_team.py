@@ -43,8 +43,13 @@ def test_killing_a_robot_loses_nothing_and_the_survivor_finishes(when):
     assert r["faults"][0]["robot"] == "r2" and r["faults"][0]["fault"] == "kill"
     assert r["coverage"] >= 0.99 and r["accuracy"] >= 0.99
     assert r["lost_entries"] == 0 and team.audited, team.lost()
-    # what r2 published before it died is still held, by the survivor
-    assert any(owner == "r2" and path.startswith("map/") for owner, path in team.audited["r1"])
+    # what r2 published before it died (the world heard it) is still held, by the survivor.
+    # (When r2 starts ahead of r1 it may cycle past step 25 before its first turn, and die
+    # having published nothing: then nothing of it may be held either.)
+    published = {(e.path, e.seq) for e in team.watcher.view().own("r2", "map/")}
+    held = {(e.path, e.seq) for e in team.final.own("r2", "map/")}
+    assert published == held, (published ^ held)
+    assert published or not any(owner == "r2" for owner, _ in team.audited["r1"])
 
 
 def test_a_hung_robot_is_skipped_and_the_others_finish():

@@ -6,8 +6,10 @@ import json
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import zenoh
+if TYPE_CHECKING:  # zenoh loads in to_config: reading settings (and `--help`) stays light
+    import zenoh
 
 MODES = ("peer", "client", "router")
 #: A zenoh endpoint: ``<protocol>/<address>[?<metadata>][#<config>]``.
@@ -54,6 +56,8 @@ class ZenohSettings:
 
     def to_config(self) -> zenoh.Config:
         """The zenoh.Config these settings describe."""
+        import zenoh
+
         if self.config_file:
             path = Path(self.config_file)
             if not path.is_file():
@@ -67,5 +71,10 @@ class ZenohSettings:
         config.insert_json5("listen/endpoints", json.dumps(self.listen))
         config.insert_json5("connect/endpoints", json.dumps(self.connect))
         config.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast_scouting))
+        if self.mode == "router" and not self.multicast_scouting:
+            # A router waits this long on opening for what scouting finds (500 ms by
+            # default); with multicast off nothing comes, and `collective sim` would start
+            # its robots half a second late.
+            config.insert_json5("scouting/delay", "0")
         config.insert_json5("transport/link/tx/lease", json.dumps(self.lease_ms))
         return config

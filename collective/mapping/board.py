@@ -16,31 +16,10 @@ from collective.blackboard import Entry
 from collective.body import BodySpec
 from collective.grid import DEFAULT_BOUND, FULL, Tile, TileError
 from collective.heading import Heading, step
-from collective.mapping.coordination import is_claim
-from collective.task import BoardPath, RobotSetup, Schema, is_pose, is_track
+from collective.mapping.declarations import SCHEMA
+from collective.task import RobotSetup, Schema, is_pose, is_track
 from collective.taskboard import TaskBoard
 from collective.teammap import MAP_SECTION, MergeRule, TeamMap, parse_tile_path
-
-#: The mapping task's own board paths (the runtime's pose, track, done ... come on top).
-SCHEMA = Schema((
-    BoardPath("map/*/*", "this robot's observations: a map tile of int8 cells (checked by the board)"),
-    BoardPath("sonar/*", "the side's sonar in inches this cycle (None: no echo)"),
-    BoardPath("light/*", "the side's light sensor this cycle"),
-    BoardPath("compass", "the compass bearing in degrees"),
-    BoardPath("heading", "the cardinal heading the compass says"),
-    BoardPath("mode", "perimeter, explore or done"),
-    BoardPath("met", "whether the robot met a teammate on the perimeter"),
-    BoardPath("hand", "which hand follows the wall on the perimeter pass"),
-    BoardPath("anchor", "the object that measures the robot's progress"),
-    BoardPath("motion", "the motion behaviors ask actuator management for"),
-    BoardPath("last_motion", "how the last motion went"),
-    BoardPath("claim", "the frontier stand exploration goes for and the steps still to go: [x, y, steps], "
-                       "or none (see collective.mapping.coordination)", is_claim),
-    BoardPath("make_room", "the teammate asked to step out of the way (or none)",
-              lambda v: None if v is None or isinstance(v, str) else f"{v!r} is not a robot name"),
-    BoardPath("status", "a few words on what the robot is doing"),
-    BoardPath("error", "the latest thing that went wrong"),
-))
 
 
 @dataclass
@@ -67,6 +46,8 @@ class MappingConfig:
 class MappingBoard(TaskBoard):
     """A task board plus the team map derived from the teammates' tiles."""
 
+    watched = (MAP_SECTION + "/",)
+
     def __init__(self, config: MappingConfig, clock: Callable[[], float] = time.time,
                  recovered: Iterable[Entry] = (), options: dict[str, object] | None = None,
                  schema: Schema = Schema(), body: BodySpec | None = None) -> None:
@@ -74,7 +55,6 @@ class MappingBoard(TaskBoard):
         ``body``: the body's spec, when it says more than the config's cell and sonar."""
         self.config = config
         self.map = TeamMap(config.robot, config.team, config.rule, config.bound)
-        self._checked: tuple[Entry, Tile] | None = None
         setup = RobotSetup(config.robot, list(config.team), config.start,
                            body or BodySpec(config.cell_inches, config.sonar_range_inches),
                            dict(options or {}), clock, list(recovered))
@@ -84,6 +64,8 @@ class MappingBoard(TaskBoard):
         """Take back this robot's own map layer and track after a restart."""
         super().recover(e)
         where = parse_tile_path(e.path)
+        if where is None and e.path.startswith(MAP_SECTION + "/"):
+            return f"{e.owner}/{e.path}: not a tile's path (map/<tx>/<ty>)"
         if where is not None:
             try:
                 tile = Tile.from_wire(e.value, self.config.bound)
@@ -102,6 +84,8 @@ class MappingBoard(TaskBoard):
             return why
         bound = self.config.bound
         where = parse_tile_path(e.path)
+        if where is None and e.path.startswith(MAP_SECTION + "/"):
+            return f"{e.owner}/{e.path}: not a tile's path (map/<tx>/<ty>)"
         if where is not None:
             try:
                 tile = Tile.from_wire(e.value, bound)
@@ -109,7 +93,6 @@ class MappingBoard(TaskBoard):
                 return f"{e.owner}/{e.path}: {err}"
             if (tile.tx, tile.ty) != where:
                 return f"{e.owner}/{e.path}: tile origin does not match its path"
-            self._checked = (e, tile)  # decoded once: on_entry takes it from here
         elif e.path == "pose":
             return None if is_pose(e.value, bound) is None else f"{e.owner}/pose: {is_pose(e.value, bound)}"
         elif e.path.startswith("track/") and is_track(e.value, bound) is not None:
@@ -117,18 +100,16 @@ class MappingBoard(TaskBoard):
         return None
 
     def on_entry(self, e: Entry) -> None:
-        if e.path.startswith(MAP_SECTION + "/"):
-            checked, self._checked = self._checked, None
-            if checked is not None and checked[0] is e:
-                self.map.add_tile(e.owner, checked[1], e.time)
-            else:
-                self.map.accept(e)
-        elif e.path.startswith("track/"):
-            for x, y in zip(e.value[::2], e.value[1::2]):
-                # Somebody drove through it, so it is free, whatever an echo said (a
-                # teammate seen before its pose arrived looks like a wall).
-                if self.map.own.get(x, y) == FULL:
-                    self.map.observe(x, y, 1, 0, 1, False, self.clock())
+        # Only teammates' stored tiles get here (watched), and those are checked before
+        # they are stored (check above): decoded without checking them again.
+        self.map.add_tile(e.owner, Tile.from_checked(e.value), e.time)
+
+    def on_walked(self, robot: str, cells: list[tuple[int, int]]) -> None:
+        for x, y in cells:
+            # Somebody drove through it, so it is free, whatever an echo said (a
+            # teammate seen before its pose arrived looks like a wall).
+            if self.map.own.get(x, y) == FULL:
+                self.map.observe(x, y, 1, 0, 1, False, self.clock())
 
     # -- own state ------------------------------------------------------------------------
     def set_pose(self, x: int, y: int, heading: Heading, writer: str = "actuators") -> None:

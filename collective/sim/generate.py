@@ -15,17 +15,20 @@ can be repeated anywhere:
   along its outer wall, facing any way (the property test of the team's done rule).
 
 Every map has a blocked border. Maps without start markers leave placement to
-:meth:`collective.sim.world.World.with_robots`, as MovingAI maps do.
+:meth:`collective.sim.world.World.with_robots`, as MovingAI maps do. A spec such as
+``rooms:64:7:1`` (``KIND:SIDE:SIZE:SEED``) names one wherever a world is asked for
+(:func:`from_spec`, :func:`collective.sim.world.load_world`).
 """
 
 from __future__ import annotations
 
 import random
+from typing import Callable
 
 import numpy as np
 
 from collective.heading import Heading
-from collective.sim.world import World
+from collective.sim.world import World, WorldError
 
 
 def _framed(height: int, width: int, fill: bool) -> np.ndarray:
@@ -150,3 +153,23 @@ def to_text(world: World) -> str:
     for x, y, h in world.starts:
         rows[y][x] = "^>v<"[h]
     return "\n".join("".join(r) for r in rows) + "\n"
+
+
+#: The generators a spec names, by kind.
+GENERATORS: dict[str, Callable[[int, int, int], World]] = {}
+
+
+def from_spec(spec: str) -> World | None:
+    """The map a ``KIND:SIDE:SIZE:SEED`` spec (``rooms:64:7:1``) names, or ``None`` if
+    ``spec`` is not one; raises :class:`WorldError` for a malformed one."""
+    kind, _, rest = spec.partition(":")
+    if kind not in GENERATORS or not rest:
+        return None
+    try:
+        side, size, seed = (int(p) for p in rest.split(":"))
+        return GENERATORS[kind](side, size, seed)
+    except ValueError as err:
+        raise WorldError(spec, None, f"generated maps are {kind}:SIDE:SIZE:SEED with integers ({err})") from None
+
+
+GENERATORS.update(rooms=rooms, maze=maze, scatter=scatter)

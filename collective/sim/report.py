@@ -7,7 +7,7 @@ team in one process and a team of processes over Zenoh are scored the same way.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Sequence
+from typing import ClassVar, Sequence
 
 import numpy as np
 
@@ -17,7 +17,7 @@ from collective.heading import Heading
 from collective.render import MapPicture
 from collective.sim.world import World
 from collective.task import Drawing
-from collective.teammap import compose, parse_tile_path
+from collective.teammap import MAP_SECTION, compose, parse_tile_path
 
 Pose = tuple[int, int, Heading]
 
@@ -119,6 +119,8 @@ class Timeline:
     _visits: dict[tuple[int, int], int] = field(init=False, default_factory=dict, repr=False)
     _poses: dict[str, Pose] = field(init=False, default_factory=dict, repr=False)
     _last_move: dict[str, int] = field(init=False, default_factory=dict, repr=False)
+    #: The paths :meth:`learn` takes anything from (a board listener can ask for only these).
+    PATHS: ClassVar[tuple[str, ...]] = (MAP_SECTION + "/",)
 
     def __post_init__(self) -> None:
         _, self._reach = _padded(self.world, self.world.reachable(self.starts))
