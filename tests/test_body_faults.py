@@ -20,7 +20,7 @@ import msgpack
 from collective.sim.zenoh_team import free_endpoint
 from collective.transport.config import ZenohSettings
 from collective.transport.keys import TeamKeys
-from collective.transport.link import open_session
+from collective.transport.link import TeamLink, open_session
 from collective.transport.monitoring import hear_team
 
 KEYS = TeamKeys("stems")
@@ -69,12 +69,14 @@ def test_a_stem_that_stops_answering_leaves_the_ring_at_once_and_says_why(tmp_pa
                 time.sleep(0.05)
             t_fault = fault_said()
             assert t_fault is not None, (tmp_path / "r1.log").read_text()[-2000:]
-            # r2 goes on alone: it holds the token itself and keeps publishing its board.
-            while time.monotonic() < t_fault + 5:
-                with lock:
-                    if sum(1 for t, k, key, p in events if key.startswith(KEYS.prefix + "/r2/bb/") and t > t_fault) >= 3:
-                        break
-                time.sleep(0.05)
+            # r2 goes on alone, and its board holds r1's fault (from r1's last put or a fetch).
+            link = TeamLink(watcher, KEYS, lambda s: None, watch=())
+            held = []
+            while time.monotonic() < t_fault + 10 and not held:
+                held = [r for r in link.fetch_from(KEYS.entry("r1", "fault"), 1.0) if r[2] == "r2"]
+                time.sleep(0.1)
+            link.close()
+            t_stop = time.monotonic()
         finally:
             for p in procs:
                 if p.poll() is None:
@@ -84,12 +86,12 @@ def test_a_stem_that_stops_answering_leaves_the_ring_at_once_and_says_why(tmp_pa
     with lock:
         gone = next(t for t, k, key, _ in events if k == "gone" and key == KEYS.alive("r1"))
         fault = [msgpack.unpackb(p) for t, k, key, p in events if key == KEYS.entry("r1", "fault")]
-        r2_after = sum(1 for t, k, key, p in events if key.startswith(KEYS.prefix + "/r2/bb/") and t > t_fault)
+        r2_gone = any(k == "gone" and key == KEYS.alive("r2") for t, k, key, _ in events if t < t_stop)
     log = (tmp_path / "r1.log").read_text()
     assert "body failure 1 in a row" in log and "body failure 3 in a row" in log, log[-2000:]
     assert fault and fault[-1]["v"].split(":")[0] in ("ReplyTimeoutError", "LinkDownError"), fault
     # Visible to the team within the ring's hop timeout of the robot giving its body up.
     print(f"r1's fault said to its liveliness gone: {1000 * (gone - t_fault):.1f} ms")
     assert gone - t_fault < HOP_TIMEOUT_S, (gone - t_fault)
-    assert r2_after >= 3
+    assert held and not r2_gone, (held, r2_gone)
     assert procs[0].returncode == 0  # it kept serving its board until told to stop, then stopped cleanly

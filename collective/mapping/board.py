@@ -100,9 +100,10 @@ class MappingBoard(TaskBoard):
         return None
 
     def on_entry(self, e: Entry) -> None:
-        # Only teammates' stored tiles get here (watched), and those are checked before
-        # they are stored (check above): decoded without checking them again.
-        self.map.add_tile(e.owner, Tile.from_checked(e.value), e.time)
+        # Teammates' stored tiles (watched; a task built on the map may watch more), checked
+        # before they are stored (check above): decoded without checking them again.
+        if e.path.startswith(MAP_SECTION + "/"):
+            self.map.add_tile(e.owner, Tile.from_checked(e.value), e.time)
 
     def on_walked(self, robot: str, cells: list[tuple[int, int]]) -> None:
         for x, y in cells:

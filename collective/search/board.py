@@ -193,6 +193,10 @@ def _key(path: str, section: str) -> int | None:
 class SearchBoard(MappingBoard):
     """The mapping board plus searched cells, sightings, found targets and claims."""
 
+    #: What teammates say that this board derives knowledge from: the map's tiles, and
+    #: the search's own paths (a board hears only what it watches).
+    watched = (*MappingBoard.watched, "searched/", "sighting/", "found/", "claim", "estimate")
+
     def __init__(self, setup: RobotSetup) -> None:
         self.light_range = setup.body.light_range_cells
         self.searched = Searched()
