@@ -37,14 +37,20 @@ def _framed(height: int, width: int, fill: bool) -> np.ndarray:
     return blocked
 
 
+def _lattice(side: int, width: int, what: str) -> tuple[int, int, np.ndarray]:
+    """A solid ``side`` x ``side`` map cut into ``n`` x ``n`` cells ``width`` wide with
+    one-cell walls between them: (period, n, blocked)."""
+    period = width + 1
+    n = (side - 1) // period
+    if n < 1:
+        raise ValueError(f"a {side}-cell map has no room for {width}-cell {what}")
+    return period, n, np.ones((side, side), dtype=bool)
+
+
 def rooms(side: int, room: int, seed: int, extra_doors: float = 0.5) -> World:
     """A ``side`` x ``side`` map of rooms ``room`` cells wide, walls between, doors joining them."""
     rng = random.Random(seed)
-    period = room + 1
-    n = (side - 1) // period
-    if n < 1:
-        raise ValueError(f"a {side}-cell map has no room for {room}-cell rooms")
-    blocked = np.ones((side, side), dtype=bool)
+    period, n, blocked = _lattice(side, room, "rooms")
     for i in range(n):
         for j in range(n):
             blocked[1 + i * period:1 + i * period + room, 1 + j * period:1 + j * period + room] = False
@@ -76,11 +82,7 @@ def rooms(side: int, room: int, seed: int, extra_doors: float = 0.5) -> World:
 def maze(side: int, corridor: int, seed: int) -> World:
     """A ``side`` x ``side`` perfect maze with corridors ``corridor`` cells wide."""
     rng = random.Random(seed)
-    period = corridor + 1
-    n = (side - 1) // period
-    if n < 1:
-        raise ValueError(f"a {side}-cell map has no room for {corridor}-cell corridors")
-    blocked = np.ones((side, side), dtype=bool)
+    period, n, blocked = _lattice(side, corridor, "corridors")
 
     def open_cell(i: int, j: int) -> None:
         blocked[1 + i * period:1 + i * period + corridor, 1 + j * period:1 + j * period + corridor] = False
