@@ -28,8 +28,9 @@ class TaskBoard:
     """A robot's blackboard, its pose and track, and its teammates' positions."""
 
     #: Prefixes of the teammates' paths :meth:`on_entry` derives knowledge from (the
-    #: runtime's own pose, track and liveliness come on top). ``None``: every entry. A
-    #: board that overrides ``on_entry`` and leaves this unset gets every entry.
+    #: runtime's own pose, track and liveliness come on top); ``None``: every entry. It
+    #: speaks for the ``on_entry`` of the class that sets it: a subclass that overrides
+    #: ``on_entry`` without setting it again gets every entry.
     watched: tuple[str, ...] | None = None
 
     def __init__(self, setup: RobotSetup, schema: Schema = Schema()) -> None:
@@ -51,7 +52,9 @@ class TaskBoard:
         # Each teammate's track chunk as last heard: a chunk only grows, so what is new in
         # the next version is its tail (see _walked).
         self._chunks: dict[tuple[str, str], list[int]] = {}
-        self.blackboard.subscribe(self._on_entry, self._wanted())
+        self._task_paths = self._task_watch()
+        self.blackboard.subscribe(self._on_entry, None if self._task_paths is None else
+                                  (*_RUNTIME_PATHS, *self._task_paths))
         for e in self.blackboard.restore_own(setup.recovered):
             if not e.deleted:
                 self.recover(e)
@@ -85,11 +88,13 @@ class TaskBoard:
         return 0
 
     # -- derived knowledge ---------------------------------------------------------------------
-    def _wanted(self) -> tuple[str, ...] | None:
-        """What this board's listener needs to hear: the runtime's paths and the task's."""
-        if self.watched is None and type(self).on_entry is not TaskBoard.on_entry:
-            return None
-        return (*_RUNTIME_PATHS, *(self.watched or ()))
+    def _task_watch(self) -> tuple[str, ...] | None:
+        """The prefixes the task's ``on_entry`` wants (``None``: every entry), as declared
+        by the class whose ``on_entry`` it is."""
+        owner = next(c for c in type(self).__mro__ if "on_entry" in c.__dict__)
+        if owner is TaskBoard:
+            return ()  # the task derives nothing: the runtime's own paths are enough
+        return owner.__dict__.get("watched")
 
     def _on_entry(self, e: Entry) -> None:
         if e.path in _MATE_PATHS and (e.owner != self.robot or e.path == "team/alive"):
@@ -104,7 +109,7 @@ class TaskBoard:
             if cells:
                 self.team_walked.update(cells)
                 self.on_walked(e.owner, cells)
-        if self.watched is None or e.path.startswith(self.watched):
+        if self._task_paths is None or e.path.startswith(self._task_paths):
             self.on_entry(e)
 
     def _walked(self, e: Entry) -> list[Cell]:

@@ -49,3 +49,21 @@ def test_a_map_path_that_names_no_tile_is_refused():
     tile = OccupancyGrid().tile(0, 0).to_wire()
     result = b.blackboard.merge([Entry("map/a/b", tile, "r2", 1, 1.0)])
     assert not result.accepted and "not a tile" in result.rejected[0][1]
+
+
+class _Hearing(MappingBoard):
+    """A board built on the mapping one that derives knowledge from more than tiles."""
+
+    def on_entry(self, e: Entry) -> None:
+        self.heard.append(e.path)
+        super().on_entry(e)
+
+
+def test_a_board_that_overrides_on_entry_hears_every_entry_unless_it_says_which():
+    b = _Hearing(MappingConfig("r1", ["r1", "r2"], (0, 0, Heading.NORTH), bound=100))
+    b.heard = []
+    tile = OccupancyGrid().tile(0, 0).to_wire()
+    b.blackboard.merge([Entry("mode", "explore", "r2", 1, 1.0), Entry("map/0/0", tile, "r2", 2, 1.0)])
+    assert b.heard == ["mode", "map/0/0"]
+    plain = board()  # the mapping board itself asks for its tiles only (and the runtime's paths)
+    assert plain._task_paths == ("map/",)

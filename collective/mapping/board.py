@@ -100,9 +100,11 @@ class MappingBoard(TaskBoard):
         return None
 
     def on_entry(self, e: Entry) -> None:
-        # Only teammates' stored tiles get here (watched), and those are checked before
-        # they are stored (check above): decoded without checking them again.
-        self.map.add_tile(e.owner, Tile.from_checked(e.value), e.time)
+        # Teammates' entries are checked before they are stored (check above), so a tile
+        # that gets here is decoded without checking it again. (A subclass may hear more
+        # than tiles: see watched.)
+        if e.path.startswith(MAP_SECTION + "/"):
+            self.map.add_tile(e.owner, Tile.from_checked(e.value), e.time)
 
     def on_walked(self, robot: str, cells: list[tuple[int, int]]) -> None:
         for x, y in cells:
