@@ -2,8 +2,8 @@
 
 Two threads share the board under one lock. The control thread runs the task's cycle
 as fast as the body answers (a simulated body prefetches each cycle's readings before
-the lock is taken, and the lock is let go while the body moves, so a cycle holds it
-only for the thinking). The asyncio loop thread carries the network: it feeds what
+the lock is taken, and the lock is let go while it moves, so a cycle holds it only for
+the thinking). The asyncio loop thread carries the network: it feeds what
 Zenoh delivers and the clock to the :class:`~collective.member.Member` (pure: intake,
 ring, publishing, answers) and carries out what the member says (puts, fetches, log
 lines), sleeping until the ring's next deadline or the next sample, whichever comes
@@ -11,9 +11,10 @@ first.
 
 The network goes first. A cycle is all Python and would keep the interpreter (and, with
 several robots on a few cores, the processor) from the thread a token arrives on: the
-control thread runs at a lower scheduling priority and the interpreter switches threads
-more often than its default (see CONTROL_NICE and SWITCH_INTERVAL), so that a robot busy
-mapping hands the token on about as fast as an idle one (``collective bench ring``).
+interpreter switches threads more often than its default, and with a simulated body the
+control thread runs at a lower scheduling priority (see SWITCH_INTERVAL, CONTROL_NICE),
+so that a robot busy mapping hands the token on about as fast as an idle one
+(``collective bench ring``).
 
 The process is composed by the command line (:func:`run_robot`): the task, the body and
 the Zenoh session are handed in, so the same node runs a simulated body, a BrainStem on
@@ -55,9 +56,10 @@ STOP_WAIT = 1.0
 #: A sample that only wakes the loop (the control thread wrote something worth a turn).
 _WAKE = Sample("", b"", "wake")
 #: How much lower the control thread's scheduling priority is than the network's (a
-#: nice increment, Linux): a token's arrival preempts thinking, in this robot and in its
-#: teammates on the same machine. Its cycles still get most of the processor when
-#: nothing else wants it.
+#: nice increment, Linux), for a robot whose body is a simulated one: a token's arrival
+#: preempts thinking, in this robot and in its teammates on the same machine; its cycles
+#: still get most of the processor when nothing else wants it. A body that times its own
+#: motions (a BrainStem's drive pulses) keeps the control thread's priority.
 CONTROL_NICE = 10
 #: The interpreter's thread switch interval in a robot process (default 5 ms): how long a
 #: thread that Zenoh wakes with a token may wait for a CPU-bound cycle to let it run.
@@ -67,10 +69,13 @@ SWITCH_INTERVAL = 0.001
 class _LetGo:
     """The body as the task's cycle sees it: the board lock is let go while the body works.
 
-    A motion takes as long as the body takes (a cell's drive on a real robot, a query to
-    the world in simulation); holding the board through it would keep teammates' entries
-    and the token waiting. Only the control thread calls the body, and only inside a
-    cycle, where it holds the lock (``node.in_cycle``).
+    For a body whose calls wait on something else (a simulated body's world, across the
+    network): holding the board through a motion would keep teammates' entries and the
+    token waiting on it. A body that times its motions itself (a BrainStem's drive
+    pulses) keeps the board instead, so that the network's work does not slip in between
+    a pulse's start and its stop (see ``RobotNode``'s ``remote_body``). Only the control
+    thread calls the body, and only inside a cycle, where it holds the lock
+    (``node.in_cycle``).
     """
 
     def __init__(self, body: Body, node: RobotNode) -> None:
@@ -117,9 +122,13 @@ class RobotNode:
     """A robot on the team's Zenoh network: task, body and session handed in."""
 
     def __init__(self, config: RobotConfig, task: Task, options: dict[str, Any], body: Body, spec: BodySpec,
-                 session: Any) -> None:
+                 session: Any, remote_body: bool = False) -> None:
         self.config, self.task, self.options, self.body, self.spec = config, task, options, body, spec
         self.session = session
+        #: The body waits on something else (a simulated body's world): the board is let go
+        #: while it works (_LetGo) and the control thread yields to the network (CONTROL_NICE).
+        #: A body that times its own motions keeps both.
+        self.remote_body = remote_body
         self.keys = TeamKeys(config.team)
         self.lock = threading.Lock()
         self.counters = Counters()
@@ -146,7 +155,8 @@ class RobotNode:
                 if own:
                     log.info("%s recovered %d own entries; resuming at %s", c.robot, len(own), start)
                 setup = RobotSetup(c.robot, list(c.members), start, self.spec, dict(self.options), None, own)
-                built = self.task.build(setup, _LetGo(self.body, self), _arbiter(c.arbiter))
+                built = self.task.build(setup, _LetGo(self.body, self) if self.remote_body else self.body,
+                                        _arbiter(c.arbiter))
                 self.board, self.cycle = built.board, built.cycle
                 options = ", ".join(f"{k}={v}" for k, v in self.options.items())
                 print(f"{c.robot}: task {self.task.name}{f' ({options})' if options else ''}, arbiter "
@@ -247,7 +257,8 @@ class RobotNode:
     # -- the control thread -------------------------------------------------------------------------
     def _control(self, link: TeamLink, loop: asyncio.AbstractEventLoop) -> None:
         """One cycle after another until stopped, done or faulted."""
-        _lower_priority(CONTROL_NICE)
+        if self.remote_body:
+            _lower_priority(CONTROL_NICE)
         failures = 0
         while not self._stop.is_set():
             if self.board.finished:
@@ -443,7 +454,8 @@ def run_robot(config: RobotConfig, stopping: Any) -> int:
             loop.call_soon_threadsafe(stop.set)
 
         stopping.on_stop(on_signal)
-        return await RobotNode(config, task, options, body, spec, session).run(stop)
+        node = RobotNode(config, task, options, body, spec, session, remote_body=config.body == "sim")
+        return await node.run(stop)
 
     with open_session(config.zenoh) as session, open_body(config, session, stopping) as body:
         if stopping.is_set():
