@@ -100,9 +100,8 @@ class MappingBoard(TaskBoard):
         return None
 
     def on_entry(self, e: Entry) -> None:
-        # Teammates' entries are checked before they are stored (check above), so a tile
-        # that gets here is decoded without checking it again. (A subclass may hear more
-        # than tiles: see watched.)
+        # Teammates' stored tiles (watched; a task built on the map may watch more), checked
+        # before they are stored (check above): decoded without checking them again.
         if e.path.startswith(MAP_SECTION + "/"):
             self.map.add_tile(e.owner, Tile.from_checked(e.value), e.time)
 
