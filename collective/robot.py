@@ -69,13 +69,10 @@ SWITCH_INTERVAL = 0.001
 class _LetGo:
     """The body as the task's cycle sees it: the board lock is let go while the body works.
 
-    For a body whose calls wait on something else (a simulated body's world, across the
-    network): holding the board through a motion would keep teammates' entries and the
-    token waiting on it. A body that times its motions itself (a BrainStem's drive
-    pulses) keeps the board instead, so that the network's work does not slip in between
-    a pulse's start and its stop (see ``RobotNode``'s ``remote_body``). Only the control
-    thread calls the body, and only inside a cycle, where it holds the lock
-    (``node.in_cycle``).
+    A motion takes as long as the body takes (a cell's drive on a real robot, a query to
+    the world in simulation); holding the board through it would keep teammates' entries
+    and the token waiting. Only the control thread calls the body, and only inside a
+    cycle, where it holds the lock (``node.in_cycle``).
     """
 
     def __init__(self, body: Body, node: RobotNode) -> None:
@@ -125,9 +122,9 @@ class RobotNode:
                  session: Any, remote_body: bool = False) -> None:
         self.config, self.task, self.options, self.body, self.spec = config, task, options, body, spec
         self.session = session
-        #: The body waits on something else (a simulated body's world): the board is let go
-        #: while it works (_LetGo) and the control thread yields to the network (CONTROL_NICE).
-        #: A body that times its own motions keeps both.
+        #: The body is a simulated one, behind the world's queries: the control thread
+        #: yields to the network (CONTROL_NICE). A body that times its own motions (a
+        #: BrainStem's drive pulses) keeps the control thread's priority.
         self.remote_body = remote_body
         self.keys = TeamKeys(config.team)
         self.lock = threading.Lock()
@@ -155,8 +152,7 @@ class RobotNode:
                 if own:
                     log.info("%s recovered %d own entries; resuming at %s", c.robot, len(own), start)
                 setup = RobotSetup(c.robot, list(c.members), start, self.spec, dict(self.options), None, own)
-                built = self.task.build(setup, _LetGo(self.body, self) if self.remote_body else self.body,
-                                        _arbiter(c.arbiter))
+                built = self.task.build(setup, _LetGo(self.body, self), _arbiter(c.arbiter))
                 self.board, self.cycle = built.board, built.cycle
                 options = ", ".join(f"{k}={v}" for k, v in self.options.items())
                 print(f"{c.robot}: task {self.task.name}{f' ({options})' if options else ''}, arbiter "
