@@ -191,6 +191,10 @@ class Member:
         """Whether this robot holds the token (then a cycle's changes are worth a wake-up)."""
         return self.ring.holding is not None
 
+    def due(self, now: float) -> bool:
+        """Whether this robot holds the token or is the next to take it (see :meth:`Ring.due`)."""
+        return self.ring.due(now)
+
     @property
     def bb(self):  # noqa: ANN201 (a Blackboard; typed loosely to keep tasks' boards duck-typed)
         return self.board.blackboard
@@ -225,14 +229,16 @@ class Member:
             if self._unsaid:
                 out.append(Say(f"rejected {self._unsaid} more samples (not each said: too many)", "rejected"))
                 self._unsaid = 0
-        for why in fresh:
+        # Taken one by one: a control thread taking entries in (heard_entries) may add
+        # reasons meanwhile, and a deque being added to cannot be iterated.
+        while fresh:
+            why = fresh.popleft()
             if said < SAY_PER_SECOND:
                 out.append(Say(f"rejected {why}", "rejected"))
                 said += 1
             else:
                 self._unsaid += 1
         self._said_in = (second, said)
-        fresh.clear()
         return out
 
     # -- inputs -----------------------------------------------------------------------------------
@@ -246,17 +252,40 @@ class Member:
             # Behaviors learn who is gone through the board, like everything else.
             bb.update("team/alive", sorted(self.ring.alive), "membership")
         elif isinstance(heard, HeardEntry):
-            e = heard.entry
-            if e.owner == self.robot:
-                out = self._own_echo(e)
-            else:
-                for _, why in bb.merge([e]).rejected:
-                    self.intake.reject(f"{key}: {why}")
-                if self.ring.awaiting is not None:  # holding the token, waiting for entries like this
-                    out = self._ring(self.ring.arrived(now, bb.version_vector(), bb.seq))
+            out = self._entry(key, heard.entry)
+            if heard.entry.owner != self.robot and self.ring.awaiting is not None:
+                # holding the token, waiting for entries like this
+                out = self._ring(self.ring.arrived(now, bb.version_vector(), bb.seq))
         elif isinstance(heard, HeardRing):
             out = self._ring(self.ring.receive(heard.message, now, bb.version_vector(), bb.seq))
         return self._rejected(now) + out
+
+    def _entry(self, key: str, e: Entry) -> list[Output]:
+        """A board entry heard: merged, or (under our own name) checked for forgery."""
+        if e.owner == self.robot:
+            return self._own_echo(e)
+        for _, why in self.bb.merge([e]).rejected:
+            self.intake.reject(f"{key}: {why}")
+        return []
+
+    def heard_entries(self, samples: Iterable[tuple[str, bytes, str]]) -> list[Output]:
+        """Samples (key, payload, kind) of board keys taken into the board without the ring.
+
+        For a driver taking teammates' entries in off the network's thread (between its
+        robot's control cycles), while that thread may be feeding :meth:`heard_ring` at
+        the same time: the ring is not touched, and rejections are said at the next
+        :meth:`heard_all` or :meth:`tick`. A holder waiting for entries goes on at its next
+        :meth:`tick`. A sample of another kind of key is refused (a driver's mistake).
+        Returns what to say about entries forged under our name.
+        """
+        out: list[Output] = []
+        for key, payload, kind in samples:
+            heard = self.intake.take(key, payload, kind)
+            if isinstance(heard, HeardEntry):
+                out += self._entry(key, heard.entry)
+            elif heard is not None:
+                self.intake.reject(f"{key}: not a board entry, taken as one")
+        return out
 
     def heard_ring(self, key: str, payload: bytes, now: float) -> list[Output]:
         """A sample of a ring key, taken without touching the board, so a driver need not
@@ -292,9 +321,9 @@ class Member:
                     f"republishing mine above it", "forged")]
 
     def tick(self, now: float) -> list[Output]:
-        """Time passes: the ring's timers."""
+        """Time passes: the ring's timers (and rejections not said yet, see :meth:`heard_entries`)."""
         bb = self.bb
-        return self._ring(self.ring.tick(now, bb.version_vector(), bb.seq))
+        return self._rejected(now) + self._ring(self.ring.tick(now, bb.version_vector(), bb.seq))
 
     def fetched(self, replies: Iterable[tuple[str, bytes]], now: float) -> list[Output]:
         """The replies to an :class:`Ask` (possibly none: the asking gave up)."""

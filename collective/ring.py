@@ -342,6 +342,14 @@ class Ring:
             return self._finish_turn(now, have, own_seq)
         return []
 
+    def due(self, now: float) -> bool:
+        """Whether this robot holds the token or is, as far as it knows, the next to be
+        handed it (a driver gets what its turn needs ready)."""
+        if self.holding is not None:
+            return True
+        holder = self.newest[2]
+        return bool(holder) and holder != self.me and holder in self.order and self._successor(holder, now) is None
+
     def next_deadline(self, now: float, own_seq: int) -> float:
         """The earliest time :meth:`tick` may act (``now`` when it would act at once), so a
         driver can sleep until then instead of polling."""

@@ -29,6 +29,7 @@ import os
 import signal
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass
 from typing import Any, Callable
 
@@ -36,10 +37,11 @@ from collective.blackboard import Entry
 from collective.body import Body, BodyError, BodySpec, MoveResult
 from collective.heading import Heading
 from collective.member import Ask, Intake, Member, Output, Put, Say, ring_first
+from collective.priority import BACKGROUND_NICE, lower_priority
 from collective.ring import IN_FLIGHT, Ring
 from collective.robot_config import PARENT_ENV, RobotConfig
 from collective.task import RobotSetup, Task
-from collective.transport.bridge import Inbox
+from collective.transport.bridge import INBOX_LIMIT, Inbox
 from collective.transport.codec import encode_entry
 from collective.transport.keys import TeamKeys
 from collective.transport.link import Sample, TeamLink
@@ -55,15 +57,24 @@ BODY_RETRIES = 2
 STOP_WAIT = 1.0
 #: A sample that only wakes the loop (the control thread wrote something worth a turn).
 _WAKE = Sample("", b"", "wake")
-#: How much lower the control thread's scheduling priority is than the network's (a
-#: nice increment, Linux), for a robot whose body is a simulated one: a token's arrival
-#: preempts thinking, in this robot and in its teammates on the same machine; its cycles
-#: still get most of the processor when nothing else wants it. A body that times its own
-#: motions (a BrainStem's drive pulses) keeps the control thread's priority.
-CONTROL_NICE = 10
+#: How much lower the control thread's scheduling priority is than the network's, for a
+#: robot whose body is a simulated one: a token's arrival preempts thinking, in this
+#: robot and in its teammates on the same machine. A body that times its own motions (a
+#: BrainStem's drive pulses) keeps the control thread's priority.
+CONTROL_NICE = BACKGROUND_NICE
 #: The interpreter's thread switch interval in a robot process (default 5 ms): how long a
 #: thread that Zenoh wakes with a token may wait for a CPU-bound cycle to let it run.
 SWITCH_INTERVAL = 0.001
+#: How long a teammate's entry may wait for the control thread to take it in, for a robot
+#: whose body is a simulated one; after that (a long motion, a starved or finished control
+#: thread) the network loop takes it in. Every turn puts a dozen entries on the wire, and
+#: taking them in costs each teammate about as much processor as the holder's whole turn:
+#: done by every network loop as they came, on a few cores, all the teammates woke at once
+#: and took the processor the holder needed. The control threads take them in at their
+#: lower priority, at the start of each cycle; only the robot whose turn is next (and the
+#: holder) takes them in on the network loop, so its turn does not wait on them. A
+#: BrainStem body's board takes them in as they come (0).
+INTAKE_LAG = 0.1
 
 
 class _LetGo:
@@ -126,6 +137,13 @@ class RobotNode:
         #: yields to the network (CONTROL_NICE). A body that times its own motions (a
         #: BrainStem's drive pulses) keeps the control thread's priority.
         self.remote_body = remote_body
+        self.intake_lag = INTAKE_LAG if remote_body else 0.0
+        #: Teammates' entries heard and not yet taken in (see INTAKE_LAG), with when they
+        #: came (monotonic). Bounded like an inbox; a flood wakes the network loop.
+        self._backlog: deque[tuple[float, Sample]] = deque(maxlen=INBOX_LIMIT)
+        self._deferring = False  # entries go to the backlog (once the control thread runs)
+        self._cycling = False  # the control thread is running cycles (not finished or faulted)
+        self._due = False  # holding the token or next to (Member.due), as of the loop's last look
         self.keys = TeamKeys(config.team)
         self.lock = threading.Lock()
         self.counters = Counters()
@@ -144,7 +162,8 @@ class RobotNode:
         inbox: Inbox[Sample] = Inbox(loop)
         self._inbox = inbox
         control: threading.Thread | None = None
-        with TeamLink(self.session, self.keys, inbox.push, c.robot, provider=self._answer) as link:
+        with TeamLink(self.session, self.keys, self._on_sample, c.robot, provider=self._answer, direct=True) as link:
+            self._link = link
             try:
                 alive, early = await self._wait_for_peers(inbox)
                 own, others = await asyncio.to_thread(self._recover, link)
@@ -170,6 +189,7 @@ class RobotNode:
                 control = threading.Thread(target=self._control, args=(link, loop), name=f"{c.robot}-control",
                                            daemon=True)
                 control.start()
+                self._deferring = self.intake_lag > 0
                 await self._serve(link, inbox, stop, early)
                 return 0
             finally:
@@ -207,7 +227,52 @@ class RobotNode:
         if self.member is None:
             return []  # still recovering: nothing of ours is worth handing out yet
         with self.lock:
+            self._take_in(self._link, whole=True)  # what the team said is part of the answer
             return self.member.answer(selector)
+
+    def _on_sample(self, sample: Sample) -> None:
+        """What Zenoh delivers (on its threads). A teammate's entry waits in the backlog for
+        the next control cycle (see INTAKE_LAG) unless the robot's turn is next or now, or
+        it runs no cycles; everything else wakes the network loop."""
+        if self._deferring and sample.key.split("/", 4)[3:4] == ["bb"]:
+            backlog = self._backlog
+            backlog.append((time.monotonic(), sample))
+            if self._due or not self._cycling or len(backlog) > INBOX_LIMIT // 2:
+                self._inbox.push(_WAKE)
+            return
+        self._inbox.push(sample)
+
+    def _take_in(self, link: TeamLink, whole: bool = False) -> None:
+        """The backlog into the board, off the network's thread (the lock held): the whole of
+        it, or until the robot takes the token (its turn then takes the rest in, with the
+        ring). A holder waiting for entries taken in here goes on at the loop's next tick."""
+        member, backlog = self.member, self._backlog
+        assert member is not None
+        said: list[Output] = []
+        while backlog and (whole or not member.holding):
+            sample = backlog.popleft()[1]
+            said += member.heard_entries([(sample.key, sample.payload, sample.kind)])
+        self._send(link, said)
+        if member.holding:
+            self._inbox.push(_WAKE)
+
+    def _backlog_for_loop(self) -> list[tuple[str, bytes, str]]:
+        """The backlog's entries for the network loop to take in now (the lock held): all of
+        them when the robot's turn is next or now (it needs them), when no cycle will take
+        them, or when the oldest has waited :attr:`intake_lag`; otherwise none."""
+        backlog = self._backlog
+        if not backlog or not (self._due or not self._cycling or time.monotonic() >= self._backlog_due()):
+            return []
+        out = []
+        while backlog:
+            sample = backlog.popleft()[1]
+            out.append((sample.key, sample.payload, sample.kind))
+        return out
+
+    def _backlog_due(self) -> float:
+        """When the network loop is to take the backlog in (monotonic; infinity if empty)."""
+        backlog = self._backlog
+        return backlog[0][0] + self.intake_lag if backlog else float("inf")
 
     def _recover(self, link: TeamLink) -> tuple[list[Entry], list[Entry]]:
         """Ask the team for everything it holds: our own entries back, and theirs."""
@@ -254,7 +319,7 @@ class RobotNode:
     def _control(self, link: TeamLink, loop: asyncio.AbstractEventLoop) -> None:
         """One cycle after another until stopped, done or faulted."""
         if self.remote_body:
-            _lower_priority(CONTROL_NICE)
+            lower_priority(CONTROL_NICE)
         failures = 0
         while not self._stop.is_set():
             if self.board.finished:
@@ -263,6 +328,7 @@ class RobotNode:
                 with self.lock:
                     resumed = self.task.done(self.board) is None and self.board.blackboard.take("done", "runtime")
                 if not resumed:
+                    self._cycling = False
                     self._stop.wait(0.05)
                     continue
             try:
@@ -270,6 +336,8 @@ class RobotNode:
                 if begin is not None:
                     begin()  # this cycle's readings, fetched before taking the lock
                 with self.lock:
+                    self._cycling = True
+                    self._take_in(link)
                     self.in_cycle = True
                     try:
                         self.cycle.run(self.board)
@@ -290,6 +358,7 @@ class RobotNode:
                 if not isinstance(err, BodyError):
                     log.exception("%s: the task's cycle failed", self.config.robot)
                 self.counters.failures += 1
+                self._cycling = False
                 failures += 1
                 if failures <= BODY_RETRIES + 1:
                     log.warning("%s: body failure %d in a row: %s", self.config.robot, failures, err)
@@ -339,7 +408,7 @@ class RobotNode:
             while not stop.is_set():
                 now = time.time()
                 with self.lock:
-                    wait = min(member.next_deadline(now) - now, 0.5)
+                    wait = min(member.next_deadline(now) - now, 0.5, self._backlog_due() - time.monotonic())
                 samples = pending + (await inbox.batch(timeout=max(wait, 0.0)) if wait > 0 else inbox.drain())
                 pending = []
                 now = time.time()
@@ -347,8 +416,11 @@ class RobotNode:
                 for s in ring:  # without the board: a token's "taken" goes out at once
                     self._send(link, member.heard_ring(s.key, s.payload, now))
                 with self.lock:
-                    outputs = member.heard_all(((s.key, s.payload, s.kind) for s in rest), now)
+                    self._due = member.due(now)
+                    entries = self._backlog_for_loop()
+                    outputs = member.heard_all(entries + [(s.key, s.payload, s.kind) for s in rest], now)
                     asks = self._send(link, outputs + member.tick(now))
+                    self._due = member.due(now)
                 await self._ask(link, asks)
         finally:
             stopping.cancel()
@@ -383,16 +455,6 @@ class RobotNode:
 
 def _key(sample: Sample) -> str:
     return sample.key
-
-
-def _lower_priority(increment: int) -> None:
-    """Lower the calling thread's scheduling priority by ``increment`` (Linux: a thread has
-    a nice value of its own; elsewhere nothing changes)."""
-    try:
-        tid = threading.get_native_id()
-        os.setpriority(os.PRIO_PROCESS, tid, os.getpriority(os.PRIO_PROCESS, tid) + increment)
-    except (AttributeError, OSError) as err:
-        log.info("could not lower the control thread's priority: %s", err)
 
 
 def _follow_parent(robot: str) -> None:

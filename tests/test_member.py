@@ -178,3 +178,17 @@ def test_a_token_is_announced_without_the_board_and_the_entries_behind_it_finish
     entry = next(p for p in puts if p.key == "collective/t/r1/bb/status")
     said = r2.heard_ring(entry.key, entry.payload, now)  # not a ring sample: refused, and said
     assert r2.intake.rejected == 1 and any(isinstance(o, Say) and "not a ring message" in o.message for o in said)
+
+
+def test_entries_taken_in_without_the_ring_are_merged_and_rejections_said_later():
+    r1, r2 = _pair()
+    r1.board.blackboard.put("status", "news", "test")
+    puts = [o for o in r1.tick(1000.0) if isinstance(o, Put) and "/bb/" in o.key]
+    ring_before = (r2.ring.holding, r2.ring.awaiting, r2.ring.newest)
+    bad = ("collective/t/r1/bb/status", b"\xc1", "put")  # not msgpack
+    said = r2.heard_entries([(p.key, p.payload, "put") for p in puts] + [bad, (KEYS.ring("r1"), b"", "put")])
+    assert r2.board.blackboard.read("status", owner="r1") == "news"
+    assert said == [] and (r2.ring.holding, r2.ring.awaiting, r2.ring.newest) == ring_before
+    assert r2.intake.rejected == 2  # the garbage, and a ring sample taken as an entry
+    later = r2.tick(1000.0)
+    assert sum(isinstance(o, Say) and o.kind == "rejected" for o in later) == 2

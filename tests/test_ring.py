@@ -300,3 +300,21 @@ def test_a_token_taken_without_the_board_is_announced_at_once_and_decided_with_i
     assert effects == [Announce(Taken("t", 1, 1, "r2"))] and ring.holding is not None
     effects = ring.tick(0.001, {"r1": 10}, 3)  # nothing missing after all: on with the turn
     assert effects[0] == PublishOwn(0) and effects[1].token.holder == "r1"
+
+
+def test_a_robot_is_due_while_it_holds_the_token_or_is_next_to_take_it():
+    net = Net(["r1", "r2", "r3", "r4"])
+    kick(net)
+    seen, nexts = 0, 0
+    for _ in range(200):
+        net.advance(0.001)
+        holder = next((n for n, r in net.rings.items() if r.holding is not None), None)
+        if holder is None:
+            continue
+        following = net.names[(net.names.index(holder) + 1) % 4]
+        due = {n for n, r in net.rings.items() if r.due(net.now)}
+        # the holder, and whoever has heard the token handed to its predecessor: never more
+        assert holder in due and due <= {holder, following}, (holder, due)
+        seen += 1
+        nexts += following in due
+    assert seen > 20 and nexts > 0

@@ -73,20 +73,27 @@ class TeamLink:
 
     def __init__(self, session: zenoh.Session, keys: TeamKeys, sink: Callable[[Sample], None],
                  robot: str | None = None, provider: Provider | None = None,
-                 watch: Iterable[str] = ("bb", "ring", "alive"), stamps: bool = False) -> None:
+                 watch: Iterable[str] = ("bb", "ring", "alive"), stamps: bool = False, direct: bool = False) -> None:
         self.session, self.keys, self.robot = session, keys, robot
         self._sink = sink  # e.g. an Inbox's push: called on Zenoh's threads
         self._stamps = stamps
         self._declared: list[object] = []
         self.bytes_sent = 0
         watch = set(watch)
+        # With ``direct`` the sink is called on the Zenoh thread that received the sample
+        # (a sink that only appends to a queue, like a robot's): by default zenoh-python
+        # hands each sample to a Python thread of its own first, one more thread to be
+        # woken (and, on a busy machine, to wait for a processor) before a token reaches
+        # its holder. A process whose interpreter is busy (the world) keeps the default,
+        # so that Zenoh's threads never wait for it.
+        on_sample = zenoh.handlers.Callback(self._on_sample, indirect=not direct)
         if "bb" in watch:
-            self._declared.append(session.declare_subscriber(keys.board(), self._on_sample))
+            self._declared.append(session.declare_subscriber(keys.board(), on_sample))
         if "ring" in watch:
-            self._declared.append(session.declare_subscriber(keys.ring(), self._on_sample))
+            self._declared.append(session.declare_subscriber(keys.ring(), on_sample))
         if "alive" in watch:
             self._declared.append(session.liveliness().declare_subscriber(
-                keys.alive(), self._on_liveliness, history=True))
+                keys.alive(), zenoh.handlers.Callback(self._on_liveliness, indirect=not direct), history=True))
         if provider is not None:
             self._provider = provider
             self._declared.append(session.declare_queryable(keys.board(), self._on_query))

@@ -19,12 +19,13 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
+from typing import Any, Callable
 
 from collective.blackboard import Blackboard
 from collective.heading import Heading
 from collective.member import HeardRing, Intake
 from collective.observer import TeamObserver
+from collective.priority import lower_priority
 from collective.render import MapPicture
 from collective.ring import IDLE_HOLD, Taken, Token
 from collective.robot_config import PARENT_ENV, RobotConfig, robot_toml
@@ -167,6 +168,7 @@ class ZenohTeam:
         self._pending = list(self.faults)
         self.started = threading.Event()
         self.bytes_seen = 0
+        self._lowered: set[int] = set()  # threads lowered by _background
         self.audited: dict[str, dict[tuple[str, str], int]] = {}  # responder -> what it held
 
     # -- processes ----------------------------------------------------------------------
@@ -277,8 +279,27 @@ class ZenohTeam:
         """Samples of the team this process could not make sense of."""
         return self.watcher.rejected + self._intake.rejected
 
+    def _background(self) -> None:
+        """Lower the calling thread's priority, once (a Zenoh thread serving bodies or watching)."""
+        if threading.get_ident() not in self._lowered:
+            self._lowered.add(threading.get_ident())
+            lower_priority()
+
+    def _serve_body(self, robot: str, op: str, args: dict[str, Any]) -> Any:
+        """A body request (on Zenoh's thread). A simulated body is part of its robot's control
+        loop, whose thinking runs below the network (collective.robot's CONTROL_NICE): the
+        world's answering runs there too, or the loop's other half competes with the ring."""
+        self._background()
+        return self.world.handle(robot, op, args)
+
     def _on_sample(self, sample: Sample) -> None:
-        """Every sample of the team (on Zenoh's threads)."""
+        """Every sample of the team (on Zenoh's threads).
+
+        Watching is bookkeeping the robots do not wait for (hops are timed by the router's
+        stamps, taken before any Python runs): the threads doing it give way to the
+        robots' networks on a shared machine (a decoded entry costs about what it costs a
+        robot, and the world hears every robot's)."""
+        self._background()
         self.bytes_seen += len(sample.payload)
         with self._lock:
             heard = self.watcher.take(sample.key, sample.payload, sample.kind)
@@ -304,7 +325,7 @@ class ZenohTeam:
             world = self.world = WorldService(opts.world, self.starts, self.names, NOISE[opts.noise], opts.seed,
                                               self._on_cycle)
             try:
-                with BodyServer(session, self.keys, world.handle), \
+                with BodyServer(session, self.keys, self._serve_body), \
                         TeamLink(session, self.keys, self._on_sample, watch=("bb", "ring"), stamps=True) as link:
                     self.link = link
                     if self._before_robots is not None:
