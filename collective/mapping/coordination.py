@@ -40,6 +40,8 @@ GAIN = 10
 NEAR = 6
 SEARCH_FROM = 18
 SEARCH_GROWTH = 3
+#: A claim's discount runs over this many cells, in whole sevenths.
+_SPAN = CLAIM_FAR - CLAIM_NEAR
 
 
 @dataclass(frozen=True)
@@ -72,14 +74,45 @@ def read_claim(robot: str, value: Any) -> Claim | None:
     return Claim(robot, (value[0], value[1]), value[2])
 
 
+def _discounts(xs: np.ndarray, ys: np.ndarray, claims: Sequence[Claim]) -> np.ndarray:
+    """Per stand (rows) and claim (columns), the claim's discount in sevenths (whole
+    numbers, so that sums are exact): all of it within CLAIM_NEAR, none at CLAIM_FAR."""
+    cx = np.array([c.cell[0] for c in claims])
+    cy = np.array([c.cell[1] for c in claims])
+    d = np.abs(xs[:, None] - cx) + np.abs(ys[:, None] - cy)
+    return np.clip(CLAIM_FAR - d, 0, _SPAN)
+
+
 def worth(xs: np.ndarray, ys: np.ndarray, steps: np.ndarray, claims: Sequence[Claim], robot: str) -> np.ndarray:
     """Each stand's utility in [0, 1] for ``robot``, which would get there in ``steps``."""
-    utility = np.ones(len(xs))
-    for c in claims:
-        d = np.abs(xs - c.cell[0]) + np.abs(ys - c.cell[1])
-        discount = np.clip((CLAIM_FAR - d) / (CLAIM_FAR - CLAIM_NEAR), 0.0, 1.0)
-        utility -= np.where(c.beats(steps, robot), discount, 0.0)
-    return utility
+    if not claims:
+        return np.ones(len(xs))
+    ahead = np.array([c.steps for c in claims])
+    lower = np.array([c.robot < robot for c in claims])
+    beats = (ahead < steps[:, None]) | ((ahead == steps[:, None]) & lower)
+    return np.maximum(_SPAN - (_discounts(xs, ys, claims) * beats).sum(axis=1), 0) / _SPAN
+
+
+def best_beyond(xs: np.ndarray, ys: np.ndarray, here: Cell, farther: int, claims: Sequence[Claim]) -> float:
+    """The most (utility minus cost, as :func:`choose` counts it) that any of the stands
+    ``xs``, ``ys`` could be worth to a robot at ``here``, if each is more than ``farther``
+    cycles away (``-inf``: none can be worth anything).
+
+    A stand takes at least its Manhattan distance, and ``farther`` + 1, to reach; a claim
+    whose claimant has fewer steps than that to go comes first there whatever the robot's
+    real way, so its discount is certain. This bound lets a search stop as soon as no
+    stand beyond it can do better, instead of growing to the whole map, and lets a robot
+    whose every stand is surely a teammate's stand by without searching at all.
+    """
+    if not len(xs):
+        return -np.inf
+    low = np.maximum(np.abs(xs - here[0]) + np.abs(ys - here[1]), farther + 1)
+    utility = np.full(len(xs), float(_SPAN))
+    if claims:
+        sure = np.array([c.steps for c in claims]) < low[:, None]
+        utility -= (_discounts(xs, ys, claims) * sure).sum(axis=1)
+    value = np.where(utility > 0, GAIN * utility / _SPAN - low, -np.inf)
+    return float(value.max())
 
 
 @dataclass
@@ -104,21 +137,30 @@ def choose(planner: Planner, view: OccupancyGrid, here: Cell, heading: Heading, 
         if view.get(*cell) == EMPTY and planner.is_stand(view, cell, blocked) \
                 and worth(np.array([cell[0]]), np.array([cell[1]]), np.array([float(cycles)]), claims, robot)[0] >= 1:
             return Choice(cell, [cell])
+    stands: tuple[np.ndarray, np.ndarray] | None = None  # every stand of the map, when first needed
     limit = SEARCH_FROM
     found = planner.near(view, here, heading, NEAR, blocked)
     while True:
         xs, ys, steps = found.reached_stands()
+        target, best = None, -np.inf
         if len(xs):
             utility = worth(xs, ys, steps, claims, robot)
             value = np.where(utility > 0, GAIN * utility - steps, -np.inf)
-            best = int(np.argmax(value))
-            # A stand beyond the search radius is worth at most GAIN - limit.
-            if value[best] > -np.inf and (value[best] >= GAIN - found.limit or found.complete):
-                target = (int(xs[best]), int(ys[best]))
-                return Choice(target, found.path(target))
-            if found.complete:
-                return Choice(None, [], standby=True)
-        elif found.complete:
-            return Choice(None, [])
+            i = int(np.argmax(value))
+            if value[i] > -np.inf:
+                target, best = (int(xs[i]), int(ys[i])), value[i]
+        if found.complete:
+            return Choice(target, found.path(target)) if target else Choice(None, [], standby=len(xs) > 0)
+        if target is not None and best >= GAIN - found.limit - 1:
+            return Choice(target, found.path(target))  # no stand beyond can do better
+        if stands is None:
+            stands = planner.stands(view)
+        far = ~found.reached(*stands)
+        beyond = best_beyond(stands[0][far], stands[1][far], here, found.limit, claims)
+        if target is not None and best >= beyond:
+            return Choice(target, found.path(target))
+        if target is None and beyond == -np.inf:
+            # Every stand left is surely a teammate's: stand by (none at all: nothing is left).
+            return Choice(None, [], standby=len(xs) > 0 or bool(far.any()))
         found = planner.reach(view, here, heading, limit, blocked)
         limit *= SEARCH_GROWTH

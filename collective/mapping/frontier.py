@@ -33,10 +33,14 @@ def frontier_mask(view: OccupancyGrid) -> tuple[np.ndarray, int, int]:
     team-frame coordinate of its [0, 0]."""
     ox, oy = view.origin
     h, w = view.cells.shape
-    around = view.window(ox - 1, oy - 1, w + 2, h + 2)
+    return _frontier(view.window(ox - 1, oy - 1, w + 2, h + 2)), ox, oy
+
+
+def _frontier(around: np.ndarray) -> np.ndarray:
+    """The frontier cells of a box, from its cells with a one-cell margin."""
     unknown = around == UNKNOWN
     near_unknown = unknown[:-2, 1:-1] | unknown[2:, 1:-1] | unknown[1:-1, :-2] | unknown[1:-1, 2:]
-    return (around[1:-1, 1:-1] == EMPTY) & near_unknown, ox, oy
+    return (around[1:-1, 1:-1] == EMPTY) & near_unknown
 
 
 def has_frontier(view: OccupancyGrid) -> bool:
@@ -67,6 +71,8 @@ def _sight_stands(around: np.ndarray, sight: int) -> np.ndarray:
     from which a sonar, along a row or a column, reaches an unknown cell ``sight`` cells
     away or nearer over known-empty cells. Standing there the robot learns that cell, so
     it need not drive up to every unknown wall cell it has seen the floor beside."""
+    if sight == 1:
+        return _frontier(around)  # the same cells, in a few array operations
     empty = around == EMPTY
     out = np.zeros(around.shape, dtype=bool)
     for grid, flip in ((around, False), (around, True), (around.T, False), (around.T, True)):
@@ -114,6 +120,15 @@ class Reach:
         ok[self.start[1] - self.y0, self.start[0] - self.x0] = False
         i, j = np.nonzero(ok)
         return j + self.x0, i + self.y0, self.dist[i, j]
+
+    def reached(self, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+        """Which of the cells ``xs``, ``ys`` the search reached."""
+        h, w = self.dist.shape
+        i, j = ys - self.y0, xs - self.x0
+        inside = (i >= 0) & (i < h) & (j >= 0) & (j < w)
+        out = np.zeros(len(xs), dtype=bool)
+        out[inside] = np.isfinite(self.dist[i[inside], j[inside]])
+        return out
 
     def path(self, target: Cell) -> list[Cell]:
         """The cells of a quickest way to ``target`` (start excluded)."""
@@ -184,6 +199,15 @@ class Planner:
         state_dist[cells] = found.reshape(-1, 4)
         dist = state_dist.min(axis=1).reshape(h, w)
         return Reach(start, x0, y0, dist, state_dist.reshape(-1), stands, limit, complete)
+
+    def stands(self, view: OccupancyGrid) -> tuple[np.ndarray, np.ndarray]:
+        """The x and y of every stand of the whole map as far as the map alone says (no
+        teammate in the way, no stand spent): every stand a search can find is among them."""
+        ox, oy = view.origin
+        h, w = view.cells.shape
+        m = self.sight
+        i, j = np.nonzero(_sight_stands(view.window(ox - m, oy - m, w + 2 * m, h + 2 * m), m))
+        return j + ox, i + oy
 
     def is_stand(self, view: OccupancyGrid, cell: Cell, blocked: Collection[Cell] = ()) -> bool:
         """Whether ``cell`` is a stand as this planner's searches count them."""
