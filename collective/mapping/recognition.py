@@ -109,6 +109,7 @@ class ObjectRecognition:
         #: Every reachable stand is a teammate's: hold still until the claims change.
         self.standby = False
         self._seen_claims: set[tuple[str, Cell]] = set()
+        self._claims_read: tuple[int, list[Claim]] = (-1, [])
         self.planner: Planner | None = None
 
     # -- the behavior protocol ------------------------------------------------------------
@@ -269,9 +270,12 @@ class ObjectRecognition:
         return self.planner
 
     def _claims(self, board: MappingBoard) -> list[Claim]:
-        """The live teammates' claims (a dead or silent robot's lapse with its liveliness)."""
-        return [c for r in board.teammates()
-                if (c := read_claim(r, board.blackboard.read("claim", owner=r))) is not None]
+        """The live teammates' claims (a dead or silent robot's lapse with its liveliness),
+        read once a cycle: teammates' entries do not change while a cycle runs."""
+        if self._claims_read[0] != self.cycles:
+            self._claims_read = (self.cycles, [c for r in board.teammates()
+                                               if (c := read_claim(r, board.blackboard.read("claim", owner=r)))])
+        return self._claims_read[1]
 
     def _blocked(self, board: MappingBoard) -> set[Cell]:
         return {(x, y) for x, y, _ in board.teammates().values()} | self.obstructions.cells(self.cycles)
