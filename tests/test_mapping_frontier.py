@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 
 from collective.grid import EMPTY, FULL, UNKNOWN, OccupancyGrid
 from collective.heading import Heading, step
+from collective.mapping.coordination import GAIN, Claim, best_beyond, choose, worth
 from collective.mapping.frontier import Planner, is_stand
 
 
@@ -91,3 +92,43 @@ def test_a_stand_sees_the_unknown_along_a_row_and_not_through_a_body():
     planner.spent.add((5, 1))
     xs, _, _ = planner.reach(view, (1, 1), Heading.EAST, 40).reached_stands()
     assert 5 not in xs.tolist() and 9 in xs.tolist()
+
+
+big_maps = st.integers(0, 10 ** 6).map(lambda seed: np.random.default_rng(seed).choice(
+    np.array([UNKNOWN, EMPTY, EMPTY, EMPTY, EMPTY, EMPTY, FULL], dtype=np.int8), size=(40, 44)))
+claim_sets = st.lists(st.tuples(st.integers(0, 43), st.integers(0, 39), st.integers(0, 60)), max_size=6)
+
+
+@settings(max_examples=60, deadline=None, derandomize=True, database=None)
+@given(cells=big_maps, heading=st.sampled_from(list(Heading)), raw=claim_sets)
+def test_a_choice_that_stops_searching_early_is_as_good_as_searching_everything(cells, heading, raw):
+    """The bounded search (stopped as soon as no stand beyond can do better) picks a
+    stand worth as much as the best of a search of the whole map, and stands by exactly
+    when that search finds every reachable stand a teammate's."""
+    cells = cells.copy()
+    here = (20, 20)
+    cells[here[1], here[0]] = EMPTY
+    view = grid_of(cells)
+    claims = [Claim(f"r{k + 2}", (x, y), s) for k, (x, y, s) in enumerate(raw)]
+    got = choose(Planner(sight=1), view, here, heading, "r1", claims)
+    whole = Planner(sight=1).reach(view, here, heading, 10 ** 4)
+    assert whole.complete
+    xs, ys, steps = whole.reached_stands()
+    value = np.where((u := worth(xs, ys, steps, claims, "r1")) > 0, GAIN * u - steps, -np.inf)
+    best = value.max(initial=-np.inf)
+    if got.target is None:
+        assert best == -np.inf and got.standby == bool(len(xs))
+    else:
+        i = next(k for k in range(len(xs)) if (xs[k], ys[k]) == got.target)
+        assert value[i] == best
+        assert len(got.path) <= steps[i]  # the path to it is a quickest one (turns are not cells)
+
+
+def test_a_stand_beyond_the_search_is_bounded_by_its_distance_and_the_claims_that_surely_come_first():
+    xs, ys = np.array([30]), np.array([0])
+    assert best_beyond(xs, ys, (0, 0), 5, []) == GAIN - 30
+    assert best_beyond(xs, ys, (0, 0), 40, []) == GAIN - 41  # at least the radius, plus one
+    sure = [Claim("r2", (30, 1), 4)]  # four cycles from it, while we need thirty at least
+    assert best_beyond(xs, ys, (0, 0), 5, sure) == -np.inf
+    unsure = [Claim("r2", (30, 1), 35)]  # might come after us: not counted
+    assert best_beyond(xs, ys, (0, 0), 5, unsure) == GAIN - 30
