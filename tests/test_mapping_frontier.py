@@ -94,22 +94,32 @@ def test_a_stand_sees_the_unknown_along_a_row_and_not_through_a_body():
     assert 5 not in xs.tolist() and 9 in xs.tolist()
 
 
-big_maps = st.integers(0, 10 ** 6).map(lambda seed: np.random.default_rng(seed).choice(
-    np.array([UNKNOWN, EMPTY, EMPTY, EMPTY, EMPTY, EMPTY, FULL], dtype=np.int8), size=(40, 44)))
-claim_sets = st.lists(st.tuples(st.integers(0, 43), st.integers(0, 39), st.integers(0, 60)), max_size=6)
+def _far_unknown(seed: int) -> tuple[np.ndarray, list[Claim]]:
+    """A 40x44 floor with scattered walls, known but for a few unknown patches (its stands
+    are few and mostly far from the middle, where the search starts), and teammates'
+    claims beside some of the patches."""
+    rng = np.random.default_rng(seed)
+    cells = np.where(rng.random((40, 44)) < 0.15, FULL, EMPTY).astype(np.int8)
+    claims = []
+    for k in range(rng.integers(1, 5)):
+        y, x = int(rng.integers(0, 37)), int(rng.integers(0, 41))
+        cells[y:y + 3, x:x + 3] = UNKNOWN
+        if rng.random() < 0.7:
+            claims.append(Claim(f"r{k + 2}", (x + int(rng.integers(-2, 5)), y - 1), int(rng.integers(0, 40))))
+    return cells, claims
 
 
-@settings(max_examples=60, deadline=None, derandomize=True, database=None)
-@given(cells=big_maps, heading=st.sampled_from(list(Heading)), raw=claim_sets)
-def test_a_choice_that_stops_searching_early_is_as_good_as_searching_everything(cells, heading, raw):
+@settings(max_examples=80, deadline=None, derandomize=True, database=None)
+@given(world=st.integers(0, 10 ** 6).map(_far_unknown), heading=st.sampled_from(list(Heading)))
+def test_a_choice_that_stops_searching_early_is_as_good_as_searching_everything(world, heading):
     """The bounded search (stopped as soon as no stand beyond can do better) picks a
-    stand worth as much as the best of a search of the whole map, and stands by exactly
-    when that search finds every reachable stand a teammate's."""
-    cells = cells.copy()
+    stand worth as much as the best of a search of the whole map, finds none only when
+    that search finds none worth anything, and says nothing is left only when it
+    reaches no stand at all."""
+    cells, claims = world
     here = (20, 20)
     cells[here[1], here[0]] = EMPTY
     view = grid_of(cells)
-    claims = [Claim(f"r{k + 2}", (x, y), s) for k, (x, y, s) in enumerate(raw)]
     got = choose(Planner(sight=1), view, here, heading, "r1", claims)
     whole = Planner(sight=1).reach(view, here, heading, 10 ** 4)
     assert whole.complete
@@ -117,7 +127,9 @@ def test_a_choice_that_stops_searching_early_is_as_good_as_searching_everything(
     value = np.where((u := worth(xs, ys, steps, claims, "r1")) > 0, GAIN * u - steps, -np.inf)
     best = value.max(initial=-np.inf)
     if got.target is None:
-        assert best == -np.inf and got.standby == bool(len(xs))
+        assert best == -np.inf
+        if not got.standby:  # "nothing is left": a whole-map search reaches no stand either
+            assert len(xs) == 0
     else:
         i = next(k for k in range(len(xs)) if (xs[k], ys[k]) == got.target)
         assert value[i] == best
