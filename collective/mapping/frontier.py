@@ -33,11 +33,12 @@ def frontier_mask(view: OccupancyGrid) -> tuple[np.ndarray, int, int]:
     team-frame coordinate of its [0, 0]."""
     ox, oy = view.origin
     h, w = view.cells.shape
-    return _frontier(view.window(ox - 1, oy - 1, w + 2, h + 2)), ox, oy
+    return frontier_cells(view.window(ox - 1, oy - 1, w + 2, h + 2)), ox, oy
 
 
-def _frontier(around: np.ndarray) -> np.ndarray:
-    """The frontier cells of a box, from its cells with a one-cell margin."""
+def frontier_cells(around: np.ndarray) -> np.ndarray:
+    """The frontier cells of a box (known empty, next to an unknown cell), from its cells
+    with a one-cell margin."""
     unknown = around == UNKNOWN
     near_unknown = unknown[:-2, 1:-1] | unknown[2:, 1:-1] | unknown[1:-1, :-2] | unknown[1:-1, 2:]
     return (around[1:-1, 1:-1] == EMPTY) & near_unknown
@@ -72,7 +73,7 @@ def _sight_stands(around: np.ndarray, sight: int) -> np.ndarray:
     away or nearer over known-empty cells. Standing there the robot learns that cell, so
     it need not drive up to every unknown wall cell it has seen the floor beside."""
     if sight == 1:
-        return _frontier(around)  # the same cells, in a few array operations
+        return frontier_cells(around)  # the same cells, in a few array operations
     empty = around == EMPTY
     out = np.zeros(around.shape, dtype=bool)
     for grid, flip in ((around, False), (around, True), (around.T, False), (around.T, True)):

@@ -29,7 +29,7 @@ from collective.grid import EMPTY, FULL
 from collective.heading import Heading, step
 from collective.mapping.board import MappingBoard
 from collective.mapping.coordination import CLAIM_NEAR, Claim, choose, read_claim
-from collective.mapping.frontier import Planner, has_frontier
+from collective.mapping.frontier import Planner, frontier_cells, has_frontier
 
 Cell = tuple[int, int]
 #: Cycles after which a first sighting of an obstruction is forgotten (Obstructions).
@@ -176,18 +176,30 @@ class ObjectRecognition:
     def _follow_wall(self, board: MappingBoard) -> str | None:
         """The hand rule's next action, or ``None`` when the pass is over.
 
-        Besides meeting a teammate's track and coming back to its start, a pass is over
-        when the robot makes, in the same cell and facing the same way, a choice it made
-        before in this pass, having moved since: it is going round a loop that does not
+        A pass is over when the robot's map has no frontier left (following walls that
+        are all known maps nothing), on meeting a teammate's track, on coming back to its
+        start, and when the robot makes, in the same cell and facing the same way, a
+        choice it made before in this pass, having moved since: it is going round a loop that does not
         pass its start (a pillar, when it started away from any wall), which it would
         otherwise follow for ever. (The same cell and heading with another choice is no
         loop: the map has grown, say at a room's door on the way out.)
         """
+        if not self._unknown_left(board):
+            return None
         action = self._hand_rule(board)
         if action is None:
             return None
         first = self._pass_states.setdefault((board.cell, board.heading, action), self._moves)
         return None if first < self._moves else action
+
+    @staticmethod
+    def _unknown_left(board: MappingBoard) -> bool:
+        """Whether the robot's map has a frontier cell left: near it (a box of its sonar
+        range, a few array operations) or, failing that, anywhere."""
+        x, y = board.cell
+        r = board.config.range_cells
+        near = board.map.view.window(x - r - 1, y - r - 1, 2 * r + 3, 2 * r + 3)
+        return bool(frontier_cells(near).any()) or has_frontier(board.map.view)
 
     def _hand_rule(self, board: MappingBoard) -> str | None:
         """Keep the wall on the hand side; ``None`` on meeting a teammate or closing the loop."""

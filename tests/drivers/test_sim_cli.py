@@ -27,7 +27,7 @@ ROOT = Path(__file__).resolve().parents[2]
 def test_a_team_on_emulated_brainstems_maps_the_tabletop_with_realistic_noise() -> None:
     report = run_brainstem_sim(SimOptions(load_world("tabletop"), robots=2, seed=1, noise="realistic",
                                           max_steps=300))
-    assert report["done"] == "met"
+    assert report["done"] in ("met", "explored")  # the tabletop is whole before they meet
     assert report["coverage"] >= 0.97 and report["accuracy"] >= 0.95
 
 
