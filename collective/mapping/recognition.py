@@ -324,7 +324,7 @@ class ObjectRecognition:
             self._replan(board)
             if not self.standby:
                 return self._explore(board)
-        if not has_frontier(board.map.view):
+        if not self._unknown_left(board):
             return self._finish(board)
         asker = next((r for r in board.teammates() if board.blackboard.read("make_room", owner=r) == board.robot),
                      None)
