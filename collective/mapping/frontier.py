@@ -44,11 +44,6 @@ def frontier_cells(around: np.ndarray) -> np.ndarray:
     return (around[1:-1, 1:-1] == EMPTY) & near_unknown
 
 
-def has_frontier(view: OccupancyGrid) -> bool:
-    """Whether any known-empty cell borders an unknown one (reachable or not)."""
-    return bool(frontier_mask(view)[0].any())
-
-
 def is_stand(view: OccupancyGrid, cell: Cell, sight: int = 1, blocked: Collection[Cell] = ()) -> bool:
     """Whether ``cell`` is (still) a stand: known empty, with an unknown cell that one of
     its four sonars would reach, ``sight`` cells or nearer over known-empty cells that

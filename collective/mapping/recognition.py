@@ -29,7 +29,7 @@ from collective.grid import EMPTY, FULL
 from collective.heading import Heading, step
 from collective.mapping.board import MappingBoard
 from collective.mapping.coordination import CLAIM_NEAR, Claim, choose, read_claim
-from collective.mapping.frontier import Planner, frontier_cells, has_frontier
+from collective.mapping.frontier import Planner, frontier_cells, frontier_mask, is_stand
 
 Cell = tuple[int, int]
 #: Cycles after which a first sighting of an obstruction is forgotten (Obstructions).
@@ -110,6 +110,8 @@ class ObjectRecognition:
         self.standby = False
         self._seen_claims: set[tuple[str, Cell]] = set()
         self._claims_read: tuple[int, list[Claim]] = (-1, [])
+        #: A frontier cell far from the robot, found by the last whole-map look.
+        self._far_frontier: Cell | None = None
         self.planner: Planner | None = None
 
     # -- the behavior protocol ------------------------------------------------------------
@@ -192,14 +194,21 @@ class ObjectRecognition:
         first = self._pass_states.setdefault((board.cell, board.heading, action), self._moves)
         return None if first < self._moves else action
 
-    @staticmethod
-    def _unknown_left(board: MappingBoard) -> bool:
+    def _unknown_left(self, board: MappingBoard) -> bool:
         """Whether the robot's map has a frontier cell left: near it (a box of its sonar
-        range, a few array operations) or, failing that, anywhere."""
+        range, a few array operations), or where one was found last time (a frontier cell
+        stays one for a while), or, failing both, anywhere (the whole map's arrays)."""
+        view = board.map.view
         x, y = board.cell
         r = board.config.range_cells
-        near = board.map.view.window(x - r - 1, y - r - 1, 2 * r + 3, 2 * r + 3)
-        return bool(frontier_cells(near).any()) or has_frontier(board.map.view)
+        if frontier_cells(view.window(x - r - 1, y - r - 1, 2 * r + 3, 2 * r + 3)).any():
+            return True
+        if self._far_frontier is not None and is_stand(view, self._far_frontier):
+            return True
+        mask, ox, oy = frontier_mask(view)
+        i, j = np.nonzero(mask)
+        self._far_frontier = (int(j[0]) + ox, int(i[0]) + oy) if len(i) else None
+        return self._far_frontier is not None
 
     def _hand_rule(self, board: MappingBoard) -> str | None:
         """Keep the wall on the hand side; ``None`` on meeting a teammate or closing the loop."""
@@ -349,7 +358,7 @@ class ObjectRecognition:
 
     def _no_target(self, board: MappingBoard) -> str:
         view, here = board.map.view, board.cell
-        if not has_frontier(view):
+        if not self._unknown_left(board):
             return self._finish(board)
         if self.waits % PATIENCE == 0:  # a whole-map search: not every cycle of a wait
             through = choose(self._planner(board), view, here, board.heading, board.robot, [],
