@@ -93,26 +93,30 @@ def worth(xs: np.ndarray, ys: np.ndarray, steps: np.ndarray, claims: Sequence[Cl
     return np.maximum(_SPAN - (_discounts(xs, ys, claims) * beats).sum(axis=1), 0) / _SPAN
 
 
-def best_beyond(xs: np.ndarray, ys: np.ndarray, here: Cell, farther: int, claims: Sequence[Claim]) -> float:
-    """The most (utility minus cost, as :func:`choose` counts it) that any of the stands
+def bound_beyond(xs: np.ndarray, ys: np.ndarray, here: Cell, farther: int,
+                 claims: Sequence[Claim]) -> tuple[np.ndarray, np.ndarray]:
+    """The most (utility minus cost, as :func:`choose` counts it) each of the stands
     ``xs``, ``ys`` could be worth to a robot at ``here``, if each is more than ``farther``
-    cycles away (``-inf``: none can be worth anything).
+    cycles away (``-inf``: nothing), and the fewest cycles each can take.
 
     A stand takes at least its Manhattan distance, and ``farther`` + 1, to reach; a claim
     whose claimant has fewer steps than that to go comes first there whatever the robot's
     real way, so its discount is certain. This bound lets a search stop as soon as no
-    stand beyond it can do better, instead of growing to the whole map, and lets a robot
-    whose every stand is surely a teammate's stand by without searching at all.
+    stand beyond it can do better, instead of growing to the whole map, skip radii that
+    reach no stand that could, and lets a robot whose every stand is surely a teammate's
+    stand by without searching at all.
     """
-    if not len(xs):
-        return -np.inf
     low = np.maximum(np.abs(xs - here[0]) + np.abs(ys - here[1]), farther + 1)
     utility = np.full(len(xs), float(_SPAN))
     if claims:
         sure = np.array([c.steps for c in claims]) < low[:, None]
         utility -= (_discounts(xs, ys, claims) * sure).sum(axis=1)
-    value = np.where(utility > 0, GAIN * utility / _SPAN - low, -np.inf)
-    return float(value.max())
+    return np.where(utility > 0, GAIN * utility / _SPAN - low, -np.inf), low
+
+
+def best_beyond(xs: np.ndarray, ys: np.ndarray, here: Cell, farther: int, claims: Sequence[Claim]) -> float:
+    """The most any of the stands could be worth (:func:`bound_beyond`; ``-inf``: none)."""
+    return float(bound_beyond(xs, ys, here, farther, claims)[0].max(initial=-np.inf))
 
 
 @dataclass
@@ -156,11 +160,14 @@ def choose(planner: Planner, view: OccupancyGrid, here: Cell, heading: Heading, 
         if stands is None:
             stands = planner.stands(view)
         far = ~found.reached(*stands)
-        beyond = best_beyond(stands[0][far], stands[1][far], here, found.limit, claims)
-        if target is not None and best >= beyond:
-            return Choice(target, found.path(target))
-        if target is None and beyond == -np.inf:
+        bound, low = bound_beyond(stands[0][far], stands[1][far], here, found.limit, claims)
+        better = bound > best
+        if not better.any():
+            if target is not None:
+                return Choice(target, found.path(target))
             # Every stand left is surely a teammate's: stand by (none at all: nothing is left).
             return Choice(None, [], standby=len(xs) > 0 or bool(far.any()))
+        while limit < low[better].min():
+            limit *= SEARCH_GROWTH  # a search that reaches no stand that could do better is no use
         found = planner.reach(view, here, heading, limit, blocked)
         limit *= SEARCH_GROWTH
