@@ -68,8 +68,12 @@ def is_claim(value: Any, bound: int = 1 << 20) -> str | None:
 
 
 def read_claim(robot: str, value: Any) -> Claim | None:
-    """A teammate's ``claim`` entry as a :class:`Claim` (``None``: no claim or not one)."""
-    if value is None or is_claim(value) is not None:
+    """A teammate's ``claim`` entry as a :class:`Claim` (``None``: no claim or not one).
+
+    The board checked the entry against :func:`is_claim` before storing it (the mapping
+    schema), so only its shape is looked at here, as every robot does every cycle.
+    """
+    if not isinstance(value, list) or len(value) != 3:
         return None
     return Claim(robot, (value[0], value[1]), value[2])
 
