@@ -55,6 +55,21 @@ class Entry:
     time: float
     writer: str = ""
     deleted: bool = False
+    #: What readers derived from ``value`` (a decoded tile, say), for the next reader: the
+    #: boards of one process share entries, so what every receiver would work out alike is
+    #: worked out once. Never part of what the entry says (see :meth:`shared`).
+    memo: dict[str, Any] | None = field(default=None, compare=False, repr=False)
+
+    def shared(self) -> dict[str, Any]:
+        """The entry's scratch space for derived values, shared by every board holding it.
+
+        Only pure functions of the entry (and of objects a reader keeps to check them
+        against) go here: whoever reads first computes, the rest reuse it.
+        """
+        memo = self.memo
+        if memo is None:
+            memo = self.memo = {}
+        return memo
 
     def to_wire(self) -> dict[str, Any]:
         """The wire form of DESIGN.md 2: ``{"v", "o", "s", "t"}`` plus writer and deletion."""
@@ -126,6 +141,14 @@ class Publication:
     #: Entries newer than ``base``, in seq order.
     delta: list[Entry]
     _wanted: dict[tuple[str, ...], list[Entry]] = field(default_factory=dict, repr=False)
+    _merged: MergeResult | None = field(default=None, repr=False)
+
+    def merged(self) -> MergeResult:
+        """What adopting it does on a board at ``base``: every delta entry accepted (one
+        result for every such board; do not change it)."""
+        if self._merged is None:
+            self._merged = MergeResult(accepted=self.delta)
+        return self._merged
 
     def wanted(self, prefixes: tuple[str, ...] | None) -> list[Entry]:
         """The delta's entries whose paths start with one of ``prefixes`` (all for ``None``)."""
@@ -165,7 +188,7 @@ class Blackboard:
         # entries of an owner exactly when their digests agree (to 1 in 2^32), which the
         # highest seq alone cannot tell when an update in the middle went missing.
         self._digests: dict[str, int] = {}
-        self._listeners: list[tuple[Listener, tuple[str, ...] | None]] = []
+        self._listeners: list[tuple[Listener, tuple[str, ...] | None, bool]] = []
         self._valid_paths: set[str] = set()
         # Owners whose section dict is a publication's, shared with other boards: copied
         # before this board first writes to it (see adopt).
@@ -346,10 +369,11 @@ class Blackboard:
         self._entries[owner] = pub.section
         self._borrowed.add(owner)
         self._vv[owner], self._digests[owner] = pub.top
-        for listener, prefixes in self._listeners:
-            for e in pub.wanted(prefixes):
-                listener(e)
-        return MergeResult(accepted=list(pub.delta))
+        for listener, prefixes, own in self._listeners:
+            if not own:
+                for e in pub.wanted(prefixes):
+                    listener(e)
+        return pub.merged()
 
     def refused(self, entries: Iterable[Entry]) -> list[tuple[Entry, str]]:
         """Which of ``entries`` this board's validator refuses, and why (nothing is stored)."""
@@ -358,10 +382,12 @@ class Blackboard:
         return [(e, why) for e in entries if not e.deleted and (why := self._validator(e)) is not None]
 
     # -- change notification -------------------------------------------------------------
-    def subscribe(self, listener: Listener, prefixes: tuple[str, ...] | None = None) -> Callable[[], None]:
+    def subscribe(self, listener: Listener, prefixes: tuple[str, ...] | None = None,
+                  own: bool = False) -> Callable[[], None]:
         """Call ``listener(entry)`` after every stored change (only of paths starting with
-        one of ``prefixes``, when given); returns an unsubscribe function."""
-        item = (listener, prefixes)
+        one of ``prefixes``, when given; only of this robot's own writes, with ``own``);
+        returns an unsubscribe function."""
+        item = (listener, prefixes, own)
         self._listeners.append(item)
         return lambda: self._listeners.remove(item)
 
@@ -388,6 +414,6 @@ class Blackboard:
         else:
             # Arrived out of order: keep the owner's entries in seq order for delta().
             self._entries[e.owner] = dict(sorted(mine.items(), key=lambda kv: kv[1].seq))
-        for listener, prefixes in self._listeners:
-            if prefixes is None or e.path.startswith(prefixes):
+        for listener, prefixes, own in self._listeners:
+            if (prefixes is None or e.path.startswith(prefixes)) and (not own or e.owner == self.owner):
                 listener(e)

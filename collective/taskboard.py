@@ -102,8 +102,12 @@ class TaskBoard:
         if e.owner == self.robot or e.deleted:
             return
         if e.path == "pose":
-            x, y, h = e.value
-            self.poses[e.owner] = (x, y, _HEADINGS[h])
+            memo = e.shared()
+            pose = memo.get("pose")
+            if pose is None:
+                x, y, h = e.value
+                pose = memo["pose"] = (x, y, _HEADINGS[h])
+            self.poses[e.owner] = pose
         elif e.path.startswith("track/"):
             cells = self._walked(e)
             if cells:
@@ -113,14 +117,26 @@ class TaskBoard:
             self.on_entry(e)
 
     def _walked(self, e: Entry) -> list[Cell]:
-        """The cells of a teammate's track chunk not in the version heard before."""
+        """The cells of a teammate's track chunk not in the version heard before.
+
+        Every board that heard the same version before gets the same cells: the first
+        works them out and leaves them on the entry for the others (with the version
+        they hold, so a board that heard another one works them out for itself).
+        """
         value = e.value if isinstance(e.value, list) else []
         key = (e.owner, e.path)
-        before = self._chunks.get(key, [])
+        before = self._chunks.get(key, _NO_CHUNK)
         self._chunks[key] = value
+        memo = e.shared()
+        known = memo.get("walked")
+        if known is not None and known[0] is before:
+            return known[1]
         if value[:len(before)] == before:
-            return _cells(value[len(before):])
-        return _cells(value)  # not a longer version of the chunk: take it whole
+            cells = _cells(value[len(before):])
+        else:
+            cells = _cells(value)  # not a longer version of the chunk: take it whole
+        memo["walked"] = (before, cells)
+        return cells
 
     def reject(self, why: str) -> None:
         """Note a rejection (kept bounded) and log it."""
@@ -183,6 +199,8 @@ class TaskBoard:
 
 
 _MATE_PATHS = frozenset({"pose", "team/alive"})
+#: A chunk not heard before (one object, so boards that never heard a chunk share its cells).
+_NO_CHUNK: list[int] = []
 _HEADINGS = tuple(Heading)
 #: The paths the runtime derives knowledge from, as listener prefixes.
 _RUNTIME_PATHS = ("pose", "track/", "team/alive")

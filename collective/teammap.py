@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from collections import deque
 from enum import Enum
-from typing import Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -41,6 +41,30 @@ def _ray_pattern(empty: int, hit: bool) -> bytes:
     if pattern is None:
         pattern = _RAY_PATTERNS[key] = bytes(empty) + (b"\x01" if hit else b"")
     return pattern
+
+
+#: Most cells a tile may change for a map to take it in cell by cell (see TeamMap._learn).
+_FEW_CHANGES = 24
+
+
+def _changes(before: Tile, tile: Tile, shared: dict[str, Any] | None) -> list[tuple[int, int, int]] | None:
+    """The cells (row, column, value) in which ``tile`` differs from ``before``, or ``None``
+    when they are too many to take in one by one or one of them became unknown (a layer
+    that forgets must be composed afresh). Left in ``shared`` for the next map holding
+    ``before``."""
+    if shared is not None:
+        known = shared.get("changes")
+        if known is not None and known[0] is before:
+            return known[1]
+    flat = np.flatnonzero(tile.cells != before.cells)
+    changes: list[tuple[int, int, int]] | None = None
+    if len(flat) <= _FEW_CHANGES:
+        values = tile.cells.ravel()[flat].tolist()
+        if UNKNOWN not in values:
+            changes = [(int(k) // TILE, int(k) % TILE, v) for k, v in zip(flat.tolist(), values)]
+    if shared is not None:
+        shared["changes"] = (before, changes)
+    return changes
 
 
 class MergeRule(Enum):
@@ -94,6 +118,8 @@ class TeamMap:
         # tile then updates the view by itself, in a few array operations whatever the
         # team's size, instead of the tile being composed from every layer.
         self._holders: dict[tuple[int, int], set[str]] = {}
+        # Per (teammate, tx, ty), the tile last taken in: its layer holds exactly that.
+        self._taken: dict[tuple[str, int, int], Tile] = {}
         self._source = OccupancyGrid(bound)
         self._position = {r: i for i, r in enumerate(self.order)}
         # The latest reasons only: a rogue peer must not grow a robot's memory.
@@ -154,8 +180,14 @@ class TeamMap:
         self.add_tile(entry.owner, tile, entry.time)
         return True
 
-    def add_tile(self, owner: str, tile: Tile, observed: float) -> None:
-        """Take in a teammate's tile that has been validated already."""
+    def add_tile(self, owner: str, tile: Tile, observed: float, shared: dict[str, Any] | None = None) -> None:
+        """Take in a teammate's tile that has been validated already.
+
+        ``shared``: a scratch dict of the tile's (its entry's :meth:`~collective.blackboard.Entry.shared`)
+        where the cells it changes from the version before are left for the other maps of
+        the process: each map that held that version (the same object) then updates only
+        those cells, without working them out again.
+        """
         layer = self.layers.get(owner)
         if layer is None:
             layer = self.layers[owner] = OccupancyGrid(self.bound)
@@ -163,13 +195,35 @@ class TeamMap:
                 self.order.append(owner)
                 self._position[owner] = len(self.order) - 1
         tx, ty = tile.tx, tile.ty
+        key = (owner, tx, ty)
         x0, y0 = tx * TILE, ty * TILE
         box = (x0, y0, x0 + TILE - 1, y0 + TILE - 1)
+        self._tile_time[key] = observed
+        before = self._taken.get(key)
+        self._taken[key] = tile
+        position = self._position[owner]
+        if before is not None and position < _FAR and self.rule is MergeRule.MASTER_COPY:
+            changes = _changes(before, tile, shared)
+            if changes is not None:
+                self._learn(layer.region(*box), position, changes, box)
+                return
         layer.region(*box)[...] = tile.cells  # a teammate's layer is never published: no dirty mark
-        self._tile_time[(owner, tx, ty)] = observed
         self._holders.setdefault((tx, ty), set()).add(owner)
-        if not self._update(self._position[owner], tile.cells, box):
+        if not self._update(position, tile.cells, box):
             self.recompose(tx, ty)
+
+    def _learn(self, layer: np.ndarray, position: int, changes: list[tuple[int, int, int]],
+               box: tuple[int, int, int, int]) -> None:
+        """Bring a few newly known or changed cells of a teammate's tile (its ``layer`` over
+        ``box``) into its layer and the view: what :meth:`_update` does for those cells,
+        cell by cell (a handful of cells costs less so than numpy's per-call overhead)."""
+        view, source = self.view.region(*box), self._source.region(*box)
+        for i, j, value in changes:
+            layer[i, j] = value
+            supplier = source[i, j]
+            if supplier < 0 or supplier >= position:  # none, this layer, or one after it
+                view[i, j] = value
+                source[i, j] = position
 
     def _update(self, position: int, cells: np.ndarray, box: tuple[int, int, int, int]) -> bool:
         """Bring a teammate's new tile (its ``cells`` over ``box``; ``position`` in the order)

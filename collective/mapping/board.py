@@ -103,7 +103,11 @@ class MappingBoard(TaskBoard):
         # Teammates' stored tiles (watched; a task built on the map may watch more), checked
         # before they are stored (check above): decoded without checking them again.
         if e.path.startswith(MAP_SECTION + "/"):
-            self.map.add_tile(e.owner, Tile.from_checked(e.value), e.time)
+            memo = e.shared()  # every board of the process taking the entry in decodes it once
+            tile = memo.get("tile")
+            if tile is None:
+                tile = memo["tile"] = Tile.from_checked(e.value)
+            self.map.add_tile(e.owner, tile, e.time, memo)
 
     def on_walked(self, robot: str, cells: list[tuple[int, int]]) -> None:
         for x, y in cells:

@@ -10,7 +10,6 @@ from __future__ import annotations
 import threading
 import time
 from dataclasses import dataclass, field
-from functools import partial
 from typing import Any, Callable
 
 from collective.arbiter import ARBITERS, Cycle
@@ -105,15 +104,15 @@ class LocalTeam:
         team = cls(options, task, starts=starts, timeline=Timeline(world, starts, names))
         for name, start, (body, spec) in zip(names, starts, bodies):
             team.robots.append(build_robot(task, values, options.arbiter, name, names, start, body, spec, clock))
-            team.robots[-1].board.blackboard.subscribe(partial(team._learn, name), Timeline.PATHS)
+            team.robots[-1].board.blackboard.subscribe(team._learn, Timeline.PATHS, own=True)
         for robot in team.robots:
             team.paths[robot.name] = [robot.board.cell]
             team._share(robot)
         return team
 
-    def _learn(self, robot: str, e: Any) -> None:
-        """A robot's board stored ``e``: the timeline takes what the robot wrote itself."""
-        if self.timeline is not None and e.owner == robot:
+    def _learn(self, e: Any) -> None:
+        """A robot wrote ``e`` on its board: the timeline takes it."""
+        if self.timeline is not None:
             self.timeline.learn(e)
 
     def _share(self, sender: SimRobot) -> None:
