@@ -193,6 +193,18 @@ class OccupancyGrid:
             return Tile(tx, ty, self.cells[i:i + TILE, j:j + TILE].copy())
         return Tile(tx, ty, np.full((TILE, TILE), UNKNOWN, dtype=np.int8))
 
+    def tile_bytes(self, tx: int, ty: int) -> tuple[memoryview, int, int] | None:
+        """The storage as one writable run of unsigned bytes (``UNKNOWN`` reads 255), the
+        index in it of the tile's first cell and the row stride; ``None`` if the tile is not
+        stored. For a writer of a few cells: a byte costs a tenth of a numpy element access.
+        Writers must :meth:`touch` what they change, and not keep the view past a write
+        that grows the grid."""
+        h, w = self.cells.shape
+        i, j = ty * TILE - self._oy, tx * TILE - self._ox
+        if 0 <= i and i + TILE <= h and 0 <= j and j + TILE <= w:
+            return memoryview(self.cells).cast("B"), i * w + j, w
+        return None
+
     def block(self, tx: int, ty: int) -> np.ndarray | None:
         """The stored cells of one tile (a view: do not write), or ``None`` if never stored."""
         h, w = self.cells.shape

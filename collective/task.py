@@ -199,14 +199,16 @@ def is_pose(v: Any, bound: int = 1 << 20) -> str | None:
     return f"{v!r} is not [x, y, heading] within ±{bound}"
 
 
+_INT_ONLY = frozenset({int})
 #: Cells per ``track/<k>`` entry: bounded, so one move re-publishes at most this much.
 TRACK_CHUNK = 32
 
 
 def is_track(v: Any, bound: int = 1 << 20) -> str | None:
     """Why ``v`` is not a flat ``[x0, y0, x1, y1, ...]`` list of at most :data:`TRACK_CHUNK` cells."""
+    # set/map/max run in C: a chunk of 64 numbers is checked on every move of every teammate.
     if isinstance(v, list) and len(v) % 2 == 0 and len(v) <= 2 * TRACK_CHUNK \
-            and all(type(i) is int and abs(i) <= bound for i in v):
+            and (not v or (set(map(type, v)) == _INT_ONLY and max(v) <= bound and min(v) >= -bound)):
         return None
     return f"not a flat list of at most {TRACK_CHUNK} cells within ±{bound}"
 

@@ -196,34 +196,38 @@ class TeamMap:
                 self._position[owner] = len(self.order) - 1
         tx, ty = tile.tx, tile.ty
         key = (owner, tx, ty)
-        x0, y0 = tx * TILE, ty * TILE
-        box = (x0, y0, x0 + TILE - 1, y0 + TILE - 1)
         self._tile_time[key] = observed
         before = self._taken.get(key)
         self._taken[key] = tile
         position = self._position[owner]
         if before is not None and position < _FAR and self.rule is MergeRule.MASTER_COPY:
             changes = _changes(before, tile, shared)
-            if changes is not None:
-                self._learn(layer.region(*box), position, changes, box)
+            if changes is not None and self._learn(layer, position, changes, tx, ty):
                 return
+        x0, y0 = tx * TILE, ty * TILE
+        box = (x0, y0, x0 + TILE - 1, y0 + TILE - 1)
         layer.region(*box)[...] = tile.cells  # a teammate's layer is never published: no dirty mark
         self._holders.setdefault((tx, ty), set()).add(owner)
         if not self._update(position, tile.cells, box):
             self.recompose(tx, ty)
 
-    def _learn(self, layer: np.ndarray, position: int, changes: list[tuple[int, int, int]],
-               box: tuple[int, int, int, int]) -> None:
-        """Bring a few newly known or changed cells of a teammate's tile (its ``layer`` over
-        ``box``) into its layer and the view: what :meth:`_update` does for those cells,
-        cell by cell (a handful of cells costs less so than numpy's per-call overhead)."""
-        view, source = self.view.region(*box), self._source.region(*box)
+    def _learn(self, layer: OccupancyGrid, position: int, changes: list[tuple[int, int, int]],
+               tx: int, ty: int) -> bool:
+        """Bring a few changed cells of a teammate's tile (``position`` in the order; the
+        tile held before is in ``layer``) into its layer and the view, byte by byte: what
+        :meth:`_update` does for those cells, without numpy's per-call overhead. ``False``
+        (nothing done) if a grid does not hold the tile yet."""
+        spots = layer.tile_bytes(tx, ty), self.view.tile_bytes(tx, ty), self._source.tile_bytes(tx, ty)
+        if None in spots:
+            return False
+        (held, h0, hw), (view, v0, vw), (source, s0, sw) = spots  # type: ignore[misc]
         for i, j, value in changes:
-            layer[i, j] = value
-            supplier = source[i, j]
-            if supplier < 0 or supplier >= position:  # none, this layer, or one after it
-                view[i, j] = value
-                source[i, j] = position
+            held[h0 + i * hw + j] = value
+            # The supplier is none (255 unsigned), this layer or one after it: ours now.
+            if source[s0 + i * sw + j] >= position:
+                view[v0 + i * vw + j] = value
+                source[s0 + i * sw + j] = position
+        return True
 
     def _update(self, position: int, cells: np.ndarray, box: tuple[int, int, int, int]) -> bool:
         """Bring a teammate's new tile (its ``cells`` over ``box``; ``position`` in the order)

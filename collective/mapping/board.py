@@ -83,26 +83,29 @@ class MappingBoard(TaskBoard):
         if why is not None or e.deleted:
             return why
         bound = self.config.bound
-        where = parse_tile_path(e.path)
-        if where is None and e.path.startswith(MAP_SECTION + "/"):
-            return f"{e.owner}/{e.path}: not a tile's path (map/<tx>/<ty>)"
-        if where is not None:
+        if e.path.startswith(_MAP_PREFIX):
+            where = parse_tile_path(e.path)
+            if where is None:
+                return f"{e.owner}/{e.path}: not a tile's path (map/<tx>/<ty>)"
             try:
                 tile = Tile.from_wire(e.value, bound)
             except TileError as err:
                 return f"{e.owner}/{e.path}: {err}"
             if (tile.tx, tile.ty) != where:
                 return f"{e.owner}/{e.path}: tile origin does not match its path"
-        elif e.path == "pose":
-            return None if is_pose(e.value, bound) is None else f"{e.owner}/pose: {is_pose(e.value, bound)}"
-        elif e.path.startswith("track/") and is_track(e.value, bound) is not None:
-            return f"{e.owner}/{e.path}: {is_track(e.value, bound)}"
-        return None
+            return None
+        if e.path == "pose":
+            why = is_pose(e.value, bound)
+        elif e.path.startswith("track/"):
+            why = is_track(e.value, bound)
+        else:
+            return None
+        return None if why is None else f"{e.owner}/{e.path}: {why}"
 
     def on_entry(self, e: Entry) -> None:
         # Teammates' stored tiles (watched; a task built on the map may watch more), checked
         # before they are stored (check above): decoded without checking them again.
-        if e.path.startswith(MAP_SECTION + "/"):
+        if e.path.startswith(_MAP_PREFIX):
             memo = e.shared()  # every board of the process taking the entry in decodes it once
             tile = memo.get("tile")
             if tile is None:
@@ -147,4 +150,5 @@ class MappingBoard(TaskBoard):
         return self.side_state(side) == "free"
 
 
+_MAP_PREFIX = MAP_SECTION + "/"
 _SONAR_PATH = {side: f"sonar/{side}" for side in ("front", "right", "back", "left")}
