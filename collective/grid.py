@@ -93,6 +93,8 @@ class OccupancyGrid:
         self._oy = 0
         self.cells = np.full((TILE, TILE), UNKNOWN, dtype=np.int8)
         self._dirty: set[tuple[int, int]] = set()
+        # The storage as bytes, with the array it is of (see tile_bytes).
+        self._bytes: tuple[np.ndarray | None, memoryview | None] = (None, None)
 
     # -- extent ------------------------------------------------------------------
     @property
@@ -199,11 +201,14 @@ class OccupancyGrid:
         stored. For a writer of a few cells: a byte costs a tenth of a numpy element access.
         Writers must :meth:`touch` what they change, and not keep the view past a write
         that grows the grid."""
-        h, w = self.cells.shape
+        cells = self.cells
+        h, w = cells.shape
         i, j = ty * TILE - self._oy, tx * TILE - self._ox
-        if 0 <= i and i + TILE <= h and 0 <= j and j + TILE <= w:
-            return memoryview(self.cells).cast("B"), i * w + j, w
-        return None
+        if not (0 <= i and i + TILE <= h and 0 <= j and j + TILE <= w):
+            return None
+        if self._bytes[0] is not cells:  # storage grew since (or never asked)
+            self._bytes = (cells, memoryview(cells).cast("B"))
+        return self._bytes[1], i * w + j, w
 
     def block(self, tx: int, ty: int) -> np.ndarray | None:
         """The stored cells of one tile (a view: do not write), or ``None`` if never stored."""

@@ -132,7 +132,7 @@ def test_the_view_kept_tile_by_tile_is_the_view_composed_afresh(rule):
     rng = np.random.default_rng(7)
     team = [f"r{i}" for i in range(1, 7)]
     m, afresh = TeamMap("r3", team, rule), TeamMap("r3", team, rule)
-    afresh._update = lambda *args: False  # always compose the tile from every layer
+    afresh._update = afresh._learn = lambda *args: False  # always compose the tile from every layer
     latest: dict[tuple[str, int], np.ndarray] = {}
     for step in range(600):
         owner = team[int(rng.integers(len(team)))]
@@ -146,7 +146,9 @@ def test_the_view_kept_tile_by_tile_is_the_view_composed_afresh(rule):
         else:
             tx = int(rng.integers(2))
             old = latest.get((owner, tx), np.full((TILE, TILE), UNKNOWN, dtype=np.int8))
-            new = np.where(rng.random((TILE, TILE)) < 0.1, rng.integers(0, 2, (TILE, TILE)), old).astype(np.int8)
+            # Few changed cells (taken in cell by cell, see TeamMap._learn) or many.
+            rate = 0.01 if rng.random() < 0.5 else 0.1
+            new = np.where(rng.random((TILE, TILE)) < rate, rng.integers(0, 2, (TILE, TILE)), old).astype(np.int8)
             if rng.random() < 0.05:
                 new[rng.random((TILE, TILE)) < 0.5] = UNKNOWN  # a tile that forgets (a buggy peer)
             latest[(owner, tx)] = new
