@@ -119,9 +119,12 @@ class LocalTeam:
         """Merge the sender's new own entries into every teammate's board.
 
         What is the same for every receiver is done once: the sender's publication (its
-        section and what is new in it) and checking the new entries (every board runs
-        the same task); each teammate then takes in only what changed since it last
-        heard from the sender, and composes it into its own view.
+        section and what is new in it), checking the new entries (every board runs the
+        same task), and what a board derives from an entry (a tile decoded and the cells
+        it changed, a track chunk's new cells: left on the entry for the next board, see
+        :meth:`~collective.blackboard.Entry.shared`); each teammate then takes in only
+        what changed since it last heard from the sender, and composes it into its own
+        view.
         """
         others = [r for r in self.robots if r is not sender]
         if not others:
@@ -129,10 +132,12 @@ class LocalTeam:
         pub = sender.board.blackboard.publication(self.published.get(sender.name, (0, 0)))
         self.published[sender.name] = pub.top
         checked = not others[0].board.blackboard.refused(pub.delta)
+        t0 = time.perf_counter()
         for other in others:
-            t0 = time.perf_counter()
             other.board.blackboard.adopt(pub, checked)
-            self.hop_seconds.append(time.perf_counter() - t0)
+            t1 = time.perf_counter()
+            self.hop_seconds.append(t1 - t0)
+            t0 = t1
 
     def step(self) -> bool:
         """One rotation: every unfinished robot runs a cycle. Returns whether any did."""
