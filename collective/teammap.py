@@ -221,12 +221,15 @@ class TeamMap:
         if None in spots:
             return False
         (held, h0, hw), (view, v0, vw), (source, s0, sw) = spots  # type: ignore[misc]
+        if vw != sw:
+            return False  # the view and its sources always grow alike; if not, compose
         for i, j, value in changes:
             held[h0 + i * hw + j] = value
+            k = i * vw + j
             # The supplier is none (255 unsigned), this layer or one after it: ours now.
-            if source[s0 + i * sw + j] >= position:
-                view[v0 + i * vw + j] = value
-                source[s0 + i * sw + j] = position
+            if source[s0 + k] >= position:
+                view[v0 + k] = value
+                source[s0 + k] = position
         return True
 
     def _update(self, position: int, cells: np.ndarray, box: tuple[int, int, int, int]) -> bool:
