@@ -93,6 +93,8 @@ class OccupancyGrid:
         self._oy = 0
         self.cells = np.full((TILE, TILE), UNKNOWN, dtype=np.int8)
         self._dirty: set[tuple[int, int]] = set()
+        # The storage as bytes, with the array it is of (see tile_bytes).
+        self._bytes: tuple[np.ndarray | None, memoryview | None] = (None, None)
 
     # -- extent ------------------------------------------------------------------
     @property
@@ -192,6 +194,21 @@ class OccupancyGrid:
         if 0 <= i < h and 0 <= j < w:
             return Tile(tx, ty, self.cells[i:i + TILE, j:j + TILE].copy())
         return Tile(tx, ty, np.full((TILE, TILE), UNKNOWN, dtype=np.int8))
+
+    def tile_bytes(self, tx: int, ty: int) -> tuple[memoryview, int, int] | None:
+        """The storage as one writable run of unsigned bytes (``UNKNOWN`` reads 255), the
+        index in it of the tile's first cell and the row stride; ``None`` if the tile is not
+        stored. For a writer of a few cells: a byte costs a tenth of a numpy element access.
+        Writers must :meth:`touch` what they change, and not keep the view past a write
+        that grows the grid."""
+        cells = self.cells
+        h, w = cells.shape
+        i, j = ty * TILE - self._oy, tx * TILE - self._ox
+        if not (0 <= i and i + TILE <= h and 0 <= j and j + TILE <= w):
+            return None
+        if self._bytes[0] is not cells:  # storage grew since (or never asked)
+            self._bytes = (cells, memoryview(cells).cast("B"))
+        return self._bytes[1], i * w + j, w
 
     def block(self, tx: int, ty: int) -> np.ndarray | None:
         """The stored cells of one tile (a view: do not write), or ``None`` if never stored."""

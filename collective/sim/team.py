@@ -10,7 +10,6 @@ from __future__ import annotations
 import threading
 import time
 from dataclasses import dataclass, field
-from functools import partial
 from typing import Any, Callable
 
 from collective.arbiter import ARBITERS, Cycle
@@ -105,24 +104,27 @@ class LocalTeam:
         team = cls(options, task, starts=starts, timeline=Timeline(world, starts, names))
         for name, start, (body, spec) in zip(names, starts, bodies):
             team.robots.append(build_robot(task, values, options.arbiter, name, names, start, body, spec, clock))
-            team.robots[-1].board.blackboard.subscribe(partial(team._learn, name), Timeline.PATHS)
+            team.robots[-1].board.blackboard.subscribe(team._learn, Timeline.PATHS, own=True)
         for robot in team.robots:
             team.paths[robot.name] = [robot.board.cell]
             team._share(robot)
         return team
 
-    def _learn(self, robot: str, e: Any) -> None:
-        """A robot's board stored ``e``: the timeline takes what the robot wrote itself."""
-        if self.timeline is not None and e.owner == robot:
+    def _learn(self, e: Any) -> None:
+        """A robot wrote ``e`` on its board: the timeline takes it."""
+        if self.timeline is not None:
             self.timeline.learn(e)
 
     def _share(self, sender: SimRobot) -> None:
         """Merge the sender's new own entries into every teammate's board.
 
         What is the same for every receiver is done once: the sender's publication (its
-        section and what is new in it) and checking the new entries (every board runs
-        the same task); each teammate then takes in only what changed since it last
-        heard from the sender, and composes it into its own view.
+        section and what is new in it), checking the new entries (every board runs the
+        same task), and what a board derives from an entry (a tile decoded and the cells
+        it changed, a track chunk's new cells: left on the entry for the next board, see
+        :meth:`~collective.blackboard.Entry.shared`); each teammate then takes in only
+        what changed since it last heard from the sender, and composes it into its own
+        view.
         """
         others = [r for r in self.robots if r is not sender]
         if not others:
@@ -130,10 +132,12 @@ class LocalTeam:
         pub = sender.board.blackboard.publication(self.published.get(sender.name, (0, 0)))
         self.published[sender.name] = pub.top
         checked = not others[0].board.blackboard.refused(pub.delta)
+        t0 = time.perf_counter()
         for other in others:
-            t0 = time.perf_counter()
             other.board.blackboard.adopt(pub, checked)
-            self.hop_seconds.append(time.perf_counter() - t0)
+            t1 = time.perf_counter()
+            self.hop_seconds.append(t1 - t0)
+            t0 = t1
 
     def step(self) -> bool:
         """One rotation: every unfinished robot runs a cycle. Returns whether any did."""
