@@ -73,6 +73,16 @@ def _positive(text: str) -> float:
     return value
 
 
+def _at_least_one(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number of steps, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {text}")
+    return value
+
+
 def task_options_given(args: argparse.Namespace, task: Task) -> dict[str, object]:
     """The task options given on the command line (the rest keep the task's defaults)."""
     return {o.name: v for o in task.options if (v := getattr(args, f"task_{o.name}", None)) is not None}
@@ -133,6 +143,13 @@ def _parser(task: Task | None) -> argparse.ArgumentParser:
                          help=f"{what} robot R's process at its step STEP (repeatable)")
     sim.add_argument("--targets", type=int, default=0, metavar="K",
                      help="place K light targets on reachable cells chosen by the seed, besides the world's own")
+    solo = sim.add_mutually_exclusive_group()
+    solo.add_argument("--solo-steps", type=_at_least_one, metavar="N",
+                      help="one robot's steps on the same world, seed, noise and task: the report adds "
+                           "steps_x_n, the team's steps x robots / N (1.0: N robots take 1/N of the time)")
+    solo.add_argument("--solo", action="store_true",
+                      help="first run one robot on the same world, seed, noise and task (in this process), "
+                           "for the report's steps_x_n")
     sim.add_argument("--json", action="store_true", help="print the report as JSON on the last line")
     sim.add_argument("--png", metavar="PATH", help="write a picture of the final map")
     sim.add_argument("--logs", metavar="DIR",
@@ -369,7 +386,7 @@ def _said(err: Exception) -> tuple[str, int] | None:
 
 def _sim(args: argparse.Namespace) -> int:
     from collective.sim.run import run_sim
-    from collective.sim.team import LocalTeam, SimOptions
+    from collective.sim.team import LocalTeam, SimOptions, solo_steps
     from collective.sim.world import load_world
 
     if args.robots < 1 or args.max_steps < 1:
@@ -385,13 +402,28 @@ def _sim(args: argparse.Namespace) -> int:
     if transport == "local" and (args.kill or args.stop or args.restart):
         print("collective: error: faults need --transport zenoh (processes to kill)", file=sys.stderr)
         return 2
+    if args.body == "brainstem" and transport != "local":
+        print("collective: error: --body brainstem runs with --transport local for now", file=sys.stderr)
+        return 2
+    faults = []
+    if args.kill or args.stop or args.restart:  # checked before the one-robot run, not after it
+        from collective.sim.zenoh_team import Fault
+
+        names = [f"r{i + 1}" for i in range(args.robots)]
+        faults = [Fault.parse(action, spec, names)
+                  for action in ("kill", "stop", "restart") for spec in getattr(args, action)]
+    args.signals.graceful = True
+    options.solo_steps = args.solo_steps
+    if args.solo:
+        options.solo_steps, how = solo_steps(options, args.signals.event)
+        if how == "interrupted":
+            print(f"interrupted during the one-robot run, at its step {options.solo_steps}", file=sys.stderr)
+            return 130
+        print(f"one robot: {how} after {options.solo_steps} steps"
+              f"{' (so steps_x_n is an upper bound)' if how == 'max_steps' else ''}", file=sys.stderr)
     if args.body == "brainstem":
-        if transport != "local":
-            print("collective: error: --body brainstem runs with --transport local for now", file=sys.stderr)
-            return 2
         from collective.drivers.brainstem.bodies import brainstem_team
 
-        args.signals.graceful = True
         with brainstem_team(options) as team:
             result = run_sim(team, world.name, args.seed, args.max_steps, args.json, args.png,  # type: ignore[arg-type]
                              stop=args.signals.event)
@@ -399,14 +431,10 @@ def _sim(args: argparse.Namespace) -> int:
     if transport == "local":
         team = LocalTeam.build(options)
     else:
-        from collective.sim.zenoh_team import Fault, ZenohTeam
+        from collective.sim.zenoh_team import ZenohTeam
 
-        names = [f"r{i + 1}" for i in range(args.robots)]
-        faults = [Fault.parse(action, spec, names)
-                  for action in ("kill", "stop", "restart") for spec in getattr(args, action)]
         team = ZenohTeam(options, args.listen, faults, team=args.team,
                          workdir=_writable_dir(args.logs) if args.logs else None, zenoh_config=args.zenoh_config)
-    args.signals.graceful = True
     result = run_sim(team, world.name, args.seed, args.max_steps, args.json, args.png, stop=args.signals.event)
     return 130 if result["done"] == "interrupted" else 0
 

@@ -64,7 +64,7 @@ def run_sim(team: SimTeam, world_name: str, seed: int, max_steps: int, as_json: 
         line = f"interrupted at step {result['steps']} of {result['robots']} robots on {world_name}"
         err.write(f"{line}{', ' + team.progress_line().strip() if team.progress_line().strip() else ''}\n")
         return result
-    figures = ", ".join(f"{k} {_figure(v)}" for k, v in result.items()
+    figures = ", ".join(f"{k} {_figure(v, k not in _RATIOS)}" for k, v in result.items()
                         if k not in _RUN_KEYS and isinstance(v, (int, float)) and not isinstance(v, bool))
     drawing = team.picture(f"{world_name}: {result['task']}, {result['robots']} robots, seed {seed}")
     out.write(to_text(drawing) + "\n")
@@ -89,8 +89,12 @@ _RUN_KEYS = {"world", "task", "robots", "seed", "done", "steps", "robot_steps", 
              "faults", "survivors", "faults_not_done", "lost_entries", "coverage_live"}
 
 
-def _figure(v: float) -> str:
+#: Figures that are ratios, not shares: shown as numbers even between 0 and 1.
+_RATIOS = {"steps_x_n"}
+
+
+def _figure(v: float, share: bool = True) -> str:
     """A report figure for people: shares in [0, 1] as percentages."""
-    if isinstance(v, float) and 0.0 <= v <= 1.0:
+    if share and isinstance(v, float) and 0.0 <= v <= 1.0:
         return f"{v:.1%}"
     return f"{v:.3f}" if isinstance(v, float) else str(v)

@@ -39,6 +39,16 @@ class WorldService:
         with self._lock:
             return self._call(robot, op, args)
 
+    def pose(self, robot: str) -> tuple[int, int, Heading]:
+        """Where ``robot``'s body stands now, and which way it faces."""
+        with self._lock:
+            return self._pose(robot)
+
+    def _pose(self, robot: str) -> tuple[int, int, Heading]:
+        i = self.bodies[robot].index
+        x, y = self.physics.cells[i]
+        return x, y, self.physics.headings[i]
+
     def _call(self, robot: str, op: str, args: dict[str, Any]) -> Any:
         body = self.bodies[robot]
         if op == "sense":
@@ -72,9 +82,8 @@ class WorldService:
             self._motions[robot] = (request, result)
             return result
         if op == "pose":
-            i = body.index
-            x, y = self.physics.cells[i]
-            return [x, y, int(self.physics.headings[i])]
+            x, y, heading = self._pose(robot)
+            return [x, y, int(heading)]
         if op == "stop":
             body.stop()
             return True

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import partial
 from typing import Any, Callable
 
@@ -53,6 +53,9 @@ class SimOptions:
     task: str = DEFAULT_TASK
     #: The task's options as given (CLI or TOML); the task's defaults fill the rest.
     task_options: dict[str, object] = field(default_factory=dict)
+    #: One robot's makespan on the same world, seed, noise and task: the report then
+    #: gives the team's ``steps_x_n`` against it (it does not change the run).
+    solo_steps: int | None = None
 
     def load(self) -> tuple[Task, dict[str, object]]:
         """The task and its resolved options (raises on an unknown task or option)."""
@@ -201,6 +204,14 @@ class LocalTeam:
     def report(self, done: str, wall_s: float) -> dict[str, object]:
         result = build_report(self.options.world, self.options.seed, self.starts, [r.steps for r in self.robots],
                               done, self.rotations, self.hop_seconds, wall_s, self.task.name,
-                              self.task.figures(self.view()), self.timeline)
+                              self.task.figures(self.view()), self.timeline, self.options.solo_steps)
         result.update(transport="local", faults=[], survivors=[r.name for r in self.robots])
         return result
+
+
+def solo_steps(options: SimOptions, stop: threading.Event | None = None) -> tuple[int, str]:
+    """One robot's makespan on the world, seed, noise, task and arbiter of ``options``, in
+    one process, and how its run ended: the yardstick of the report's ``steps_x_n``."""
+    solo = LocalTeam.build(replace(options, robots=1, solo_steps=None))
+    done = solo.run(stop=stop)
+    return solo.team_steps(), done

@@ -4,7 +4,10 @@ This process is the world process: it serves every simulated body, listens where
 person (or ``collective watch``) can reach the team, watches the key space to show
 progress and measure the ring, injects the faults it was asked for at the robot's
 exact step (before answering that step's sensing), and at the end asks the surviving
-robots' queryables for what they hold to score their merged map.
+robots' queryables for what they hold to score their merged map. It keeps the run's
+:class:`~collective.sim.report.Timeline` as the team in one process does: each body's
+pose after each of its cycles (seen as the next cycle's sensing is asked for), and the
+map tiles the robots publish (heard live, then what the final collection brings).
 """
 
 from __future__ import annotations
@@ -23,13 +26,13 @@ from typing import Callable
 
 from collective.blackboard import Blackboard
 from collective.heading import Heading
-from collective.member import HeardRing, Intake
+from collective.member import HeardEntry, HeardRing, Intake
 from collective.observer import TeamObserver
 from collective.render import MapPicture
 from collective.ring import IDLE_HOLD, Taken, Token
 from collective.robot_config import PARENT_ENV, RobotConfig, robot_toml
 from collective.sim.models import NOISE
-from collective.sim.report import build_report, picture
+from collective.sim.report import Timeline, build_report, picture
 from collective.sim.service import WorldService
 from collective.sim.team import SimOptions
 from collective.sim.world import World
@@ -168,6 +171,9 @@ class ZenohTeam:
         self.started = threading.Event()
         self.bytes_seen = 0
         self.audited: dict[str, dict[tuple[str, str], int]] = {}  # responder -> what it held
+        #: Coverage over time and where every body stood after each of its cycles.
+        self.timeline = Timeline(world, self.starts, self.names)
+        self._stood = {name: 0 for name in self.names}  # each robot's last cycle on the timeline
 
     # -- processes ----------------------------------------------------------------------
     def _config(self, name: str) -> Path:
@@ -200,8 +206,20 @@ class ZenohTeam:
         logfile.close()
 
     def _on_cycle(self, robot: str, step: int) -> None:
-        """Called by the world before it answers ``robot``'s ``step``-th sensing."""
+        """Called by the world before it answers ``robot``'s ``step``-th sensing: the
+        robot's previous cycle, motions and all, is over."""
+        self._stand(robot, step - 1)
         self._trigger(None, {robot: step})
+
+    def _stand(self, robot: str, step: int) -> None:
+        """Put on the timeline where ``robot``'s body stands after its ``step``-th cycle."""
+        if step <= self._stood[robot]:
+            return
+        pose = self.world.pose(robot)
+        with self._lock:
+            if step > self._stood[robot]:
+                self._stood[robot] = step
+                self.timeline.stood(robot, pose, step)
 
     def _trigger(self, taker: str | None, steps: dict[str, int] | None = None) -> None:
         """Inject every pending fault that is due (at a step, or as the token moves)."""
@@ -282,7 +300,10 @@ class ZenohTeam:
         self.bytes_seen += len(sample.payload)
         with self._lock:
             heard = self.watcher.take(sample.key, sample.payload, sample.kind)
-            if isinstance(heard, HeardRing):
+            if isinstance(heard, HeardEntry) and heard.entry.path.startswith(Timeline.PATHS):
+                self.timeline.learn(heard.entry)
+                self.timeline.step_done(self.team_steps())
+            elif isinstance(heard, HeardRing):
                 self.ring.saw(heard.message, time.monotonic(), sample.stamp)
         if isinstance(heard, HeardRing) and isinstance(heard.message, Taken) and self._pending:
             threading.Thread(target=self._trigger, args=(heard.message.by,), daemon=True).start()
@@ -453,10 +474,23 @@ class ZenohTeam:
             paths = {n: v.route() for n, v in views.items()}
         return picture(self.options.world, self.task.draw(view), poses, paths, title)
 
+    def _close_timeline(self) -> None:
+        """Every robot's last cycle, and the tiles only the final collection brought (a
+        robot publishes at its token turns, and its last ones may not have been heard)."""
+        for name in self.names:
+            self._stand(name, self.world.cycles[name])
+        with self._lock:
+            for entry in self._board.snapshot():
+                if entry.path.startswith(Timeline.PATHS):
+                    self.timeline.learn(entry)
+            self.timeline.step_done(self.team_steps())
+
     def report(self, done: str, wall_s: float) -> dict[str, object]:
         steps = [self.world.cycles[n] for n in self.names]
+        self._close_timeline()
         result = build_report(self.options.world, self.options.seed, self.starts, steps, done, self.rotations,
-                              self.ring.hops, wall_s, self.task.name, self.task.figures(self.view()))
+                              self.ring.hops, wall_s, self.task.name, self.task.figures(self.view()),
+                              self.timeline, self.options.solo_steps)
         result["transport"] = "zenoh"
         result["faults"] = list(self.fault_log)
         result["survivors"] = self._running()
