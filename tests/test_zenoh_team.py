@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from collective.sim.team import SimOptions
+from collective.sim.team import LocalTeam, SimOptions
 from collective.sim.world import load_world
 from collective.sim.zenoh_team import Fault, FaultError, ZenohTeam, free_endpoint
 
@@ -34,6 +34,39 @@ def test_two_robot_processes_map_as_well_as_one_process(world, noise):
     assert r["coverage"] >= floor[0] and r["accuracy"] >= floor[1], r
     assert r["transport"] == "zenoh" and r["ring"]["rotations"] > 5 and r["ring"]["hop_ms_p50"] > 0
     assert team.rejected == 0
+
+
+def test_the_world_keeps_the_run_timeline_as_one_process_does():
+    local = LocalTeam.build(SimOptions(load_world("office"), 2, 1, "none"))
+    there = local.report(local.run(), 0.0)
+    team, r = mission("office", 2)
+    assert r["done"] in ("met", "explored"), r
+    assert 0 < r["t90"] <= r["steps"] and 0.0 <= r["travel_overlap"] <= 1.0 and 0.0 <= r["straggler"] <= 1.0, r
+    # every cycle of every body went on the timeline once, and the map tiles it heard
+    # add up to the coverage the final boards give
+    assert team.timeline.robot_steps == sum(r["robot_steps"]) and team.timeline.team_steps == r["steps"]
+    assert abs(team.timeline.coverage - r["coverage"]) < 0.01
+    # Process timing moves who stops when (one robot may stop at half the run and leave
+    # the rest to its teammate: twice the steps), so against the run in one process: 90%
+    # no sooner, and as little travel done twice ...
+    assert 0.9 * there["t90"] <= r["t90"], (r, there)
+    assert abs(r["travel_overlap"] - there["travel_overlap"]) <= 0.05, (r, there)
+    # ... and the straggler figure follows the robots' own steps, as it does in one process
+    # (less the last cycles a robot may hold still, waiting to hear its teammate).
+    for report in (r, there):
+        spread = (max(report["robot_steps"]) - min(report["robot_steps"])) / report["steps"]
+        assert report["straggler"] >= spread - 0.1, report
+    # The world puts the bodies' poses on the timeline, where one process puts the boards':
+    # they are the same (a body reports its moves), as the final boards show.
+    for name in team.names:
+        x, y, heading = team.world.pose(name)
+        assert list(team.final.value(name, "pose")) == [x, y, int(heading)]
+
+
+def test_steps_x_n_against_a_given_one_robot_run():
+    team = ZenohTeam(SimOptions(load_world("tabletop"), 2, 1, "none", solo_steps=40), free_endpoint())
+    r = team.report(team.run(), 0.0)
+    assert r["steps_x_n"] == round(r["steps"] * 2 / 40, 4) and list(r).index("steps_x_n") < list(r).index("coverage")
 
 
 @pytest.mark.parametrize("when", ["holding", "idle"])
