@@ -41,6 +41,31 @@ def test_sim_on_the_default_world_reports_progress_and_a_picture(tmp_path):
     assert (tmp_path / "office.png").stat().st_size > 1000
 
 
+def test_sim_reports_steps_x_n_against_one_robot_run_first_or_given():
+    run = collective("sim", "--noise", "none", "--solo", "--json", "--listen", free_endpoint())
+    assert run.returncode == 0, run.stderr
+    report = json.loads(run.stdout.strip().splitlines()[-1])
+    solo = int(run.stderr.split("one robot: explored after ")[1].split()[0])
+    assert report["transport"] == "zenoh" and report["steps_x_n"] == round(report["steps"] * 2 / solo, 4)
+    assert f"steps_x_n {report['steps_x_n']:.3f}" in run.stdout.strip().splitlines()[-2]
+    assert {"t90", "travel_overlap", "straggler"} <= set(report)
+    given = json.loads(collective("sim", "--transport", "local", "--solo-steps", "400", "--json").stdout
+                       .strip().splitlines()[-1])
+    assert given["steps_x_n"] == round(given["steps"] * 2 / 400, 4)
+    alone = json.loads(collective("sim", "--transport", "local", "--robots", "1", "--solo", "--json").stdout
+                       .strip().splitlines()[-1])
+    assert alone["steps_x_n"] == 1.0
+
+
+def test_a_one_robot_run_of_no_steps_is_refused_in_one_line():
+    for bad in ("0", "-3", "many"):
+        run = collective("sim", "--transport", "local", "--solo-steps", bad)
+        assert run.returncode == 2 and run.stderr.strip().count("\n") == 0, run.stderr
+        assert "--solo-steps" in run.stderr and not run.stdout
+    both = collective("sim", "--transport", "local", "--solo", "--solo-steps", "9")
+    assert both.returncode == 2 and "not allowed with" in both.stderr
+
+
 def test_missing_and_malformed_worlds_exit_2_with_one_line(tmp_path):
     run = collective("sim", "--world", str(tmp_path / "absent.world"))
     assert run.returncode == 2
