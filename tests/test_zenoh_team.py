@@ -92,7 +92,9 @@ def test_a_hung_robot_is_skipped_and_the_others_finish():
 
 
 def test_a_restarted_robot_recovers_its_state_and_rejoins_the_ring():
-    team, r = mission("office", 2, faults=(Fault("restart", "r2", 30),))
+    # A map r1 cannot finish alone while r2's process starts again (on the office it
+    # sometimes had: r2 then came back to a whole map, and had nothing left to do).
+    team, r = mission(str(MOVINGAI / "room-32-32-4.map"), 2, faults=(Fault("restart", "r2", 30),))
     assert r["survivors"] == ["r1", "r2"] and r["done"] in ("met", "explored"), r
     assert r["coverage"] >= 0.99 and r["lost_entries"] == 0
     # it kept mapping after the restart, and its map layer still holds what it had before
