@@ -49,6 +49,7 @@ class TaskBoard:
         # The latest reasons only: a rogue peer must not grow a robot's memory.
         self.rejected: deque[str] = deque(maxlen=REJECTIONS_KEPT)
         self._mates: dict[str, Pose] | None = None  # teammates(), until a pose or liveliness changes
+        self._mates_at: tuple[dict[str, Pose] | None, dict[Cell, str]] = (None, {})  # teammate_at()'s index
         # Each teammate's track chunk as last heard: a chunk only grows, so what is new in
         # the next version is its tail (see _walked).
         self._chunks: dict[tuple[str, str], list[int]] = {}
@@ -192,10 +193,14 @@ class TaskBoard:
         return {r for r in self.teammates() if self.blackboard.read("done", owner=r) is not None}
 
     def teammate_at(self, cell: Cell) -> str | None:
-        for r, (x, y, _) in self.teammates().items():
-            if (x, y) == cell:
-                return r
-        return None
+        """The live teammate standing on ``cell``, if any (the first named, if several)."""
+        mates = self.teammates()
+        if self._mates_at[0] is not mates:  # derived again only when teammates() is
+            at: dict[Cell, str] = {}
+            for r, (x, y, _) in mates.items():
+                at.setdefault((x, y), r)
+            self._mates_at = (mates, at)
+        return self._mates_at[1].get(cell)
 
 
 _MATE_PATHS = frozenset({"pose", "team/alive"})
