@@ -72,7 +72,7 @@ class Entry:
         return memo
 
     def to_wire(self) -> dict[str, Any]:
-        """The wire form of DESIGN.md 2: ``{"v", "o", "s", "t"}`` plus writer and deletion."""
+        """The wire form (README, "Blackboard"): ``{"v", "o", "s", "t"}`` plus writer and deletion."""
         wire: dict[str, Any] = {"v": self.value, "o": self.owner, "s": self.seq, "t": self.time}
         if self.writer:
             wire["w"] = self.writer

@@ -1,4 +1,4 @@
-"""The token ring (DESIGN.md 5) as a sans-I/O state machine.
+"""The token ring (README, "The token ring") as a sans-I/O state machine.
 
 Messages, membership changes and clock ticks go in; effects come out (send this
 token, announce that we took one, fetch missing entries, publish our own changes, log

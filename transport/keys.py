@@ -1,4 +1,4 @@
-"""The team's key space (DESIGN.md 2): everything a robot knows is a Zenoh key.
+"""The team's key space (README, "The key space"): everything a robot knows is a Zenoh key.
 
 ``collective/T/R/bb/<path>``  one blackboard entry, published by its owner R
 ``collective/T/R/ring``       ring messages: the token for R, and R's "taken" notices

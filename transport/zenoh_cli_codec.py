@@ -34,7 +34,7 @@ import msgpack
 
 __all__ = ["decode_msgpack"]
 
-#: Robot ids, teams and other bare words print unquoted in ids and orders (DESIGN.md 2).
+#: Robot ids, teams and other bare words print unquoted in ids and orders (README, "The key space").
 _BARE = re.compile(r"[a-z0-9_-]+")
 #: Bounds on what one line shows: a monitor line must stay a line, whatever arrives.
 MAX_ITEMS = 32

@@ -33,7 +33,7 @@ TEAM = "t"
 
 
 def pack(value: Any) -> bytes:
-    """Bytes as the robots put them (DESIGN.md 2: msgpack, binary as bin)."""
+    """Bytes as the robots put them (msgpack, binary as bin: README, "The key space")."""
     return msgpack.packb(value, use_bin_type=True)
 
 
