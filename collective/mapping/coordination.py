@@ -36,10 +36,11 @@ CLAIM_FAR = 10
 GAIN = 10
 #: The first search is a numpy wave this many cycles out, stopping at the first stand
 #: (most frontiers are a few cells away); then graph searches of a radius growing
-#: SEARCH_GROWTH-fold from SEARCH_FROM, until no farther stand can do better.
+#: SEARCH_GROWTH-fold from SEARCH_FROM, until no farther stand can do better (doubling:
+#: the last box is at most four times the area it needed, against nine for tripling).
 NEAR = 6
 SEARCH_FROM = 18
-SEARCH_GROWTH = 3
+SEARCH_GROWTH = 2
 #: A claim's discount runs over this many cells, in whole sevenths.
 _SPAN = CLAIM_FAR - CLAIM_NEAR
 
