@@ -252,13 +252,18 @@ class RingFigures:
 
 
 def _rotation_after(team: object, since: float, survivors: list[str], limit: float = 10.0) -> float:
-    """Milliseconds from ``since`` until every survivor has taken the token once after it."""
+    """Milliseconds from ``since`` until the token has gone past the lost robot's place:
+    ``survivors`` are in ring order, the lost robot between the last and the first, so
+    that is the first survivor taking the token after the last has taken it after
+    ``since``. (Every survivor having held it once is not enough: a robot lost just
+    after its turn leaves the others a whole turn before the ring needs it.)"""
     deadline = time.monotonic() + limit
+    taken = team.ring.taken_at  # type: ignore[attr-defined]
     while time.monotonic() < deadline:
-        times = [next((t for t in team.ring.taken_at.get(r, []) if t > since), None)  # type: ignore[attr-defined]
-                 for r in survivors]
-        if all(t is not None for t in times):
-            return 1000 * (max(times) - since)  # type: ignore[type-var]
+        before = next((t for t in taken.get(survivors[-1], []) if t > since), None)
+        after = None if before is None else next((t for t in taken.get(survivors[0], []) if t > before), None)
+        if after is not None:
+            return 1000 * (after - since)
         time.sleep(0.01)
     return float("inf")
 
