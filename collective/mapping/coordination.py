@@ -19,7 +19,7 @@ remaining pocket takes it and the others stop). README, "The mapping task".
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Collection, Sequence
+from typing import Any, Collection, NamedTuple, Sequence
 
 import numpy as np
 
@@ -45,9 +45,11 @@ SEARCH_GROWTH = 2
 _SPAN = CLAIM_FAR - CLAIM_NEAR
 
 
-@dataclass(frozen=True)
-class Claim:
-    """A teammate's claim: the stand it is going for and the steps it still has to go."""
+class Claim(NamedTuple):
+    """A teammate's claim: the stand it is going for and the steps it still has to go.
+
+    A named tuple rather than a frozen dataclass: every robot reads every teammate's
+    claim every cycle, and a tuple is made several times faster."""
 
     robot: str
     cell: Cell
