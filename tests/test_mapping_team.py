@@ -15,6 +15,7 @@ from collective.blackboard import Entry
 from collective.heading import Heading
 from collective.mapping import MappingBoard, MappingConfig
 from collective.mapping.coordination import Claim, is_claim, read_claim, worth
+from collective.mapping.frontier import frontier_mask
 from collective.sim.generate import pillar_room
 from collective.sim.report import Timeline, coverage_live
 from collective.sim.team import LocalTeam, SimOptions
@@ -152,3 +153,16 @@ def test_bench_team_prints_the_table_and_plots_the_ratio(tmp_path, capsys):
     assert all(r[3] == "1.00" for r in rows if r[1] == "1") and "mean over 2 worlds,  2 robots" in text
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert main(["bench", "team", "--world", "rooms:32:7"]) == 2  # a clear error, not a traceback
+
+
+
+def test_a_team_in_a_maze_stops_once_its_map_is_whole():
+    """Wall-followers stop when their map has no frontier left, rather than following
+    known walls until they meet (16 robots in this maze ran 18 steps on)."""
+    team = LocalTeam.build(SimOptions(bench_world("maze:32:4:1"), 16, 1, "none", max_steps=3000))
+    whole = None
+    while team.step():
+        if whole is None and not any(frontier_mask(r.board.map.view)[0].any() for r in team.robots):
+            whole = team.rotations  # no robot's map has a frontier left
+    assert whole is not None and team.report("explored", 0.0)["coverage"] == 1.0
+    assert team.rotations - whole <= 2, (whole, team.rotations)
