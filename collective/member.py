@@ -21,7 +21,7 @@ from collective.ring import Announce, Effect, Fetch, Log, Message, PublishOwn, R
     message_from_wire
 from collective.taskboard import REJECTIONS_KEPT
 from collective.transport.codec import CodecError, decode, decode_entry, encode, encode_entry
-from collective.transport.keys import KeySpaceError, TeamKeys, intersects
+from collective.transport.keys import KeySpaceError, TeamKeys, intersects, kind_of
 
 
 # -- what intake hears -------------------------------------------------------------------------
@@ -126,7 +126,7 @@ def ring_first(samples: Iterable[S], key: Callable[[S], str]) -> tuple[list[S], 
     """
     ring, rest = [], []
     for s in samples:
-        (ring if key(s).split("/", 4)[3:4] == ["ring"] else rest).append(s)
+        (ring if kind_of(key(s)) == "ring" else rest).append(s)
     return ring, rest
 
 

@@ -43,7 +43,7 @@ from collective.robot_config import PARENT_ENV, RobotConfig
 from collective.task import RobotSetup, Task
 from collective.transport.bridge import INBOX_LIMIT, Inbox
 from collective.transport.codec import encode_entry
-from collective.transport.keys import TeamKeys
+from collective.transport.keys import TeamKeys, kind_of
 from collective.transport.link import Sample, TeamLink
 
 log = logging.getLogger(__name__)
@@ -234,7 +234,7 @@ class RobotNode:
         """What Zenoh delivers (on its threads). A teammate's entry waits in the backlog for
         the next control cycle (see INTAKE_LAG) unless the robot's turn is next or now, or
         it runs no cycles; everything else wakes the network loop."""
-        if self._deferring and sample.key.split("/", 4)[3:4] == ["bb"]:
+        if self._deferring and kind_of(sample.key) == "bb":
             backlog = self._backlog
             backlog.append((time.monotonic(), sample))
             if self._due or not self._cycling or len(backlog) > INBOX_LIMIT // 2:

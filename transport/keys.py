@@ -85,6 +85,13 @@ class TeamKeys:
         raise KeySpaceError(f"{key!r} is not a key of the team's key space")
 
 
+def kind_of(key: str) -> str:
+    """The kind chunk of a team key (``bb``, ``ring``, ...; empty if it has none), unchecked:
+    for sorting what Zenoh delivers on a hot path, before :meth:`TeamKeys.parse` checks it."""
+    parts = key.split("/", 4)
+    return parts[3] if len(parts) > 3 else ""
+
+
 def intersects(a: str, b: str) -> bool:
     """Whether two key expressions share a key (``*``: one chunk, ``**``: any number).
 
