@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 
 from collective.grid import EMPTY, FULL, UNKNOWN, OccupancyGrid
 from collective.heading import Heading, step
-from collective.mapping.coordination import GAIN, Claim, best_beyond, choose, worth
+from collective.mapping.coordination import GAIN, Claim, bound_beyond, choose, worth
 from collective.mapping.frontier import Planner, is_stand
 
 
@@ -138,9 +138,13 @@ def test_a_choice_that_stops_searching_early_is_as_good_as_searching_everything(
 
 def test_a_stand_beyond_the_search_is_bounded_by_its_distance_and_the_claims_that_surely_come_first():
     xs, ys = np.array([30]), np.array([0])
-    assert best_beyond(xs, ys, (0, 0), 5, []) == GAIN - 30
-    assert best_beyond(xs, ys, (0, 0), 40, []) == GAIN - 41  # at least the radius, plus one
+
+    def best(farther, claims):
+        bound, low = bound_beyond(xs, ys, (0, 0), farther, claims)
+        return bound[0], low[0]
+    assert best(5, []) == (GAIN - 30, 30)
+    assert best(40, []) == (GAIN - 41, 41)  # at least the radius, plus one
     sure = [Claim("r2", (30, 1), 4)]  # four cycles from it, while we need thirty at least
-    assert best_beyond(xs, ys, (0, 0), 5, sure) == -np.inf
+    assert best(5, sure)[0] == -np.inf
     unsure = [Claim("r2", (30, 1), 35)]  # might come after us: not counted
-    assert best_beyond(xs, ys, (0, 0), 5, unsure) == GAIN - 30
+    assert best(5, unsure)[0] == GAIN - 30

@@ -121,11 +121,6 @@ def bound_beyond(xs: np.ndarray, ys: np.ndarray, here: Cell, farther: int,
     return np.where(utility > 0, GAIN * utility / _SPAN - low, -np.inf), low
 
 
-def best_beyond(xs: np.ndarray, ys: np.ndarray, here: Cell, farther: int, claims: Sequence[Claim]) -> float:
-    """The most any of the stands could be worth (:func:`bound_beyond`; ``-inf``: none)."""
-    return float(bound_beyond(xs, ys, here, farther, claims)[0].max(initial=-np.inf))
-
-
 @dataclass
 class Choice:
     """What a robot should do: go for ``target`` along ``path``, stand by, or nothing is left."""

@@ -181,9 +181,9 @@ class ObjectRecognition:
         A pass is over when the robot's map has no frontier left (following walls that
         are all known maps nothing), on meeting a teammate's track, on coming back to its
         start, and when the robot makes, in the same cell and facing the same way, a
-        choice it made before in this pass, having moved since: it is going round a loop that does not
-        pass its start (a pillar, when it started away from any wall), which it would
-        otherwise follow for ever. (The same cell and heading with another choice is no
+        choice it made before in this pass, having moved since: it is going round a loop
+        that does not pass its start (a pillar, when it started away from any wall),
+        which it would otherwise follow for ever. (The same cell and heading with another choice is no
         loop: the map has grown, say at a room's door on the way out.)
         """
         if not self._unknown_left(board):
@@ -295,7 +295,8 @@ class ObjectRecognition:
         read once a cycle: teammates' entries do not change while a cycle runs."""
         if self._claims_read[0] != self.cycles:
             self._claims_read = (self.cycles, [c for r in board.teammates()
-                                               if (c := read_claim(r, board.blackboard.read("claim", owner=r)))])
+                                               if (c := read_claim(r, board.blackboard.read("claim", owner=r)))
+                                               is not None])
         return self._claims_read[1]
 
     def _blocked(self, board: MappingBoard) -> set[Cell]:
