@@ -190,7 +190,9 @@ class Planner:
         # Only the passable cells are in the graph: in most boxes they are few.
         graph, cells = structure.graph(passable)
         source = int(np.searchsorted(cells, si * w + sj)) * 4 + int(heading)
-        found = dijkstra(graph, indices=source, unweighted=True, limit=limit)
+        # Every edge weighs one cycle already, so the weights serve as they are: asking
+        # csgraph for an unweighted search gives the same distances at half again the cost.
+        found = dijkstra(graph, indices=source, limit=limit)
         state_dist = np.full((h * w, 4), np.inf)
         state_dist[cells] = found.reshape(-1, 4)
         dist = state_dist.min(axis=1).reshape(h, w)
