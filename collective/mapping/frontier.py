@@ -104,11 +104,13 @@ class Reach:
     x0: int
     y0: int
     dist: np.ndarray
-    #: Per state (cell index * 4 + heading): cycles.
+    #: Cycles per state (cell * 4 + heading) of the ``cells`` searched (flat box indices;
+    #: ``None``: every cell of the box, in order). Only a path needs them per state.
     state_dist: np.ndarray
     stands: np.ndarray
     limit: int
     complete: bool
+    cells: np.ndarray | None = None
 
     def reached_stands(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The frontier stands reached (start excluded): their x, y and cycles."""
@@ -134,7 +136,12 @@ class Reach:
             return []
         # Walk back one cycle at a time: to the cell behind (it came forward) when that
         # is a cycle nearer, else to a quarter turn that is.
-        states = self.state_dist.reshape(h, w, 4)
+        if self.cells is None:
+            states = self.state_dist.reshape(h, w, 4)
+        else:
+            states = np.full((h * w, 4), np.inf)
+            states[self.cells] = self.state_dist.reshape(-1, 4)
+            states = states.reshape(h, w, 4)
         hd = int(np.argmin(states[i, j]))
         back = [target]
         while states[i, j, hd] > 0:
@@ -183,6 +190,10 @@ class Planner:
         w, h = x1 - x0, y1 - y0
         passable, stands = self._box(view, x0, y0, w, h, start, blocked)
         si, sj = start[1] - y0, start[0] - x0
+        if not complete:
+            # Each cycle changes the distance from the start by one at most: only the
+            # diamond of that radius can be reached, half the box's cells for its graph.
+            passable &= np.add.outer(np.abs(np.arange(h) - si), np.abs(np.arange(w) - sj)) <= limit
         structure = self._shapes.pop((h, w), None) or _Structure(h, w)
         self._shapes[(h, w)] = structure  # most recent last
         while len(self._shapes) > self.KEPT:
@@ -193,10 +204,9 @@ class Planner:
         # Every edge weighs one cycle already, so the weights serve as they are: asking
         # csgraph for an unweighted search gives the same distances at half again the cost.
         found = dijkstra(graph, indices=source, limit=limit)
-        state_dist = np.full((h * w, 4), np.inf)
-        state_dist[cells] = found.reshape(-1, 4)
-        dist = state_dist.min(axis=1).reshape(h, w)
-        return Reach(start, x0, y0, dist, state_dist.reshape(-1), stands, limit, complete)
+        dist = np.full(h * w, np.inf)
+        dist[cells] = found.reshape(-1, 4).min(axis=1)
+        return Reach(start, x0, y0, dist.reshape(h, w), found, stands, limit, complete, cells)
 
     def stands(self, view: OccupancyGrid) -> tuple[np.ndarray, np.ndarray]:
         """The x and y of every stand of the whole map as far as the map alone says (no
