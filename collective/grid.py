@@ -206,9 +206,17 @@ class OccupancyGrid:
         i, j = ty * TILE - self._oy, tx * TILE - self._ox
         if not (0 <= i and i + TILE <= h and 0 <= j and j + TILE <= w):
             return None
+        return self.storage_bytes()[0], i * w + j, w
+
+    def storage_bytes(self) -> tuple[memoryview, int, int, int, int]:
+        """The storage as one writable run of unsigned bytes, with its origin's x and y,
+        its width and its height, for a writer of many tiles' few cells (as
+        :meth:`tile_bytes`)."""
+        cells = self.cells
         if self._bytes[0] is not cells:  # storage grew since (or never asked)
             self._bytes = (cells, memoryview(cells).cast("B"))
-        return self._bytes[1], i * w + j, w
+        h, w = cells.shape
+        return self._bytes[1], self._ox, self._oy, w, h  # type: ignore[return-value]
 
     def block(self, tx: int, ty: int) -> np.ndarray | None:
         """The stored cells of one tile (a view: do not write), or ``None`` if never stored."""

@@ -48,6 +48,7 @@ from collective.behavior import Behavior, Manager
 from collective.blackboard import Blackboard, Entry
 from collective.body import Body, BodyError, BodySpec
 from collective.heading import SIDES, Heading, step
+from collective.teamcopy import Shared
 
 if TYPE_CHECKING:  # numpy loads where a drawing is made: declaring a task stays light
     import numpy as np
@@ -239,6 +240,9 @@ class RobotSetup:
     clock: Callable[[], float] | None = None
     #: This robot's own entries from a previous life (a restarted process), to take back.
     recovered: list[Entry] = field(default_factory=list)
+    #: What the boards of this robot's process share, when it hosts the whole team (see
+    #: :class:`~collective.teamcopy.Shared`); ``None``: the board is alone.
+    shared: Shared | None = None
 
 
 @runtime_checkable

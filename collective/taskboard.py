@@ -13,11 +13,13 @@ from __future__ import annotations
 import logging
 import time
 from collections import deque
-from typing import Any
+from types import MappingProxyType
+from typing import Any, Mapping
 
 from collective.blackboard import Blackboard, Entry
 from collective.heading import Heading
 from collective.task import CORE_SCHEMA, TRACK_CHUNK, Cell, Pose, RobotSetup, Schema
+from collective.teamcopy import TeamCopy, team_copy
 
 log = logging.getLogger(__name__)
 #: How many rejection reasons a board keeps (each is logged as it happens).
@@ -33,29 +35,37 @@ class TaskBoard:
     #: ``on_entry`` without setting it again gets every entry.
     watched: tuple[str, ...] | None = None
 
-    def __init__(self, setup: RobotSetup, schema: Schema = Schema()) -> None:
+    def __init__(self, setup: RobotSetup, schema: Schema = Schema(), team: TeamCopy | None = None) -> None:
+        """``team``: the team copy a task's board made (one that derives more, such as the
+        map); by default the process's (``setup.shared``) or one of the board's own."""
         self.setup = setup
         self.robot = setup.robot
         self.members = list(setup.members)
         self.clock = setup.clock or time.time
         self.schema = CORE_SCHEMA + schema
         self.blackboard = Blackboard(setup.robot, self.clock, self.check)
-        self.poses: dict[str, Pose] = {}
-        #: Cells any teammate has stood on, and cells this robot has.
-        self.team_walked: set[Cell] = set()
+        #: What this robot knows of its team's poses and walks (shared by the process's
+        #: boards when it hosts the team, which then feeds it: this board does not).
+        self.team = team if team is not None else team_copy(setup.shared, TeamCopy)
+        self._feeds = setup.shared is None
+        #: Where each robot stands, this one included (the team copy's, read only).
+        self.poses: Mapping[str, Pose] = MappingProxyType(self.team.poses)
+        #: Cells any teammate has stood on (``cell in team_walked``), and cells this robot has.
+        self.team_walked = _Walked(self.team, self.robot)
         self.own_walked: set[Cell] = set()
         self._track: list[int] = []
         self._track_chunk = 0
         # The latest reasons only: a rogue peer must not grow a robot's memory.
         self.rejected: deque[str] = deque(maxlen=REJECTIONS_KEPT)
-        self._mates: dict[str, Pose] | None = None  # teammates(), until a pose or liveliness changes
-        self._mates_at: tuple[dict[str, Pose] | None, dict[Cell, str]] = (None, {})  # teammate_at()'s index
-        # Each teammate's track chunk as last heard: a chunk only grows, so what is new in
-        # the next version is its tail (see _walked).
-        self._chunks: dict[tuple[str, str], list[int]] = {}
+        # teammates(), until a pose (the copy's count of moves) or the liveliness changes
+        self._mates: dict[str, Pose] | None = None
+        self._mates_moves = -1
         self._task_paths = self._task_watch()
+        # A board that feeds its own copy hears the copy's paths; one sharing the process's
+        # does not (the process feeds it once for all of its boards).
+        fed = self.team.paths if self._feeds else ()
         self.blackboard.subscribe(self._on_entry, None if self._task_paths is None else
-                                  (*_RUNTIME_PATHS, *self._task_paths))
+                                  ("team/alive", *fed, *self._task_paths))
         for e in self.blackboard.restore_own(setup.recovered):
             if not e.deleted:
                 self.recover(e)
@@ -70,9 +80,6 @@ class TaskBoard:
     def on_entry(self, e: Entry) -> None:
         """A teammate's entry was stored (own writes and tombstones never reach here);
         only entries under :attr:`watched` reach it, when that is set."""
-
-    def on_walked(self, robot: str, cells: list[Cell]) -> None:
-        """Teammate ``robot`` has stood on ``cells`` (heard of for the first time now)."""
 
     def recover(self, e: Entry) -> None:
         """Take back one of this robot's own entries after a restart."""
@@ -98,46 +105,14 @@ class TaskBoard:
         return owner.__dict__.get("watched")
 
     def _on_entry(self, e: Entry) -> None:
-        if e.path in _MATE_PATHS and (e.owner != self.robot or e.path == "team/alive"):
+        if e.path == "team/alive":
             self._mates = None
         if e.owner == self.robot or e.deleted:
             return
-        if e.path == "pose":
-            memo = e.shared()
-            pose = memo.get("pose")
-            if pose is None:
-                x, y, h = e.value
-                pose = memo["pose"] = (x, y, _HEADINGS[h])
-            self.poses[e.owner] = pose
-        elif e.path.startswith("track/"):
-            cells = self._walked(e)
-            if cells:
-                self.team_walked.update(cells)
-                self.on_walked(e.owner, cells)
+        if self._feeds:
+            self.team.take(e)
         if self._task_paths is None or e.path.startswith(self._task_paths):
             self.on_entry(e)
-
-    def _walked(self, e: Entry) -> list[Cell]:
-        """The cells of a teammate's track chunk not in the version heard before.
-
-        Every board that heard the same version before gets the same cells: the first
-        works them out and leaves them on the entry for the others (with the version
-        they hold, so a board that heard another one works them out for itself).
-        """
-        value = e.value if isinstance(e.value, list) else []
-        key = (e.owner, e.path)
-        before = self._chunks.get(key, _NO_CHUNK)
-        self._chunks[key] = value
-        memo = e.shared()
-        known = memo.get("walked")
-        if known is not None and known[0] is before:
-            return known[1]
-        if value[:len(before)] == before:
-            cells = _cells(value[len(before):])
-        else:
-            cells = _cells(value)  # not a longer version of the chunk: take it whole
-        memo["walked"] = (before, cells)
-        return cells
 
     def reject(self, why: str) -> None:
         """Note a rejection (kept bounded) and log it."""
@@ -147,20 +122,21 @@ class TaskBoard:
     # -- own state -----------------------------------------------------------------------------
     @property
     def pose(self) -> Pose:
-        return self.poses[self.robot]
+        return self._pose
 
     @property
     def cell(self) -> Cell:
-        x, y, _ = self.poses[self.robot]
+        x, y, _ = self._pose
         return x, y
 
     @property
     def heading(self) -> Heading:
-        return self.poses[self.robot][2]
+        return self._pose[2]
 
     def set_pose(self, x: int, y: int, heading: Heading, writer: str = "actuators") -> None:
         """Record where this robot is; a new cell joins its track."""
-        self.poses[self.robot] = (x, y, heading)
+        self._pose = (x, y, heading)
+        self.team.place(self.robot, self._pose)
         self.blackboard.put("pose", [x, y, int(heading)], writer)
         if (x, y) not in self.own_walked:
             self.own_walked.add((x, y))
@@ -183,7 +159,8 @@ class TaskBoard:
         """Where the live teammates are. A robot gone from ``team/alive`` (written by the
         robot's process from liveliness; absent means everyone is alive) is left out: its
         last published pose may be cells behind its body."""
-        if self._mates is None:
+        if self._mates is None or self._mates_moves != self.team.moves:
+            self._mates_moves = self.team.moves
             alive = self.blackboard.read("team/alive")
             self._mates = {r: p for r, p in self.poses.items() if r != self.robot and (alive is None or r in alive)}
         return self._mates
@@ -194,21 +171,25 @@ class TaskBoard:
 
     def teammate_at(self, cell: Cell) -> str | None:
         """The live teammate standing on ``cell``, if any (the first named, if several)."""
+        here = self.team.at.get(cell)  # usually nobody
+        if not here:
+            return None
         mates = self.teammates()
-        if self._mates_at[0] is not mates:  # derived again only when teammates() is
-            at: dict[Cell, str] = {}
-            for r, (x, y, _) in mates.items():
-                at.setdefault((x, y), r)
-            self._mates_at = (mates, at)
-        return self._mates_at[1].get(cell)
+        if len(here) == 1:
+            return here[0] if here[0] in mates else None
+        return next((r for r in mates if r in here), None)
 
 
-_MATE_PATHS = frozenset({"pose", "team/alive"})
-#: A chunk not heard before (one object, so boards that never heard a chunk share its cells).
-_NO_CHUNK: list[int] = []
-_HEADINGS = tuple(Heading)
-#: The paths the runtime derives knowledge from, as listener prefixes.
-_RUNTIME_PATHS = ("pose", "track/", "team/alive")
+class _Walked:
+    """The cells some teammate of ``robot`` has stood on, as a container (``cell in it``)."""
+
+    __slots__ = ("_team", "_robot")
+
+    def __init__(self, team: TeamCopy, robot: str) -> None:
+        self._team, self._robot = team, robot
+
+    def __contains__(self, cell: object) -> bool:
+        return self._team.walked_by_others(cell, self._robot)  # type: ignore[arg-type]
 
 
 def _cells(value: Any) -> list[Cell]:

@@ -1,7 +1,9 @@
 """The team's map: each robot's own layer plus the others', composed by a merge rule.
 
 Each robot observes into its own layer; other robots' layers arrive as tiles on the
-blackboard (``map/<tx>/<ty>``). The working view a robot plans on is the layers
+blackboard (``map/<tx>/<ty>``) and are kept in a :class:`TeamLayers`, the map's part of
+the team copy (:mod:`collective.teamcopy`: one per process when a process hosts the
+whole team, else each robot's own). The working view a robot plans on is the layers
 composed cell by cell by a :class:`MergeRule`:
 
 * ``MASTER_COPY`` (the thesis, the default): the robot's own layer first, then the
@@ -13,14 +15,16 @@ composed cell by cell by a :class:`MergeRule`:
 
 from __future__ import annotations
 
+import time
 from collections import deque
 from enum import Enum
-from typing import Any, Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
 from collective.blackboard import Blackboard, Entry
-from collective.grid import DEFAULT_BOUND, TILE, UNKNOWN, OccupancyGrid, Tile, TileError, run_box
+from collective.grid import DEFAULT_BOUND, EMPTY, FULL, TILE, UNKNOWN, OccupancyGrid, Tile, TileError, run_box
+from collective.teamcopy import TeamCopy
 
 MAP_SECTION = "map"
 #: The view's record of which layer a cell comes from is int8: positions in the order
@@ -47,24 +51,21 @@ def _ray_pattern(empty: int, hit: bool) -> bytes:
 _FEW_CHANGES = 24
 
 
-def _changes(before: Tile, tile: Tile, shared: dict[str, Any] | None) -> list[tuple[int, int, int]] | None:
+def _changes(before: Tile, tile: Tile) -> list[tuple[int, int, int]] | None:
     """The cells (row, column, value) in which ``tile`` differs from ``before``, or ``None``
     when they are too many to take in one by one or one of them became unknown (a layer
-    that forgets must be composed afresh). Left in ``shared`` for the next map holding
-    ``before``."""
-    if shared is not None:
-        known = shared.get("changes")
-        if known is not None and known[0] is before:
-            return known[1]
+    that forgets must be composed afresh)."""
     flat = np.flatnonzero(tile.cells != before.cells)
-    changes: list[tuple[int, int, int]] | None = None
-    if len(flat) <= _FEW_CHANGES:
-        values = tile.cells.ravel()[flat].tolist()
-        if UNKNOWN not in values:
-            changes = [(int(k) // TILE, int(k) % TILE, v) for k, v in zip(flat.tolist(), values)]
-    if shared is not None:
-        shared["changes"] = (before, changes)
-    return changes
+    if len(flat) > _FEW_CHANGES:
+        return None
+    values = tile.cells.ravel()[flat].tolist()
+    if UNKNOWN in values:
+        return None
+    return [(int(k) // TILE, int(k) % TILE, v) for k, v in zip(flat.tolist(), values)]
+
+
+#: Every cell of a tile, as (row, column).
+_WHOLE_TILE = [(i, j) for i in range(TILE) for j in range(TILE)]
 
 
 class MergeRule(Enum):
@@ -98,32 +99,241 @@ def parse_tile_path(path: str) -> tuple[int, int] | None:
         return None
 
 
+class TeamLayers(TeamCopy):
+    """The team copy plus every robot's published map layer, composed.
+
+    Under the master-copy rule the layers are composed here once, in team order
+    (:attr:`merged`), and a robot's view is its own layer where it knows a cell and the
+    composition elsewhere; a copy that holds the robot's own published layer too (one
+    shared by a whole team) gives the same view, since a robot's published layer knows
+    no cell its own layer does not. :attr:`changes` says which cells that may have
+    changed, in order, for every reader to bring its view up to date once, whatever the
+    team's size. Under the latest rule every reader composes a changed tile itself.
+    """
+
+    paths = TeamCopy.paths + (MAP_SECTION + "/",)
+
+    def __init__(self, team: Sequence[str], rule: MergeRule = MergeRule.MASTER_COPY,
+                 bound: int = DEFAULT_BOUND) -> None:
+        super().__init__()
+        self.rule = rule
+        self.bound = bound
+        #: The master-copy order: the team's, then robots not in it as they are heard.
+        self.order = list(team)
+        self.layers: dict[str, OccupancyGrid] = {}
+        self.tile_time: dict[tuple[str, int, int], float] = {}
+        #: Per tile, the robots whose layers hold it (composing a tile looks at those only).
+        self.holders: dict[tuple[int, int], set[str]] = {}
+        #: Per update, the tile (tx, ty) and, under the master-copy rule, the cells
+        #: (row, column) of it whose composition may have changed. Readers keep their place.
+        self.changes: list[tuple[int, int, list[tuple[int, int]]]] = []
+        # Per (robot, tx, ty), the tile last taken in: its layer holds exactly that.
+        self._taken: dict[tuple[str, int, int], Tile] = {}
+        # Per cell, the position in ``order`` of the layer ``merged`` takes it from (-1:
+        # none; capped at _FAR): a new tile then updates the composition by itself, in a
+        # few array operations whatever the team's size.
+        self.merged = OccupancyGrid(bound)
+        self._source = OccupancyGrid(bound)
+        self._position = {r: i for i, r in enumerate(self.order)}
+
+    def derive(self, e: Entry) -> None:
+        if e.path.startswith(_MAP_PREFIX):
+            # Checked before it was stored (the board's schema): decoded without checking
+            # again, once for every copy of the process.
+            memo = e.shared()
+            tile = memo.get("tile")
+            if tile is None:
+                tile = memo["tile"] = Tile.from_checked(e.value)
+            self.add_tile(e.owner, tile, e.time)
+        else:
+            super().derive(e)
+
+    def add_tile(self, owner: str, tile: Tile, observed: float) -> None:
+        """Take in a robot's tile that has been validated already."""
+        layer = self.layers.get(owner)
+        if layer is None:
+            layer = self.layers[owner] = OccupancyGrid(self.bound)
+            if owner not in self._position:
+                self.order.append(owner)
+                self._position[owner] = len(self.order) - 1
+        tx, ty = tile.tx, tile.ty
+        key = (owner, tx, ty)
+        self.tile_time[key] = observed
+        before = self._taken.get(key)
+        self._taken[key] = tile
+        self.holders.setdefault((tx, ty), set()).add(owner)
+        if self.rule is not MergeRule.MASTER_COPY:
+            layer.load_tile(tile)
+            self.changes.append((tx, ty, _WHOLE_TILE))
+            return
+        position = min(self._position[owner], _FAR)
+        if before is not None and position < _FAR:
+            changes = _changes(before, tile)
+            if changes is not None and self._learn(layer, position, changes, tx, ty):
+                return
+        x0, y0 = tx * TILE, ty * TILE
+        box = (x0, y0, x0 + TILE - 1, y0 + TILE - 1)
+        layer.region(*box)[...] = tile.cells  # a copy's layer is never published: no dirty mark
+        if not self._update(position, tile.cells, box):
+            self._recompose(tx, ty)
+
+    def _learn(self, layer: OccupancyGrid, position: int, changes: list[tuple[int, int, int]],
+               tx: int, ty: int) -> bool:
+        """Bring a few changed cells of a robot's tile (``position`` in the order; the tile
+        held before is in ``layer``) into its layer and the composition, byte by byte:
+        what :meth:`_update` does for those cells, without numpy's per-call overhead.
+        ``False`` (nothing done) if a grid does not hold the tile yet."""
+        spots = layer.tile_bytes(tx, ty), self.merged.tile_bytes(tx, ty), self._source.tile_bytes(tx, ty)
+        if None in spots:
+            return False
+        (held, h0, hw), (merged, m0, mw), (source, s0, sw) = spots  # type: ignore[misc]
+        if mw != sw:
+            return False  # the composition and its sources always grow alike; if not, compose
+        cells = []
+        for i, j, value in changes:
+            held[h0 + i * hw + j] = value
+            k = i * mw + j
+            # The supplier is none (255 unsigned), this layer or one after it: ours now.
+            if source[s0 + k] >= position:
+                merged[m0 + k] = value
+                source[s0 + k] = position
+                cells.append((i, j))
+        if cells:
+            self.changes.append((tx, ty, cells))
+        return True
+
+    def _update(self, position: int, cells: np.ndarray, box: tuple[int, int, int, int]) -> bool:
+        """Bring a robot's new tile (its ``cells`` over ``box``; ``position`` in the order)
+        into the composition by itself; ``False`` if the tile must be composed afresh.
+
+        A layer only learns (a known cell never becomes unknown again), so the new tile
+        changes exactly the cells it knows that are supplied by its own layer, by one
+        after it in the order, or by none. A tile that forgets a cell it supplied is
+        composed afresh.
+        """
+        if position >= _FAR:
+            return False
+        source = self._source.region(*box)
+        mine = _POSITIONS[position]
+        # Array against array throughout: a numpy scalar operand costs as much again.
+        known = cells != _UNKNOWN_TILE
+        if 1 in ((source == mine) > known).tobytes():
+            return False  # it forgot a cell it supplied
+        known &= source.view(np.uint8) >= mine.view(np.uint8)  # -1 (none) is 255 unsigned: last
+        np.copyto(self.merged.region(*box), cells, where=known)
+        np.copyto(source, mine, where=known)
+        i, j = np.nonzero(known)
+        if len(i):
+            self.changes.append((box[0] // TILE, box[1] // TILE, list(zip(i.tolist(), j.tolist()))))
+        return True
+
+    def _recompose(self, tx: int, ty: int) -> None:
+        """Compose one tile afresh from the layers, in team order."""
+        x0, y0 = tx * TILE, ty * TILE
+        box = (x0, y0, x0 + TILE - 1, y0 + TILE - 1)
+        out, source = self.merged.region(*box), self._source.region(*box)
+        out[...] = UNKNOWN
+        source[...] = -1
+        holders = self.holders.get((tx, ty), set())
+        for r in (r for r in self.order if r in holders):  # each fills only what those before it left
+            block = self.layers[r].block(tx, ty)
+            if block is None:
+                continue
+            gaps = (out == UNKNOWN) & (block != UNKNOWN)
+            out[gaps] = block[gaps]
+            source[gaps] = min(self._position[r], _FAR)
+        self.changes.append((tx, ty, _WHOLE_TILE))
+
+
 class TeamMap:
-    """A robot's own layer, copies of the others' layers, and the composed view."""
+    """A robot's own layer and its composed view of the team's layers (a :class:`TeamLayers`)."""
 
     def __init__(self, owner: str, team: list[str], rule: MergeRule = MergeRule.MASTER_COPY,
-                 bound: int = DEFAULT_BOUND) -> None:
+                 bound: int = DEFAULT_BOUND, layers: TeamLayers | None = None,
+                 clock: Callable[[], float] = time.time) -> None:
+        """``layers``: the team's layers as this robot's process keeps them (shared with the
+        process's other robots), or ``None`` for a map of its own."""
         self.owner = owner
         self.rule = rule
         self.bound = bound
-        #: Priority for the master-copy rule: own first, then the team in its order.
-        self.order = [owner] + [r for r in team if r != owner]
+        self.team = layers if layers is not None else TeamLayers(team, rule, bound)
         self.own = OccupancyGrid(bound)
-        self.view = OccupancyGrid(bound)
-        self.layers: dict[str, OccupancyGrid] = {owner: self.own}
-        self._tile_time: dict[tuple[str, int, int], float] = {}
-        # Per tile, the teammates whose layers hold it (composing a tile looks at those
-        # only), and per view cell the position in ``order`` of the layer the view takes
-        # it from (-1: none; capped at _FAR): under the master-copy rule a teammate's new
-        # tile then updates the view by itself, in a few array operations whatever the
-        # team's size, instead of the tile being composed from every layer.
-        self._holders: dict[tuple[int, int], set[str]] = {}
-        # Per (teammate, tx, ty), the tile last taken in: its layer holds exactly that.
-        self._taken: dict[tuple[str, int, int], Tile] = {}
-        self._source = OccupancyGrid(bound)
-        self._position = {r: i for i, r in enumerate(self.order)}
+        self._view = OccupancyGrid(bound)
+        self._clock = clock
+        self._own_time: dict[tuple[int, int], float] = {}
+        # Where this map is in the team's records of changes and walks (from the start:
+        # a map made after others have been heard takes in all of it).
+        self._changes_at = 0
+        self._walks_at = 0
         # The latest reasons only: a rogue peer must not grow a robot's memory.
         self.rejected: deque[str] = deque(maxlen=REJECTIONS_KEPT)
+
+    @property
+    def view(self) -> OccupancyGrid:
+        """The composed map this robot plans on, brought up to date with what the team has
+        published since it was last looked at."""
+        team = self.team
+        if self._walks_at != len(team.walks) or self._changes_at != len(team.changes):
+            self._take_in()
+        return self._view
+
+    @property
+    def layers(self) -> dict[str, OccupancyGrid]:
+        """Every layer: this robot's own, then the others' as published."""
+        return {self.owner: self.own, **{r: g for r, g in self.team.layers.items() if r != self.owner}}
+
+    @property
+    def order(self) -> list[str]:
+        """The master-copy order: this robot first, then the team's."""
+        return [self.owner] + [r for r in self.team.order if r != self.owner]
+
+    def _take_in(self) -> None:
+        team = self.team
+        if self._walks_at < len(team.walks):
+            walks = team.walks[self._walks_at:]
+            self._walks_at = len(team.walks)
+            get = self.own.get
+            for robot, (x, y) in walks:
+                # Somebody drove through it, so it is free, whatever an echo said (a
+                # teammate seen before its pose arrived looks like a wall), and whatever
+                # the view shows now: the own layer must not keep the wall to publish.
+                if robot != self.owner and get(x, y) == FULL:
+                    self.own.set(x, y, EMPTY)
+                    self._view.set(x, y, EMPTY)
+                    self._own_time[(x // TILE, y // TILE)] = self._clock()
+        if self._changes_at < len(team.changes):
+            news = team.changes[self._changes_at:]
+            self._changes_at = len(team.changes)
+            if self.rule is MergeRule.MASTER_COPY:
+                self._compose(news)
+            else:
+                for tx, ty in dict.fromkeys((tx, ty) for tx, ty, _ in news):
+                    self.recompose(tx, ty)
+
+    def _compose(self, news: list[tuple[int, int, list[tuple[int, int]]]]) -> None:
+        """Bring the view's cells that the team's composition changed up to date: own
+        where this robot knows the cell, else the team's; a few cells byte by byte (as
+        TeamLayers._learn), a tile with many composed afresh."""
+        tys = [n[1] for n in news]
+        txs = [n[0] for n in news]
+        self._view.region(min(txs) * TILE, min(tys) * TILE, max(txs) * TILE + TILE - 1, max(tys) * TILE + TILE - 1)
+        view, vx, vy, vw, _ = self._view.storage_bytes()  # holds every tile now: no growing below
+        merged, mx, my, mw, _ = self.team.merged.storage_bytes()
+        own, ox, oy, ow, oh = self.own.storage_bytes()
+        for tx, ty, cells in news:
+            x0, y0 = tx * TILE, ty * TILE
+            if len(cells) > _FEW_CHANGES:
+                self.recompose(tx, ty)
+                continue
+            v0, m0 = (y0 - vy) * vw + x0 - vx, (y0 - my) * mw + x0 - mx
+            if not (ox <= x0 and x0 + TILE <= ox + ow and oy <= y0 and y0 + TILE <= oy + oh):
+                for i, j in cells:  # this robot knows nothing there
+                    view[v0 + i * vw + j] = merged[m0 + i * mw + j]
+                continue
+            o0 = (y0 - oy) * ow + x0 - ox
+            for i, j in cells:
+                value = own[o0 + i * ow + j]
+                view[v0 + i * vw + j] = merged[m0 + i * mw + j] if value == 255 else value
 
     def observe(self, x: int, y: int, dx: int, dy: int, empty: int, hit: bool, now: float) -> int:
         """Record an own observation: ``empty`` cells free from (x, y) stepping (dx, dy),
@@ -135,11 +345,15 @@ class TeamMap:
         into the view under both rules: the robot's own copy is the master, and an
         observation made now is the latest.
         """
+        self._take_in()
+        return self._observe(x, y, dx, dy, empty, hit, now)
+
+    def _observe(self, x: int, y: int, dx: int, dy: int, empty: int, hit: bool, now: float) -> int:
         length = empty + hit
         if length <= 0:
             return 0
         box = run_box(x, y, dx, dy, length)
-        seen = self.view.region(*box)
+        seen = self._view.region(*box)
         pattern = _ray_pattern(empty, hit)
         if dx < 0 or dy < 0:
             pattern = pattern[::-1]  # the box runs west to east, north to south
@@ -150,11 +364,10 @@ class TeamMap:
         count = int(news.sum())
         self.own.region(*box)[news] = values[news]
         seen[news] = values[news]
-        self._source.region(*box)[news] = 0  # our own layer, first in the order
         self.own.touch(*box)
         for ty in range(box[1] // TILE, box[3] // TILE + 1):
             for tx in range(box[0] // TILE, box[2] // TILE + 1):
-                self._tile_time[(self.owner, tx, ty)] = now
+                self._own_time[(tx, ty)] = now
         return count
 
     def publish(self, board: Blackboard, writer: str = "mapping") -> int:
@@ -180,104 +393,37 @@ class TeamMap:
         self.add_tile(entry.owner, tile, entry.time)
         return True
 
-    def add_tile(self, owner: str, tile: Tile, observed: float, shared: dict[str, Any] | None = None) -> None:
-        """Take in a teammate's tile that has been validated already.
-
-        ``shared``: a scratch dict of the tile's (its entry's :meth:`~collective.blackboard.Entry.shared`)
-        where the cells it changes from the version before are left for the other maps of
-        the process: each map that held that version (the same object) then updates only
-        those cells, without working them out again.
-        """
-        layer = self.layers.get(owner)
-        if layer is None:
-            layer = self.layers[owner] = OccupancyGrid(self.bound)
-            if owner not in self.order:
-                self.order.append(owner)
-                self._position[owner] = len(self.order) - 1
-        tx, ty = tile.tx, tile.ty
-        key = (owner, tx, ty)
-        self._tile_time[key] = observed
-        before = self._taken.get(key)
-        self._taken[key] = tile
-        position = self._position[owner]
-        if before is not None and position < _FAR and self.rule is MergeRule.MASTER_COPY:
-            changes = _changes(before, tile, shared)
-            if changes is not None and self._learn(layer, position, changes, tx, ty):
-                return
-        x0, y0 = tx * TILE, ty * TILE
-        box = (x0, y0, x0 + TILE - 1, y0 + TILE - 1)
-        layer.region(*box)[...] = tile.cells  # a teammate's layer is never published: no dirty mark
-        self._holders.setdefault((tx, ty), set()).add(owner)
-        if not self._update(position, tile.cells, box):
-            self.recompose(tx, ty)
-
-    def _learn(self, layer: OccupancyGrid, position: int, changes: list[tuple[int, int, int]],
-               tx: int, ty: int) -> bool:
-        """Bring a few changed cells of a teammate's tile (``position`` in the order; the
-        tile held before is in ``layer``) into its layer and the view, byte by byte: what
-        :meth:`_update` does for those cells, without numpy's per-call overhead. ``False``
-        (nothing done) if a grid does not hold the tile yet."""
-        spots = layer.tile_bytes(tx, ty), self.view.tile_bytes(tx, ty), self._source.tile_bytes(tx, ty)
-        if None in spots:
-            return False
-        (held, h0, hw), (view, v0, vw), (source, s0, sw) = spots  # type: ignore[misc]
-        if vw != sw:
-            return False  # the view and its sources always grow alike; if not, compose
-        for i, j, value in changes:
-            held[h0 + i * hw + j] = value
-            k = i * vw + j
-            # The supplier is none (255 unsigned), this layer or one after it: ours now.
-            if source[s0 + k] >= position:
-                view[v0 + k] = value
-                source[s0 + k] = position
-        return True
-
-    def _update(self, position: int, cells: np.ndarray, box: tuple[int, int, int, int]) -> bool:
-        """Bring a teammate's new tile (its ``cells`` over ``box``; ``position`` in the order)
-        into the view by itself; ``False`` if the tile must be composed afresh instead.
-
-        Under the master-copy rule a layer only learns (a known cell never becomes unknown
-        again), so the new tile changes exactly the cells it knows that are supplied by
-        its own layer, by one after it in the order, or by none. A tile that forgets a
-        cell it supplied is composed afresh, and so is every tile under the latest rule
-        (whose own observations go straight into the view: only composing the whole
-        tile gives what it always gave).
-        """
-        if position >= _FAR or self.rule is not MergeRule.MASTER_COPY:
-            return False
-        source = self._source.region(*box)
-        mine = _POSITIONS[position]
-        # Array against array throughout: a numpy scalar operand costs as much again.
-        known = cells != _UNKNOWN_TILE
-        if 1 in ((source == mine) > known).tobytes():
-            return False  # it forgot a cell it supplied
-        known &= source.view(np.uint8) >= mine.view(np.uint8)  # -1 (none) is 255 unsigned: last
-        np.copyto(self.view.region(*box), cells, where=known)
-        np.copyto(source, mine, where=known)
-        return True
+    def add_tile(self, owner: str, tile: Tile, observed: float) -> None:
+        """Take in a teammate's tile that has been validated already (into the team's layers:
+        every map sharing them sees it)."""
+        self.team.add_tile(owner, tile, observed)
 
     def recompose(self, tx: int, ty: int) -> None:
-        """Rebuild one tile of the view from the layers, by the merge rule."""
-        holders = self._holders.get((tx, ty), set())
-        if self.rule is MergeRule.MASTER_COPY:
-            ranked = [r for r in self.order if r == self.owner or r in holders]
-        else:
-            held = [r for r in self.layers if r == self.owner or r in holders]
-            ranked = sorted(held, key=lambda r: -self._tile_time.get((r, tx, ty), float("-inf")))
+        """Rebuild one tile of the view from this robot's layer and the team's, by the merge rule."""
         x0, y0 = tx * TILE, ty * TILE
         box = (x0, y0, x0 + TILE - 1, y0 + TILE - 1)
-        out, source = self.view.region(*box), self._source.region(*box)
+        out = self._view.region(*box)
+        own = self.own.block(tx, ty)
+        if self.rule is MergeRule.MASTER_COPY:
+            merged = self.team.merged.block(tx, ty)
+            out[...] = UNKNOWN if merged is None else merged
+            if own is not None:
+                np.copyto(out, own, where=own != UNKNOWN)
+            return
+        team = self.team
+        holders = team.holders.get((tx, ty), set())
+        layers = [(self._own_time.get((tx, ty), float("-inf")), own)]
+        layers += [(team.tile_time.get((r, tx, ty), float("-inf")), team.layers[r].block(tx, ty))
+                   for r in team.layers if r in holders and r != self.owner]
         out[...] = UNKNOWN
-        source[...] = -1
-        for r in ranked:  # each fills only what the ones before it left unknown
-            block = self.layers[r].block(tx, ty)
-            if block is None:
-                continue
-            gaps = (out == UNKNOWN) & (block != UNKNOWN)
-            out[gaps] = block[gaps]
-            source[gaps] = min(self._position[r], _FAR)
+        for _, block in sorted(layers, key=lambda tb: -tb[0]):  # each fills only what those before it left
+            if block is not None:
+                np.copyto(out, block, where=(out == UNKNOWN) & (block != UNKNOWN))
 
     def layer_known(self, owner: str) -> int:
         """How many cells ``owner``'s layer knows (0 for a robot not heard from)."""
         layer = self.layers.get(owner)
         return 0 if layer is None else layer.known_count()
+
+
+_MAP_PREFIX = MAP_SECTION + "/"

@@ -35,13 +35,11 @@ def test_a_teammates_track_clears_cells_we_wrongly_thought_full():
 
 def test_a_growing_track_chunk_adds_only_its_new_cells_and_a_rewritten_one_counts_whole():
     b = board()
-    walked: list[list[tuple[int, int]]] = []
-    b.on_walked = lambda robot, cells: walked.append(cells)  # type: ignore[method-assign]
     b.blackboard.merge([Entry("track/0", [2, 0, 3, 0], "r2", 1, 2.0)])
     b.blackboard.merge([Entry("track/0", [2, 0, 3, 0, 4, 0], "r2", 2, 3.0)])
     b.blackboard.merge([Entry("track/0", [7, 7], "r2", 3, 4.0)])  # not a longer version: taken whole
-    assert walked == [[(2, 0), (3, 0)], [(4, 0)], [(7, 7)]]
-    assert {(2, 0), (3, 0), (4, 0), (7, 7)} <= b.team_walked
+    assert b.team.walks == [("r2", (2, 0)), ("r2", (3, 0)), ("r2", (4, 0)), ("r2", (7, 7))]
+    assert all(c in b.team_walked for c in [(2, 0), (3, 0), (4, 0), (7, 7)]) and (5, 5) not in b.team_walked
 
 
 def test_a_map_path_that_names_no_tile_is_refused():
@@ -65,5 +63,5 @@ def test_a_board_that_overrides_on_entry_hears_every_entry_unless_it_says_which(
     tile = OccupancyGrid().tile(0, 0).to_wire()
     b.blackboard.merge([Entry("mode", "explore", "r2", 1, 1.0), Entry("map/0/0", tile, "r2", 2, 1.0)])
     assert b.heard == ["mode", "map/0/0"]
-    plain = board()  # the mapping board itself asks for its tiles only (and the runtime's paths)
-    assert plain._task_paths == ("map/",)
+    plain = board()  # the mapping board's tiles, like the runtime's poses and tracks, go to its team copy
+    assert plain._task_paths == () and plain.team.paths == ("pose", "track/", "map/")

@@ -33,7 +33,7 @@ def board_at(heading: Heading, readings: dict[str, int | None], team=("r1",), po
     for side in SIDES:
         board.blackboard.put(f"sonar/{side}", readings[side])
     for robot, pose in (poses or {}).items():
-        board.poses[robot] = pose
+        board.team.place(robot, pose)
     return board
 
 
@@ -63,7 +63,7 @@ def test_a_teammate_on_a_ray_is_not_a_wall():
 
 def test_cells_someone_drove_through_are_never_marked_full():
     board = board_at(Heading.EAST, {"front": 8, "right": 8, "back": 8, "left": 8}, team=("r1", "r2"))
-    board.team_walked.add((11, 10))
+    board.team.stood("r2", (11, 10))
     MapBuilder.map_cell(board)
     assert board.map.view.get(11, 10) == UNKNOWN
     assert board.map.view.get(9, 10) == FULL

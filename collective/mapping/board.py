@@ -19,7 +19,8 @@ from collective.heading import Heading, step
 from collective.mapping.declarations import SCHEMA
 from collective.task import RobotSetup, Schema, is_pose, is_track
 from collective.taskboard import TaskBoard
-from collective.teammap import MAP_SECTION, MergeRule, TeamMap, parse_tile_path
+from collective.teamcopy import Shared, team_copy
+from collective.teammap import MAP_SECTION, MergeRule, TeamLayers, TeamMap, parse_tile_path
 
 
 @dataclass
@@ -46,26 +47,29 @@ class MappingConfig:
 class MappingBoard(TaskBoard):
     """A task board plus the team map derived from the teammates' tiles."""
 
-    watched = (MAP_SECTION + "/",)
-
     def __init__(self, config: MappingConfig, clock: Callable[[], float] = time.time,
                  recovered: Iterable[Entry] = (), options: dict[str, object] | None = None,
-                 schema: Schema = Schema(), body: BodySpec | None = None) -> None:
+                 schema: Schema = Schema(), body: BodySpec | None = None, shared: Shared | None = None) -> None:
         """``schema``: a task's own paths on top of the mapping ones (a task built on the map);
-        ``body``: the body's spec, when it says more than the config's cell and sonar."""
+        ``body``: the body's spec, when it says more than the config's cell and sonar;
+        ``shared``: what the process's boards share (its team's layers among them)."""
         self.config = config
-        self.map = TeamMap(config.robot, config.team, config.rule, config.bound)
+        team = team_copy(shared, lambda: TeamLayers(config.team, config.rule, config.bound))
+        if not isinstance(team, TeamLayers):
+            raise TypeError("a mapping board shares its team copy only with boards of a task built on the map")
+        self.map = TeamMap(config.robot, config.team, config.rule, config.bound, team, clock)
         setup = RobotSetup(config.robot, list(config.team), config.start,
                            body or BodySpec(config.cell_inches, config.sonar_range_inches),
-                           dict(options or {}), clock, list(recovered))
-        super().__init__(setup, schema + SCHEMA)  # the task's own declarations win a shared path
+                           dict(options or {}), clock, list(recovered), shared)
+        super().__init__(setup, schema + SCHEMA, team)  # the task's own declarations win a shared path
 
     def recover(self, e: Entry) -> None:
         """Take back this robot's own map layer and track after a restart."""
         super().recover(e)
         where = parse_tile_path(e.path)
         if where is None and e.path.startswith(MAP_SECTION + "/"):
-            return f"{e.owner}/{e.path}: not a tile's path (map/<tx>/<ty>)"
+            self.reject(f"own {e.path}: not a tile's path (map/<tx>/<ty>)")
+            return
         if where is not None:
             try:
                 tile = Tile.from_wire(e.value, self.config.bound)
@@ -101,23 +105,6 @@ class MappingBoard(TaskBoard):
         else:
             return None
         return None if why is None else f"{e.owner}/{e.path}: {why}"
-
-    def on_entry(self, e: Entry) -> None:
-        # Teammates' stored tiles (watched; a task built on the map may watch more), checked
-        # before they are stored (check above): decoded without checking them again.
-        if e.path.startswith(_MAP_PREFIX):
-            memo = e.shared()  # every board of the process taking the entry in decodes it once
-            tile = memo.get("tile")
-            if tile is None:
-                tile = memo["tile"] = Tile.from_checked(e.value)
-            self.map.add_tile(e.owner, tile, e.time, memo)
-
-    def on_walked(self, robot: str, cells: list[tuple[int, int]]) -> None:
-        for x, y in cells:
-            # Somebody drove through it, so it is free, whatever an echo said (a
-            # teammate seen before its pose arrived looks like a wall).
-            if self.map.own.get(x, y) == FULL:
-                self.map.observe(x, y, 1, 0, 1, False, self.clock())
 
     # -- own state ------------------------------------------------------------------------
     def set_pose(self, x: int, y: int, heading: Heading, writer: str = "actuators") -> None:

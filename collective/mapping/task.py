@@ -41,7 +41,7 @@ class MappingTask(BaseTask):
         config = MappingConfig(setup.robot, setup.members, setup.start, setup.body.cell_inches,
                                setup.body.sonar_range_inches, rule=MergeRule(setup.options.get("merge", "master-copy")))
         kwargs = {} if setup.clock is None else {"clock": setup.clock}
-        board = MappingBoard(config, recovered=setup.recovered, options=setup.options, **kwargs)
+        board = MappingBoard(config, recovered=setup.recovered, options=setup.options, shared=setup.shared, **kwargs)
         return TaskRobot(board, mapping_cycle(body, arbiter))
 
     def done(self, board: MappingBoard) -> str | None:

@@ -193,9 +193,9 @@ def _key(path: str, section: str) -> int | None:
 class SearchBoard(MappingBoard):
     """The mapping board plus searched cells, sightings, found targets and claims."""
 
-    #: What teammates say that this board derives knowledge from: the map's tiles, and
-    #: the search's own paths (a board hears only what it watches).
-    watched = (*MappingBoard.watched, "searched/", "sighting/", "found/", "claim", "estimate")
+    #: What teammates say that this board derives knowledge from, besides the map's tiles
+    #: (the team copy's): the search's own paths (a board hears only what it watches).
+    watched = ("searched/", "sighting/", "found/", "claim", "estimate")
 
     def __init__(self, setup: RobotSetup) -> None:
         self.light_range = setup.body.light_range_cells
@@ -227,7 +227,7 @@ class SearchBoard(MappingBoard):
                                setup.body.sonar_range_inches)
         kwargs = {} if setup.clock is None else {"clock": setup.clock}
         super().__init__(config, recovered=setup.recovered, options=setup.options, schema=SEARCH_PATHS,
-                         body=setup.body, **kwargs)
+                         body=setup.body, shared=setup.shared, **kwargs)
 
     # -- entries ------------------------------------------------------------------------------
     def on_entry(self, e: Entry) -> None:

@@ -20,6 +20,7 @@ from collective.sim.body import team_bodies
 from collective.sim.models import NOISE
 from collective.sim.report import Timeline, build_report, picture
 from collective.sim.world import World
+from collective.teamcopy import Shared
 from collective.task import RobotSetup, Task, TeamView
 from collective.tasks import DEFAULT_TASK, load_task
 
@@ -66,9 +67,10 @@ class SimOptions:
 
 def build_robot(task: Task, options: dict[str, object], arbiter: str, name: str, members: list[str],
                 start: tuple[int, int, Heading], body: Body, spec: BodySpec,
-                clock: Callable[[], float] | None = None) -> SimRobot:
-    """One robot of ``task`` over ``body``."""
-    setup = RobotSetup(name, members, start, spec, dict(options), clock)
+                clock: Callable[[], float] | None = None, shared: Shared | None = None) -> SimRobot:
+    """One robot of ``task`` over ``body``; ``shared``: what it shares with the other robots
+    of the process."""
+    setup = RobotSetup(name, members, start, spec, dict(options), clock, shared=shared)
     built = task.build(setup, body, ARBITERS[arbiter]())
     return SimRobot(name, built.board, built.cycle, body)
 
@@ -91,6 +93,8 @@ class LocalTeam:
     published: dict[str, tuple[int, int]] = field(default_factory=dict)
     #: Coverage over time and where every robot stood at every step (t90, travel overlap).
     timeline: Timeline | None = None
+    #: What the boards share: the team copy, fed here once per publication.
+    shared: Shared = field(default_factory=Shared)
 
     @classmethod
     def build(cls, options: SimOptions, clock: Callable[[], float] = time.time,
@@ -106,7 +110,8 @@ class LocalTeam:
             bodies = [(b, b.spec()) for b in sim]
         team = cls(options, task, starts=starts, timeline=Timeline(world, starts, names))
         for name, start, (body, spec) in zip(names, starts, bodies):
-            team.robots.append(build_robot(task, values, options.arbiter, name, names, start, body, spec, clock))
+            team.robots.append(build_robot(task, values, options.arbiter, name, names, start, body, spec, clock,
+                                           team.shared))
             team.robots[-1].board.blackboard.subscribe(team._learn, Timeline.PATHS, own=True)
         for robot in team.robots:
             team.paths[robot.name] = [robot.board.cell]
@@ -123,24 +128,29 @@ class LocalTeam:
 
         What is the same for every receiver is done once: the sender's publication (its
         section and what is new in it), checking the new entries (every board runs the
-        same task), and what a board derives from an entry (a tile decoded and the cells
-        it changed, a track chunk's new cells: left on the entry for the next board, see
-        :meth:`~collective.blackboard.Entry.shared`); each teammate then takes in only
-        what changed since it last heard from the sender, and composes it into its own
-        view.
+        same task), and what the boards derive from them (poses, walked cells, the team's
+        map layers composed), in the team copy they share (:mod:`collective.teamcopy`);
+        each teammate's board then takes the section in, and brings its own view up to
+        date from the copy when it next looks (its own copy still wins).
         """
         others = [r for r in self.robots if r is not sender]
         if not others:
             return
         pub = sender.board.blackboard.publication(self.published.get(sender.name, (0, 0)))
         self.published[sender.name] = pub.top
-        checked = not others[0].board.blackboard.refused(pub.delta)
+        refused = others[0].board.blackboard.refused(pub.delta)
+        checked = not refused
+        copy = self.shared.team
+        if copy is not None:
+            bad = {id(e) for e, _ in refused}
+            for e in pub.delta:
+                if id(e) not in bad:
+                    copy.take(e)
         t0 = time.perf_counter()
         for other in others:
             other.board.blackboard.adopt(pub, checked)
-            t1 = time.perf_counter()
-            self.hop_seconds.append(t1 - t0)
-            t0 = t1
+        # A hop's time is a teammate's share of taking the publication in.
+        self.hop_seconds.append((time.perf_counter() - t0) / len(others))
 
     def step(self) -> bool:
         """One rotation: every unfinished robot runs a cycle. Returns whether any did."""

@@ -1,0 +1,112 @@
+"""What the boards of one process know of their team alike: where each robot stands and
+which cells each has stood on.
+
+A robot's board derives these from its teammates' ``pose`` and ``track/<k>`` entries.
+A robot alone in its process keeps its own copy, fed by its board as entries arrive. When
+one process hosts a whole team (``--transport local``), every board would derive the same
+from the same entries, so the boards share one copy, which the team feeds once per
+publication (README, "Teams at scale"). A shared copy holds every robot's published state,
+each reader's own included: readers leave themselves out (:meth:`walked_by_others`,
+:meth:`~collective.taskboard.TaskBoard.teammates`).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable, ClassVar
+
+from collective.blackboard import Entry
+from collective.heading import Heading
+
+Cell = tuple[int, int]
+Pose = tuple[int, int, Heading]
+_HEADINGS = tuple(Heading)
+
+
+class TeamCopy:
+    """Every robot's pose and walked cells, as heard from its entries."""
+
+    #: The entry paths (prefixes) a copy derives knowledge from.
+    paths: ClassVar[tuple[str, ...]] = ("pose", "track/")
+
+    def __init__(self) -> None:
+        #: Where each robot stands (a reader's own pose is its own to keep current).
+        self.poses: dict[str, Pose] = {}
+        #: Bumped whenever a pose changes: readers derive their teammates again then.
+        self.moves = 0
+        #: Who stands on each cell, in the order they came (``poses`` by cell).
+        self.at: dict[Cell, list[str]] = {}
+        #: (robot, cell) in the order first heard: readers keep their place in it.
+        self.walks: list[tuple[str, Cell]] = []
+        self._walker: dict[Cell, str] = {}  # the first robot heard on each cell
+        self._crossed: set[Cell] = set()  # cells two robots or more have stood on
+        # Each robot's track chunk as last heard: a chunk only grows, so what is new in the
+        # next version is its tail.
+        self._chunks: dict[tuple[str, str], list[int]] = {}
+        self._seq: dict[tuple[str, str], int] = {}
+
+    def take(self, e: Entry) -> None:
+        """Take in a (validated) entry, if it is one the copy derives from and newer than
+        what it holds of that path."""
+        if e.deleted or not e.path.startswith(self.paths):
+            return
+        key = (e.owner, e.path)
+        if self._seq.get(key, 0) >= e.seq:
+            return
+        self._seq[key] = e.seq
+        self.derive(e)
+
+    def derive(self, e: Entry) -> None:
+        """What a new entry under :attr:`paths` teaches (a subclass adds its own paths)."""
+        if e.path == "pose":
+            x, y, h = e.value
+            self.place(e.owner, (x, y, _HEADINGS[h]))
+        elif e.path.startswith("track/"):
+            value: Any = e.value if isinstance(e.value, list) else []
+            before = self._chunks.get((e.owner, e.path), [])
+            self._chunks[(e.owner, e.path)] = value
+            new = value[len(before):] if value[:len(before)] == before else value
+            for cell in zip(new[::2], new[1::2]):
+                self.stood(e.owner, cell)
+
+    def place(self, robot: str, pose: Pose) -> None:
+        """``robot`` stands at ``pose`` now."""
+        before = self.poses.get(robot)
+        self.poses[robot] = pose
+        self.moves += 1
+        if before is None or before[:2] != pose[:2]:
+            if before is not None:
+                left = self.at[before[:2]]
+                left.remove(robot)
+                if not left:
+                    del self.at[before[:2]]
+            self.at.setdefault(pose[:2], []).append(robot)
+
+    def stood(self, robot: str, cell: Cell) -> None:
+        """``robot`` has stood on ``cell`` (a robot's track holds each of its cells once)."""
+        if self._walker.setdefault(cell, robot) != robot:
+            self._crossed.add(cell)
+        self.walks.append((robot, cell))
+
+    def walked_by_others(self, cell: Cell, robot: str) -> bool:
+        """Whether a robot other than ``robot`` has stood on ``cell``."""
+        first = self._walker.get(cell)
+        return first is not None and (first != robot or cell in self._crossed)
+
+
+class Shared:
+    """What the boards of one process share (``--transport local``: a whole team): the
+    team copy, made by the first board and fed by the process once per publication."""
+
+    def __init__(self) -> None:
+        self.team: TeamCopy | None = None
+
+    def copy(self, make: Callable[[], TeamCopy]) -> TeamCopy:
+        """The process's team copy, made with ``make`` by the first board that asks."""
+        if self.team is None:
+            self.team = make()
+        return self.team
+
+
+def team_copy(shared: Shared | None, make: Callable[[], TeamCopy]) -> TeamCopy:
+    """A board's team copy: the process's when it shares one, else one of its own."""
+    return make() if shared is None else shared.copy(make)
