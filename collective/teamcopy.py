@@ -2,12 +2,12 @@
 which cells each has stood on.
 
 A robot's board derives these from its teammates' ``pose`` and ``track/<k>`` entries.
-A robot alone in its process keeps its own copy, fed by its board as entries arrive. When
-one process hosts a whole team (``--transport local``), every board would derive the same
-from the same entries, so the boards share one copy, which the team feeds once per
-publication (README, "Teams at scale"). A shared copy holds every robot's published state,
-each reader's own included: readers leave themselves out (:meth:`walked_by_others`,
-:meth:`~collective.taskboard.TaskBoard.teammates`).
+A robot alone in its process keeps its own copy, fed by its board as entries arrive.
+When one process hosts a whole team (``--transport local``), every board would derive
+the same from the same entries, so the boards share one copy, which the team feeds once
+per publication (README, "A team in one process"). A shared copy holds every robot's
+published state, each reader's own included: readers leave themselves out
+(:meth:`TeamCopy.walked_by_others`, :meth:`~collective.taskboard.TaskBoard.teammates`).
 """
 
 from __future__ import annotations

@@ -2,8 +2,8 @@
 
 Boards that share a team copy (``--transport local``) derive poses, walked cells and the
 team's map layers once per publication; every board still ends up where merging its own
-copies of the entries, with nothing shared, would have left it (README, "Teams at
-scale").
+copies of the entries, with nothing shared, would have left it (README, "A team in one
+process").
 """
 
 import numpy as np
