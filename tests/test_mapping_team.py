@@ -166,3 +166,22 @@ def test_a_team_in_a_maze_stops_once_its_map_is_whole():
             whole = team.rotations  # no robot's map has a frontier left
     assert whole is not None and team.report("explored", 0.0)["coverage"] == 1.0
     assert team.rotations - whole <= 2, (whole, team.rotations)
+
+
+def test_a_robot_standing_by_looks_again_on_the_cycle_after_the_claims_change():
+    team = LocalTeam.build(SimOptions(bench_world("rooms:64:7:1"), 16, 1, "none", max_steps=3000))
+    recs = {r.name: r.cycle._by_name["recognition"] for r in team.robots}
+    while not any(rec.standby for rec in recs.values()):
+        assert team.step()
+    robot = next(r for r in team.robots if recs[r.name].standby)
+    rec = recs[robot.name]
+    mate = next(r for r in team.robots if r is not robot and not r.done)
+    # The teammate goes for another stand: its claim names a cell nobody claimed.
+    moved = [mate.board.cell[0], mate.board.cell[1], 1]
+    mate.board.blackboard.put("claim", moved, "recognition")
+    mate.board.publish()
+    team._share(mate)
+    assert (mate.name, tuple(moved[:2])) not in rec._seen_claims
+    rec.waits = 2  # not a cycle the robot would look again on anyway
+    rec.attention(robot.board)
+    assert (mate.name, tuple(moved[:2])) in rec._seen_claims

@@ -32,8 +32,11 @@ Cell = tuple[int, int]
 CLAIM_NEAR = 3
 #: Beyond CLAIM_NEAR the discount falls linearly, to nothing at this distance.
 CLAIM_FAR = 10
-#: What an undiscounted stand is worth, in steps of travel.
-GAIN = 10
+#: What an undiscounted stand is worth, in steps of travel. Eight rather than ten: over
+#: the team bench worlds (README, "Coordinated exploration") sixteen robots took 2% fewer
+#: steps on average over three seeds, four and eight as many or fewer; seven measured
+#: worse (3-7%), since a utility in sevenths times seven ties with whole step counts.
+GAIN = 8
 #: The first search is a numpy wave this many cycles out, stopping at the first stand
 #: (most frontiers are a few cells away); then graph searches of a radius growing
 #: SEARCH_GROWTH-fold from SEARCH_FROM, until no farther stand can do better (doubling:

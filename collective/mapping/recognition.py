@@ -40,9 +40,9 @@ FORGET = 30
 #: teams up to 14% slower), since a robot that sees a wall cell from afar must come
 #: back for the floor beside it.
 SIGHT = 1
-#: Cycles between looks at the map while standing by: when the claims have changed,
-#: and when they have not.
-STANDBY_AGAIN = 8
+#: Cycles between looks at the map while standing by when the claims have not changed
+#: (when they have, the robot looks again at once: a pocket a teammate gave up is
+#: nearest to somebody standing by).
 STANDBY_LOOK = 24
 #: Cycles a robot waits for a teammate in its way before it steps aside.
 PATIENCE = 3
@@ -330,7 +330,7 @@ class ObjectRecognition:
         claims change, and make room for a teammate that asks."""
         claims = {(c.robot, c.cell) for c in self._claims(board)}
         self.waits += 1
-        if (claims != self._seen_claims and self.waits % STANDBY_AGAIN == 0) or self.waits % STANDBY_LOOK == 0:
+        if claims != self._seen_claims or self.waits % STANDBY_LOOK == 0:
             self._replan(board)
             if not self.standby:
                 return self._explore(board)
