@@ -28,7 +28,7 @@ import numpy as np
 from collective.grid import EMPTY, FULL
 from collective.heading import Heading, step
 from collective.mapping.board import MappingBoard
-from collective.mapping.coordination import CLAIM_NEAR, Claim, choose, read_claim
+from collective.mapping.coordination import CLAIM_NEAR, Claim, bound_beyond, choose, read_claim
 from collective.mapping.frontier import Planner, frontier_cells, frontier_mask, is_stand
 
 Cell = tuple[int, int]
@@ -41,8 +41,9 @@ FORGET = 30
 #: back for the floor beside it.
 SIGHT = 1
 #: Cycles between looks at the map while standing by when the claims have not changed
-#: (when they have, the robot looks again at once: a pocket a teammate gave up is
-#: nearest to somebody standing by).
+#: (when they have, the robot looks again at once if some stand could now pay, by the
+#: bound the frontier search uses: a pocket a teammate gave up is nearest to somebody
+#: standing by, and a big team's claims change nearly every cycle).
 STANDBY_LOOK = 24
 #: Cycles a robot waits for a teammate in its way before it steps aside.
 PATIENCE = 3
@@ -325,15 +326,23 @@ class ObjectRecognition:
         return any(abs(c.cell[0] - tx) + abs(c.cell[1] - ty) <= CLAIM_NEAR and c.beats(steps, board.robot)[0]
                    for c in self._claims(board))
 
+    def _may_pay(self, board: MappingBoard) -> bool:
+        """Whether some stand of the map could be worth going for, the claims as they are
+        now (a search only when one could: claims change nearly every cycle in a big team)."""
+        xs, ys = self._planner(board).stands(board.map.view)
+        bound, _ = bound_beyond(xs, ys, board.cell, 0, self._claims(board))
+        return bool((bound > -np.inf).any())
+
     def _stand_by(self, board: MappingBoard) -> str:
         """Hold still while every reachable stand is a teammate's; look again when the
         claims change, and make room for a teammate that asks."""
         claims = {(c.robot, c.cell) for c in self._claims(board)}
         self.waits += 1
-        if claims != self._seen_claims or self.waits % STANDBY_LOOK == 0:
+        if self.waits % STANDBY_LOOK == 0 or (claims != self._seen_claims and self._may_pay(board)):
             self._replan(board)
             if not self.standby:
                 return self._explore(board)
+        self._seen_claims = claims
         if not self._unknown_left(board):
             return self._finish(board)
         asker = next((r for r in board.teammates() if board.blackboard.read("make_room", owner=r) == board.robot),
