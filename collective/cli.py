@@ -274,7 +274,7 @@ def _parser(task: Task | None) -> argparse.ArgumentParser:
     bteam = bench_sub.add_parser("team", help="steps x N against one robot, t90, travel overlap, straggler")
     bteam.add_argument("--world", action="append", metavar="NAME|PATH|SPEC",
                        help="a world, map file or generated map (rooms:64:7:1); repeatable "
-                            "(default: the bundled worlds, ../shared/worlds/movingai, and generated maps)")
+                            "(default: the bundled worlds, the MovingAI maps in $COLLECTIVE_MOVINGAI, and generated maps)")
     bteam.add_argument("--robots", type=int, action="append", help="team sizes (repeatable; default 1 2 4 8 16)")
     bteam.add_argument("--noise", choices=["none", "realistic"], default="none", help="sensor and motion noise")
     bteam.add_argument("--seed", type=int, default=1, help="seed of every run")
