@@ -12,14 +12,65 @@ published state, each reader's own included: readers leave themselves out
 
 from __future__ import annotations
 
-from typing import Any, Callable, ClassVar
+import weakref
+from typing import TYPE_CHECKING, Any, Callable, ClassVar, Generic, TypeVar
 
 from collective.blackboard import Entry
 from collective.heading import Heading
 
-Cell = tuple[int, int]
-Pose = tuple[int, int, Heading]
+if TYPE_CHECKING:
+    from collective.task import Cell, Pose
+
 _HEADINGS = tuple(Heading)
+T = TypeVar("T")
+
+
+class Cursor:
+    """A reader's place in a :class:`Log`."""
+
+    __slots__ = ("at", "__weakref__")
+
+    def __init__(self, at: int) -> None:
+        self.at = at
+
+
+class Log(Generic[T]):
+    """Records in the order they came, read by several readers at their own pace; once
+    they are many, what every reader has passed is let go (a reader gone is no reader)."""
+
+    #: How many records are kept beyond what every reader has read, at least.
+    KEPT: ClassVar[int] = 4096
+
+    def __init__(self) -> None:
+        self.items: list[T] = []
+        #: The position of ``items[0]``: records before it are gone.
+        self.start = 0
+        self._cursors: weakref.WeakSet[Cursor] = weakref.WeakSet()
+
+    @property
+    def end(self) -> int:
+        return self.start + len(self.items)
+
+    def cursor(self) -> Cursor:
+        """A new reader's place, at the oldest record kept (``start``: if that is not 0,
+        the reader has missed some and must start from what the records describe)."""
+        c = Cursor(self.start)
+        self._cursors.add(c)
+        return c
+
+    def append(self, item: T) -> None:
+        self.items.append(item)
+        if len(self.items) > 2 * self.KEPT:
+            low = min((c.at for c in self._cursors), default=self.end)
+            if low > self.start:
+                del self.items[:low - self.start]
+                self.start = low
+
+    def read(self, c: Cursor) -> list[T]:
+        """What the reader at ``c`` has not read yet; it has now."""
+        news = self.items[c.at - self.start:]
+        c.at = self.end
+        return news
 
 
 class TeamCopy:
@@ -35,8 +86,6 @@ class TeamCopy:
         self.moves = 0
         #: Who stands on each cell, in the order they came (``poses`` by cell).
         self.at: dict[Cell, list[str]] = {}
-        #: (robot, cell) in the order first heard: readers keep their place in it.
-        self.walks: list[tuple[str, Cell]] = []
         self._walker: dict[Cell, str] = {}  # the first robot heard on each cell
         self._crossed: set[Cell] = set()  # cells two robots or more have stood on
         # Each robot's track chunk as last heard: a chunk only grows, so what is new in the
@@ -85,7 +134,6 @@ class TeamCopy:
         """``robot`` has stood on ``cell`` (a robot's track holds each of its cells once)."""
         if self._walker.setdefault(cell, robot) != robot:
             self._crossed.add(cell)
-        self.walks.append((robot, cell))
 
     def walked_by_others(self, cell: Cell, robot: str) -> bool:
         """Whether a robot other than ``robot`` has stood on ``cell``."""

@@ -23,12 +23,14 @@ from typing import Callable, Sequence
 import numpy as np
 
 from collective.blackboard import Blackboard, Entry
-from collective.grid import DEFAULT_BOUND, EMPTY, FULL, TILE, UNKNOWN, OccupancyGrid, Tile, TileError, run_box
-from collective.teamcopy import TeamCopy
+from collective.grid import DEFAULT_BOUND, FULL, TILE, UNKNOWN, OccupancyGrid, Tile, TileError, run_box
+from collective.teamcopy import Log, TeamCopy
 
 MAP_SECTION = "map"
-#: The view's record of which layer a cell comes from is int8: positions in the order
-#: from here on are one value, and a tile from one of those is always composed afresh.
+#: The prefix of every tile's path.
+MAP_PREFIX = MAP_SECTION + "/"
+#: The composition's record of which layer a cell comes from is int8: positions in the
+#: order from here on are one value, and a tile from one of those is always composed afresh.
 _FAR = 127
 _UNKNOWN_TILE = np.full((TILE, TILE), UNKNOWN, dtype=np.int8)
 #: A tile filled with each position, to compare and copy against.
@@ -47,7 +49,7 @@ def _ray_pattern(empty: int, hit: bool) -> bytes:
     return pattern
 
 
-#: Most cells a tile may change for a map to take it in cell by cell (see TeamMap._learn).
+#: Most cells a tile may change to be taken in cell by cell (TeamLayers._learn, TeamMap._compose).
 _FEW_CHANGES = 24
 
 
@@ -111,7 +113,7 @@ class TeamLayers(TeamCopy):
     team's size. Under the latest rule every reader composes a changed tile itself.
     """
 
-    paths = TeamCopy.paths + (MAP_SECTION + "/",)
+    paths = TeamCopy.paths + (MAP_PREFIX,)
 
     def __init__(self, team: Sequence[str], rule: MergeRule = MergeRule.MASTER_COPY,
                  bound: int = DEFAULT_BOUND) -> None:
@@ -124,9 +126,11 @@ class TeamLayers(TeamCopy):
         self.tile_time: dict[tuple[str, int, int], float] = {}
         #: Per tile, the robots whose layers hold it (composing a tile looks at those only).
         self.holders: dict[tuple[int, int], set[str]] = {}
-        #: Per update, the tile (tx, ty) and, under the master-copy rule, the cells
-        #: (row, column) of it whose composition may have changed. Readers keep their place.
-        self.changes: list[tuple[int, int, list[tuple[int, int]]]] = []
+        #: Per update, whose layer it was, the tile (tx, ty) and, under the master-copy
+        #: rule, the cells (row, column) of it whose composition may have changed.
+        self.changes: Log[tuple[str, int, int, list[tuple[int, int]]]] = Log()
+        #: Every (robot, cell) a robot was heard standing on, in order (see TeamMap._take_in).
+        self.walks: Log[tuple[str, tuple[int, int]]] = Log()
         # Per (robot, tx, ty), the tile last taken in: its layer holds exactly that.
         self._taken: dict[tuple[str, int, int], Tile] = {}
         # Per cell, the position in ``order`` of the layer ``merged`` takes it from (-1:
@@ -136,8 +140,12 @@ class TeamLayers(TeamCopy):
         self._source = OccupancyGrid(bound)
         self._position = {r: i for i, r in enumerate(self.order)}
 
+    def stood(self, robot: str, cell: tuple[int, int]) -> None:
+        super().stood(robot, cell)
+        self.walks.append((robot, cell))
+
     def derive(self, e: Entry) -> None:
-        if e.path.startswith(_MAP_PREFIX):
+        if e.path.startswith(MAP_PREFIX):
             # Checked before it was stored (the board's schema): decoded without checking
             # again, once for every copy of the process.
             memo = e.shared()
@@ -162,22 +170,20 @@ class TeamLayers(TeamCopy):
         before = self._taken.get(key)
         self._taken[key] = tile
         self.holders.setdefault((tx, ty), set()).add(owner)
-        if self.rule is not MergeRule.MASTER_COPY:
-            layer.load_tile(tile)
-            self.changes.append((tx, ty, _WHOLE_TILE))
-            return
         position = min(self._position[owner], _FAR)
-        if before is not None and position < _FAR:
+        if before is not None and position < _FAR and self.rule is MergeRule.MASTER_COPY:
             changes = _changes(before, tile)
-            if changes is not None and self._learn(layer, position, changes, tx, ty):
+            if changes is not None and self._learn(owner, layer, position, changes, tx, ty):
                 return
         x0, y0 = tx * TILE, ty * TILE
         box = (x0, y0, x0 + TILE - 1, y0 + TILE - 1)
-        layer.region(*box)[...] = tile.cells  # a copy's layer is never published: no dirty mark
-        if not self._update(position, tile.cells, box):
-            self._recompose(tx, ty)
+        layer.region(*box)[...] = tile.cells  # a copy's layer is never published: no need to mark it
+        if self.rule is not MergeRule.MASTER_COPY:
+            self.changes.append((owner, tx, ty, _WHOLE_TILE))  # every reader composes it
+        elif not self._update(owner, position, tile.cells, box):
+            self._recompose(owner, tx, ty)
 
-    def _learn(self, layer: OccupancyGrid, position: int, changes: list[tuple[int, int, int]],
+    def _learn(self, owner: str, layer: OccupancyGrid, position: int, changes: list[tuple[int, int, int]],
                tx: int, ty: int) -> bool:
         """Bring a few changed cells of a robot's tile (``position`` in the order; the tile
         held before is in ``layer``) into its layer and the composition, byte by byte:
@@ -199,10 +205,10 @@ class TeamLayers(TeamCopy):
                 source[s0 + k] = position
                 cells.append((i, j))
         if cells:
-            self.changes.append((tx, ty, cells))
+            self.changes.append((owner, tx, ty, cells))
         return True
 
-    def _update(self, position: int, cells: np.ndarray, box: tuple[int, int, int, int]) -> bool:
+    def _update(self, owner: str, position: int, cells: np.ndarray, box: tuple[int, int, int, int]) -> bool:
         """Bring a robot's new tile (its ``cells`` over ``box``; ``position`` in the order)
         into the composition by itself; ``False`` if the tile must be composed afresh.
 
@@ -224,11 +230,11 @@ class TeamLayers(TeamCopy):
         np.copyto(source, mine, where=known)
         i, j = np.nonzero(known)
         if len(i):
-            self.changes.append((box[0] // TILE, box[1] // TILE, list(zip(i.tolist(), j.tolist()))))
+            self.changes.append((owner, box[0] // TILE, box[1] // TILE, list(zip(i.tolist(), j.tolist()))))
         return True
 
-    def _recompose(self, tx: int, ty: int) -> None:
-        """Compose one tile afresh from the layers, in team order."""
+    def _recompose(self, owner: str, tx: int, ty: int) -> None:
+        """Compose one tile afresh from the layers, in team order (``owner``'s tile changed)."""
         x0, y0 = tx * TILE, ty * TILE
         box = (x0, y0, x0 + TILE - 1, y0 + TILE - 1)
         out, source = self.merged.region(*box), self._source.region(*box)
@@ -242,7 +248,7 @@ class TeamLayers(TeamCopy):
             gaps = (out == UNKNOWN) & (block != UNKNOWN)
             out[gaps] = block[gaps]
             source[gaps] = min(self._position[r], _FAR)
-        self.changes.append((tx, ty, _WHOLE_TILE))
+        self.changes.append((owner, tx, ty, _WHOLE_TILE))
 
 
 class TeamMap:
@@ -251,20 +257,27 @@ class TeamMap:
     def __init__(self, owner: str, team: list[str], rule: MergeRule = MergeRule.MASTER_COPY,
                  bound: int = DEFAULT_BOUND, layers: TeamLayers | None = None,
                  clock: Callable[[], float] = time.time) -> None:
-        """``layers``: the team's layers as this robot's process keeps them (shared with the
-        process's other robots), or ``None`` for a map of its own."""
+        """``team``: the robots, in order; ``layers``: the team's layers as this robot's
+        process keeps them (shared with the process's other robots, by the same rule and
+        bound), or ``None`` for a map of its own."""
+        if layers is not None and (layers.rule, layers.bound) != (rule, bound):
+            raise ValueError(f"the team's layers are composed by {layers.rule.value} within ±{layers.bound}, "
+                             f"not {rule.value} within ±{bound}")
         self.owner = owner
         self.rule = rule
         self.bound = bound
-        self.team = layers if layers is not None else TeamLayers(team, rule, bound)
+        self.team_layers = layers if layers is not None else TeamLayers(team, rule, bound)
         self.own = OccupancyGrid(bound)
         self._view = OccupancyGrid(bound)
         self._clock = clock
         self._own_time: dict[tuple[int, int], float] = {}
-        # Where this map is in the team's records of changes and walks (from the start:
-        # a map made after others have been heard takes in all of it).
-        self._changes_at = 0
-        self._walks_at = 0
+        # Where this map is in the team's records of changes and walks: from the oldest
+        # kept, so a map made after others were heard takes in what they said.
+        self._changes = self.team_layers.changes.cursor()
+        self._walks = self.team_layers.walks.cursor()
+        if self._changes.at:  # some of the record is gone: compose what it described
+            for tx, ty in list(self.team_layers.holders):
+                self.recompose(tx, ty)
         # The latest reasons only: a rogue peer must not grow a robot's memory.
         self.rejected: deque[str] = deque(maxlen=REJECTIONS_KEPT)
 
@@ -272,55 +285,51 @@ class TeamMap:
     def view(self) -> OccupancyGrid:
         """The composed map this robot plans on, brought up to date with what the team has
         published since it was last looked at."""
-        team = self.team
-        if self._walks_at != len(team.walks) or self._changes_at != len(team.changes):
+        team = self.team_layers
+        if self._changes.at != team.changes.end or self._walks.at != team.walks.end:
             self._take_in()
         return self._view
 
     @property
     def layers(self) -> dict[str, OccupancyGrid]:
         """Every layer: this robot's own, then the others' as published."""
-        return {self.owner: self.own, **{r: g for r, g in self.team.layers.items() if r != self.owner}}
+        return {self.owner: self.own, **{r: g for r, g in self.team_layers.layers.items() if r != self.owner}}
 
     @property
     def order(self) -> list[str]:
         """The master-copy order: this robot first, then the team's."""
-        return [self.owner] + [r for r in self.team.order if r != self.owner]
+        return [self.owner] + [r for r in self.team_layers.order if r != self.owner]
 
     def _take_in(self) -> None:
-        team = self.team
-        if self._walks_at < len(team.walks):
-            walks = team.walks[self._walks_at:]
-            self._walks_at = len(team.walks)
-            get = self.own.get
-            for robot, (x, y) in walks:
-                # Somebody drove through it, so it is free, whatever an echo said (a
-                # teammate seen before its pose arrived looks like a wall), and whatever
-                # the view shows now: the own layer must not keep the wall to publish.
-                if robot != self.owner and get(x, y) == FULL:
-                    self.own.set(x, y, EMPTY)
-                    self._view.set(x, y, EMPTY)
-                    self._own_time[(x // TILE, y // TILE)] = self._clock()
-        if self._changes_at < len(team.changes):
-            news = team.changes[self._changes_at:]
-            self._changes_at = len(team.changes)
-            if self.rule is MergeRule.MASTER_COPY:
-                self._compose(news)
-            else:
-                for tx, ty in dict.fromkeys((tx, ty) for tx, ty, _ in news):
-                    self.recompose(tx, ty)
+        team = self.team_layers
+        get = self.own.get
+        for robot, (x, y) in team.walks.read(self._walks):
+            # Somebody drove through it, so it is free, whatever an echo said (a
+            # teammate seen before its pose arrived looks like a wall).
+            if robot != self.owner and get(x, y) == FULL:
+                self._observe(x, y, 1, 0, 1, False, self._clock())
+        # This robot's own published tiles (in a copy its whole team shares) change the
+        # composition only where its own layer knows the cell: nothing to bring in.
+        news = [n for n in team.changes.read(self._changes) if n[0] != self.owner]
+        if not news:
+            return
+        if self.rule is MergeRule.MASTER_COPY:
+            self._compose(news)
+        else:
+            for tx, ty in dict.fromkeys((tx, ty) for _, tx, ty, _ in news):
+                self.recompose(tx, ty)
 
-    def _compose(self, news: list[tuple[int, int, list[tuple[int, int]]]]) -> None:
+    def _compose(self, news: list[tuple[str, int, int, list[tuple[int, int]]]]) -> None:
         """Bring the view's cells that the team's composition changed up to date: own
         where this robot knows the cell, else the team's; a few cells byte by byte (as
         TeamLayers._learn), a tile with many composed afresh."""
-        tys = [n[1] for n in news]
-        txs = [n[0] for n in news]
+        txs = [n[1] for n in news]
+        tys = [n[2] for n in news]
         self._view.region(min(txs) * TILE, min(tys) * TILE, max(txs) * TILE + TILE - 1, max(tys) * TILE + TILE - 1)
         view, vx, vy, vw, _ = self._view.storage_bytes()  # holds every tile now: no growing below
-        merged, mx, my, mw, _ = self.team.merged.storage_bytes()
+        merged, mx, my, mw, _ = self.team_layers.merged.storage_bytes()
         own, ox, oy, ow, oh = self.own.storage_bytes()
-        for tx, ty, cells in news:
+        for _, tx, ty, cells in news:
             x0, y0 = tx * TILE, ty * TILE
             if len(cells) > _FEW_CHANGES:
                 self.recompose(tx, ty)
@@ -396,7 +405,7 @@ class TeamMap:
     def add_tile(self, owner: str, tile: Tile, observed: float) -> None:
         """Take in a teammate's tile that has been validated already (into the team's layers:
         every map sharing them sees it)."""
-        self.team.add_tile(owner, tile, observed)
+        self.team_layers.add_tile(owner, tile, observed)
 
     def recompose(self, tx: int, ty: int) -> None:
         """Rebuild one tile of the view from this robot's layer and the team's, by the merge rule."""
@@ -405,12 +414,12 @@ class TeamMap:
         out = self._view.region(*box)
         own = self.own.block(tx, ty)
         if self.rule is MergeRule.MASTER_COPY:
-            merged = self.team.merged.block(tx, ty)
+            merged = self.team_layers.merged.block(tx, ty)
             out[...] = UNKNOWN if merged is None else merged
             if own is not None:
                 np.copyto(out, own, where=own != UNKNOWN)
             return
-        team = self.team
+        team = self.team_layers
         holders = team.holders.get((tx, ty), set())
         layers = [(self._own_time.get((tx, ty), float("-inf")), own)]
         layers += [(team.tile_time.get((r, tx, ty), float("-inf")), team.layers[r].block(tx, ty))
@@ -425,5 +434,3 @@ class TeamMap:
         layer = self.layers.get(owner)
         return 0 if layer is None else layer.known_count()
 
-
-_MAP_PREFIX = MAP_SECTION + "/"

@@ -38,7 +38,7 @@ def test_a_growing_track_chunk_adds_only_its_new_cells_and_a_rewritten_one_count
     b.blackboard.merge([Entry("track/0", [2, 0, 3, 0], "r2", 1, 2.0)])
     b.blackboard.merge([Entry("track/0", [2, 0, 3, 0, 4, 0], "r2", 2, 3.0)])
     b.blackboard.merge([Entry("track/0", [7, 7], "r2", 3, 4.0)])  # not a longer version: taken whole
-    assert b.team.walks == [("r2", (2, 0)), ("r2", (3, 0)), ("r2", (4, 0)), ("r2", (7, 7))]
+    assert b.team.walks.items == [("r2", (2, 0)), ("r2", (3, 0)), ("r2", (4, 0)), ("r2", (7, 7))]
     assert all(c in b.team_walked for c in [(2, 0), (3, 0), (4, 0), (7, 7)]) and (5, 5) not in b.team_walked
 
 

@@ -14,7 +14,8 @@ from hypothesis import strategies as st
 from collective.blackboard import Entry
 from collective.heading import Heading
 from collective.mapping import MappingBoard, MappingConfig
-from collective.mapping.coordination import Claim, is_claim, read_claim, worth
+import collective.mapping.recognition as recognition
+from collective.mapping.coordination import Choice, Claim, is_claim, read_claim, worth
 from collective.mapping.frontier import frontier_mask
 from collective.sim.generate import pillar_room
 from collective.sim.report import Timeline, coverage_live
@@ -168,7 +169,7 @@ def test_a_team_in_a_maze_stops_once_its_map_is_whole():
     assert team.rotations - whole <= 2, (whole, team.rotations)
 
 
-def test_a_robot_standing_by_looks_again_on_the_cycle_after_the_claims_change():
+def test_a_robot_standing_by_looks_again_on_the_cycle_after_the_claims_change(monkeypatch):
     team = LocalTeam.build(SimOptions(bench_world("rooms:64:7:1"), 16, 1, "none", max_steps=3000))
     recs = {r.name: r.cycle._by_name["recognition"] for r in team.robots}
     while not any(rec.standby for rec in recs.values()):
@@ -176,12 +177,25 @@ def test_a_robot_standing_by_looks_again_on_the_cycle_after_the_claims_change():
     robot = next(r for r in team.robots if recs[r.name].standby)
     rec = recs[robot.name]
     mate = next(r for r in team.robots if r is not robot and not r.done)
-    # The teammate goes for another stand: its claim names a cell nobody claimed.
-    moved = [mate.board.cell[0], mate.board.cell[1], 1]
-    mate.board.blackboard.put("claim", moved, "recognition")
-    mate.board.publish()
-    team._share(mate)
-    assert (mate.name, tuple(moved[:2])) not in rec._seen_claims
-    rec.waits = 2  # not a cycle the robot would look again on anyway
+    searches = []  # every search finds nothing to do: the robot stays standing by
+    monkeypatch.setattr(recognition, "choose", lambda *a, **k: searches.append(1) or Choice(None, [], standby=True))
+
+    def claims_change(steps: int) -> None:
+        """The teammate goes for another stand: its claim names a cell nobody claimed."""
+        moved = [mate.board.cell[0] + steps, mate.board.cell[1], steps]
+        mate.board.blackboard.put("claim", moved, "recognition")
+        mate.board.publish()
+        team._share(mate)
+        rec.waits = 2  # not a cycle the robot would look again on anyway
+
+    # A change that could make some stand pay: the robot searches on this very cycle.
+    monkeypatch.setattr(rec, "_may_pay", lambda board: True)
+    claims_change(1)
     rec.attention(robot.board)
-    assert (mate.name, tuple(moved[:2])) in rec._seen_claims
+    assert len(searches) == 1
+    # One that cannot: no search, and the change is noted (not looked at again and again).
+    monkeypatch.setattr(rec, "_may_pay", lambda board: False)
+    claims_change(2)
+    rec.attention(robot.board)
+    rec.attention(robot.board)
+    assert len(searches) == 1 and (mate.name, (mate.board.cell[0] + 2, mate.board.cell[1])) in rec._seen_claims

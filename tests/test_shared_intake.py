@@ -6,6 +6,8 @@ copies of the entries, with nothing shared, would have left it (README, "A team 
 process").
 """
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -20,8 +22,10 @@ TEAM = ["r1", "r2", "r3", "r4", "r5"]
 
 
 def boards(shared: Shared | None = None, rule: MergeRule = MergeRule.MASTER_COPY) -> dict[str, MappingBoard]:
-    return {r: MappingBoard(MappingConfig(r, TEAM, (i, 0, Heading.NORTH), rule=rule, bound=100), shared=shared)
-            for i, r in enumerate(TEAM)}
+    """A team's boards, on one clock that counts its readings (the latest rule compares times)."""
+    ticks = itertools.count(1)
+    return {r: MappingBoard(MappingConfig(r, TEAM, (i, 0, Heading.NORTH), rule=rule, bound=100),
+                            clock=lambda: float(next(ticks)), shared=shared) for i, r in enumerate(TEAM)}
 
 
 def unshared(entries: list[Entry]) -> list[Entry]:
@@ -81,10 +85,13 @@ def test_boards_sharing_a_copy_see_what_boards_of_their_own_see(monkeypatch, rul
         for r in TEAM:
             if r != who:
                 twins[r].blackboard.merge(unshared(everything))  # what they hold already is stale
+        [b.map.view for b in twins.values()]  # and they look when the others do
     assert tiles and shared_decodes == tiles  # once per tile entry, not once per board
     for r in TEAM:
         assert sees(team[r]) == sees(twins[r]), r
-    assert team["r2"].map.own.get(0, 2) != FULL and team["r2"].map.view.get(0, 2) == 0
+    assert team["r2"].map.view.get(0, 2) == 0
+    if rule is MergeRule.MASTER_COPY:  # under the latest rule r1's newer tile already shows it free
+        assert team["r2"].map.own.get(0, 2) != FULL
     assert (0, 1) in team["r2"].team_walked and (0, 1) not in team["r1"].team_walked
     assert team["r2"].teammates().keys() == {"r1", "r3", "r4", "r5"}
 
@@ -98,16 +105,45 @@ def test_a_map_made_after_the_team_was_heard_takes_in_all_of_it():
     assert (late.view.tile(0, 0).cells == cells).all()
 
 
+def test_a_board_sees_its_own_layer_first_and_the_team_in_order_elsewhere():
+    shared = Shared()
+    team = boards(shared)
+    team["r1"].map.observe(10, 5, 1, 0, 3, False, now=1.0)  # r1: (10..12, 5) free
+    team["r3"].map.observe(12, 5, 1, 0, 0, True, now=2.0)  # r3: (12, 5) a wall
+    team["r3"].map.observe(40, 40, 1, 0, 2, True, now=3.0)  # far off, where r2 knows nothing
+    for who in ("r1", "r3"):  # both publish before anyone looks
+        publish(team[who], shared, [team[r] for r in TEAM if r != who], (0, 0))
+    assert team["r3"].map.view.get(12, 5) == FULL  # its own copy first
+    assert team["r1"].map.view.get(12, 5) == 0 and team["r2"].map.view.get(12, 5) == 0  # r1 before r3
+    assert [team["r2"].map.view.get(x, 40) for x in (40, 41, 42)] == [0, 0, FULL]
+    assert team["r2"].map.own.get(40, 40) == UNKNOWN  # what the team knows is not r2's own
+
+
+def test_the_teammate_on_a_cell_is_the_first_named_of_the_live_ones_there():
+    team = boards(Shared())
+    copy = team["r1"].team
+    copy.place("r4", (3, 3, Heading.NORTH))
+    copy.place("r2", (3, 3, Heading.EAST))
+    assert team["r1"].teammate_at((3, 3)) == "r2" and team["r4"].teammate_at((3, 3)) == "r2"
+    assert team["r2"].teammate_at((3, 3)) == "r4"  # not itself
+    team["r1"].blackboard.put("team/alive", ["r1", "r3", "r4", "r5"], "runtime")  # r2 is gone
+    assert team["r1"].teammate_at((3, 3)) == "r4"
+    copy.place("r4", (3, 4, Heading.NORTH))
+    assert team["r1"].teammate_at((3, 3)) is None and team["r1"].teammate_at((3, 4)) == "r4"
+
+
+@pytest.mark.parametrize("how", ["forgets", "changes"])
 @pytest.mark.parametrize("changed", [3, 40])
-def test_a_tile_that_forgets_or_changes_much_is_composed_afresh(changed):
+def test_a_tile_that_forgets_or_changes_much_is_composed_afresh(changed, how):
     rng = np.random.default_rng(changed)
     team = ["r1", "r2", "r3"]
     old = rng.integers(-1, 2, (TILE, TILE)).astype(np.int8)
     new = old.copy()
     spots = rng.choice(TILE * TILE, changed, replace=False)
-    new.ravel()[spots] = UNKNOWN  # a buggy peer's layer forgets cells
+    # A buggy peer's layer forgets cells, or a peer changes its mind about many.
+    new.ravel()[spots] = UNKNOWN if how == "forgets" else 1 - np.maximum(old.ravel()[spots], 0)
     m, afresh = TeamMap("r3", team), TeamMap("r3", team)
-    afresh.team._update = afresh.team._learn = lambda *args: False  # type: ignore[method-assign]
+    afresh.team_layers._update = afresh.team_layers._learn = lambda *args: False  # type: ignore[method-assign]
     for t, cells in enumerate((old, new)):
         for team_map in (m, afresh):
             team_map.add_tile("r1", Tile(0, 0, cells), float(t))

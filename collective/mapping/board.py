@@ -20,7 +20,7 @@ from collective.mapping.declarations import SCHEMA
 from collective.task import RobotSetup, Schema, is_pose, is_track
 from collective.taskboard import TaskBoard
 from collective.teamcopy import Shared, team_copy
-from collective.teammap import MAP_SECTION, MergeRule, TeamLayers, TeamMap, parse_tile_path
+from collective.teammap import MAP_PREFIX, MergeRule, TeamLayers, TeamMap, parse_tile_path
 
 
 @dataclass
@@ -67,7 +67,7 @@ class MappingBoard(TaskBoard):
         """Take back this robot's own map layer and track after a restart."""
         super().recover(e)
         where = parse_tile_path(e.path)
-        if where is None and e.path.startswith(MAP_SECTION + "/"):
+        if where is None and e.path.startswith(MAP_PREFIX):
             self.reject(f"own {e.path}: not a tile's path (map/<tx>/<ty>)")
             return
         if where is not None:
@@ -87,7 +87,7 @@ class MappingBoard(TaskBoard):
         if why is not None or e.deleted:
             return why
         bound = self.config.bound
-        if e.path.startswith(_MAP_PREFIX):
+        if e.path.startswith(MAP_PREFIX):
             where = parse_tile_path(e.path)
             if where is None:
                 return f"{e.owner}/{e.path}: not a tile's path (map/<tx>/<ty>)"
@@ -137,5 +137,4 @@ class MappingBoard(TaskBoard):
         return self.side_state(side) == "free"
 
 
-_MAP_PREFIX = MAP_SECTION + "/"
 _SONAR_PATH = {side: f"sonar/{side}" for side in ("front", "right", "back", "left")}

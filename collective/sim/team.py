@@ -140,16 +140,17 @@ class LocalTeam:
         self.published[sender.name] = pub.top
         refused = others[0].board.blackboard.refused(pub.delta)
         checked = not refused
+        t0 = time.perf_counter()
         copy = self.shared.team
         if copy is not None:
             bad = {id(e) for e, _ in refused}
             for e in pub.delta:
                 if id(e) not in bad:
                     copy.take(e)
-        t0 = time.perf_counter()
         for other in others:
             other.board.blackboard.adopt(pub, checked)
-        # A hop's time is a teammate's share of taking the publication in.
+        # A hop's time is a teammate's share of taking the publication in (its view takes
+        # the changed cells in when it next looks, in its own cycle).
         self.hop_seconds.append((time.perf_counter() - t0) / len(others))
 
     def step(self) -> bool:
