@@ -6,6 +6,7 @@ copies of the entries, with nothing shared, would have left it (README, "A team 
 process").
 """
 
+import gc
 import itertools
 
 import numpy as np
@@ -15,7 +16,7 @@ from collective.blackboard import Blackboard, Entry
 from collective.grid import FULL, TILE, UNKNOWN, Tile
 from collective.heading import Heading
 from collective.mapping import MappingBoard, MappingConfig
-from collective.teamcopy import Shared
+from collective.teamcopy import Log, Shared
 from collective.teammap import MergeRule, TeamLayers, TeamMap
 
 TEAM = ["r1", "r2", "r3", "r4", "r5"]
@@ -164,3 +165,34 @@ def test_a_memo_is_no_part_of_an_entry_and_own_listeners_hear_only_own_writes():
     r2.adopt(r1.publication(), checked=True)
     r2.merge([Entry("c", 3, "r3", 1, 1.0)])
     assert own == ["r2"] and every == ["r2", "r1", "r3"]
+
+
+def test_a_record_lets_go_only_of_what_every_reader_has_read(monkeypatch):
+    monkeypatch.setattr(Log, "KEPT", 2)
+    log: Log[int] = Log()
+    ahead, behind = log.cursor(), log.cursor()
+    for i in range(6):
+        log.append(i)
+    assert log.read(ahead) == list(range(6)) and log.start == 0  # ``behind`` has read nothing
+    assert log.read(behind) == list(range(6))
+    log.append(6)
+    assert log.start == 6 and log.items == [6] and log.read(ahead) == [6]
+    del behind  # a reader gone holds nothing back
+    gc.collect()
+    for i in range(7, 12):
+        log.append(i)
+    assert log.read(ahead) == list(range(7, 12)) and log.start == 7
+
+
+def test_a_map_made_after_the_record_let_go_composes_what_the_layers_hold(monkeypatch):
+    monkeypatch.setattr(Log, "KEPT", 1)
+    layers = TeamLayers(["r1", "r2"])
+    early = TeamMap("r1", ["r1", "r2"], layers=layers)
+    for tx in range(5):
+        cells = np.full((TILE, TILE), UNKNOWN, dtype=np.int8)
+        cells[1, tx] = FULL
+        layers.add_tile("r2", Tile(tx, 0, cells), float(tx))
+        early.view  # it keeps up: the record lets go behind it
+    assert layers.changes.start > 0
+    late = TeamMap("r3", ["r1", "r2", "r3"], layers=layers)
+    assert [late.view.get(tx * TILE + tx, 1) for tx in range(5)] == [FULL] * 5
