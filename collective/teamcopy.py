@@ -38,7 +38,7 @@ class Log(Generic[T]):
     """Records in the order they came, read by several readers at their own pace; once
     they are many, what every reader has passed is let go (a reader gone is no reader)."""
 
-    #: How many records are kept beyond what every reader has read, at least.
+    #: Once more than twice this many records are held, what every reader has read goes.
     KEPT: ClassVar[int] = 4096
 
     def __init__(self) -> None:
