@@ -74,7 +74,9 @@ def test_killing_a_robot_loses_nothing_and_the_survivor_finishes(when):
     team, r = mission("office", 2, faults=(Fault("kill", "r2", 25, when),))
     assert r["done"] in ("met", "explored") and r["survivors"] == ["r1"], r
     assert r["faults"][0]["robot"] == "r2" and r["faults"][0]["fault"] == "kill"
-    assert r["coverage"] >= 0.99 and r["accuracy"] >= 0.99
+    # The dead robot's body stays where it died: in a doorway it walls a room off (1 run in
+    # 12 on a loaded machine), so what the survivor can still reach is what must be mapped.
+    assert r["coverage_live"] >= 0.99 and r["accuracy"] >= 0.99, r
     assert r["lost_entries"] == 0 and team.audited, team.lost()
     # what r2 published before it died (the world heard it) is still held, by the survivor.
     # (When r2 starts ahead of r1 it may cycle past step 25 before its first turn, and die
