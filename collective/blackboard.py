@@ -55,21 +55,6 @@ class Entry:
     time: float
     writer: str = ""
     deleted: bool = False
-    #: What readers derived from ``value`` (a decoded tile, say), for the next reader: the
-    #: boards of one process share entries, so what every receiver would work out alike is
-    #: worked out once. Never part of what the entry says (see :meth:`shared`).
-    memo: dict[str, Any] | None = field(default=None, compare=False, repr=False)
-
-    def shared(self) -> dict[str, Any]:
-        """The entry's scratch space for derived values, shared by every board holding it.
-
-        Only pure functions of the entry (and of objects a reader keeps to check them
-        against) go here: whoever reads first computes, the rest reuse it.
-        """
-        memo = self.memo
-        if memo is None:
-            memo = self.memo = {}
-        return memo
 
     def to_wire(self) -> dict[str, Any]:
         """The wire form (README, "Blackboard"): ``{"v", "o", "s", "t"}`` plus writer and deletion."""

@@ -19,7 +19,7 @@ from typing import Any, Mapping
 from collective.blackboard import Blackboard, Entry
 from collective.heading import Heading
 from collective.task import CORE_SCHEMA, TRACK_CHUNK, Cell, Pose, RobotSetup, Schema
-from collective.teamcopy import TeamCopy, team_copy
+from collective.teamcopy import TeamCopy, team_copy, track_cells
 
 log = logging.getLogger(__name__)
 #: How many rejection reasons a board keeps (each is logged as it happens).
@@ -84,7 +84,7 @@ class TaskBoard:
     def recover(self, e: Entry) -> None:
         """Take back one of this robot's own entries after a restart."""
         if e.path.startswith("track/"):
-            cells = _cells(e.value)
+            cells = track_cells(e.value)
             self.own_walked.update(cells)
             chunk = e.path.split("/")[1]
             if chunk.isdigit() and int(chunk) >= self._track_chunk:
@@ -190,7 +190,3 @@ class _Walked:
 
     def __contains__(self, cell: object) -> bool:
         return self._team.walked_by_others(cell, self._robot)  # type: ignore[arg-type]
-
-
-def _cells(value: Any) -> list[Cell]:
-    return list(zip(value[::2], value[1::2])) if isinstance(value, list) else []

@@ -91,18 +91,13 @@ class TeamCopy:
         # Each robot's track chunk as last heard: a chunk only grows, so what is new in the
         # next version is its tail.
         self._chunks: dict[tuple[str, str], list[int]] = {}
-        self._seq: dict[tuple[str, str], int] = {}
 
     def take(self, e: Entry) -> None:
-        """Take in a (validated) entry, if it is one the copy derives from and newer than
-        what it holds of that path."""
-        if e.deleted or not e.path.startswith(self.paths):
-            return
-        key = (e.owner, e.path)
-        if self._seq.get(key, 0) >= e.seq:
-            return
-        self._seq[key] = e.seq
-        self.derive(e)
+        """Take in a validated entry, if it is one the copy derives from. Each version comes
+        once, and newer than the one before: a board feeds what it stores, and a team in
+        one process each publication's new entries."""
+        if not e.deleted and e.path.startswith(self.paths):
+            self.derive(e)
 
     def derive(self, e: Entry) -> None:
         """What a new entry under :attr:`paths` teaches (a subclass adds its own paths)."""
@@ -113,8 +108,7 @@ class TeamCopy:
             value: Any = e.value if isinstance(e.value, list) else []
             before = self._chunks.get((e.owner, e.path), [])
             self._chunks[(e.owner, e.path)] = value
-            new = value[len(before):] if value[:len(before)] == before else value
-            for cell in zip(new[::2], new[1::2]):
+            for cell in track_cells(value[len(before):] if value[:len(before)] == before else value):
                 self.stood(e.owner, cell)
 
     def place(self, robot: str, pose: Pose) -> None:
@@ -139,6 +133,11 @@ class TeamCopy:
         """Whether a robot other than ``robot`` has stood on ``cell``."""
         first = self._walker.get(cell)
         return first is not None and (first != robot or cell in self._crossed)
+
+
+def track_cells(value: Any) -> list[Cell]:
+    """The cells of a ``track/<k>`` value (``[x0, y0, x1, y1, ...]``)."""
+    return list(zip(value[::2], value[1::2])) if isinstance(value, list) else []
 
 
 class Shared:

@@ -147,12 +147,8 @@ class TeamLayers(TeamCopy):
     def derive(self, e: Entry) -> None:
         if e.path.startswith(MAP_PREFIX):
             # Checked before it was stored (the board's schema): decoded without checking
-            # again, once for every copy of the process.
-            memo = e.shared()
-            tile = memo.get("tile")
-            if tile is None:
-                tile = memo["tile"] = Tile.from_checked(e.value)
-            self.add_tile(e.owner, tile, e.time)
+            # again, once for the whole process when its boards share the copy.
+            self.add_tile(e.owner, Tile.from_checked(e.value), e.time)
         else:
             super().derive(e)
 

@@ -152,10 +152,7 @@ def test_a_tile_that_forgets_or_changes_much_is_composed_afresh(changed, how):
     assert (m.view.tile(0, 0).cells == new).all()
 
 
-def test_a_memo_is_no_part_of_an_entry_and_own_listeners_hear_only_own_writes():
-    e = Entry("pose", [1, 2, 0], "r1", 1, 1.0)
-    e.shared()["tile"] = "decoded"
-    assert e == Entry("pose", [1, 2, 0], "r1", 1, 1.0) and "memo" not in repr(e)
+def test_own_listeners_hear_only_own_writes():
     r1, r2 = Blackboard("r1"), Blackboard("r2")
     own, every = [], []
     r2.subscribe(lambda e: own.append(e.owner), own=True)
