@@ -191,9 +191,10 @@ class Member:
         """Whether this robot holds the token (then a cycle's changes are worth a wake-up)."""
         return self.ring.holding is not None
 
-    def due(self, now: float) -> bool:
-        """Whether this robot holds the token or is the next to take it (see :meth:`Ring.due`)."""
-        return self.ring.due(now)
+    def due(self, now: float, within: int = 1) -> bool:
+        """Whether this robot holds the token or is at most ``within`` hops from taking it
+        (see :meth:`Ring.due`)."""
+        return self.ring.due(now, within)
 
     @property
     def bb(self):  # noqa: ANN201 (a Blackboard; typed loosely to keep tasks' boards duck-typed)

@@ -342,13 +342,25 @@ class Ring:
             return self._finish_turn(now, have, own_seq)
         return []
 
-    def due(self, now: float) -> bool:
-        """Whether this robot holds the token or is, as far as it knows, the next to be
-        handed it (a driver gets what its turn needs ready)."""
+    def due(self, now: float, within: int = 1) -> bool:
+        """Whether this robot holds the token or is, as far as it knows, at most ``within``
+        hops from being handed it (the next, with 1): a driver gets what its turn needs
+        ready."""
         if self.holding is not None:
             return True
         holder = self.newest[2]
-        return bool(holder) and holder != self.me and holder in self.order and self._successor(holder, now) is None
+        if not holder or holder == self.me or holder not in self.order:
+            return False
+        n, start, ahead = len(self.order), self.order.index(holder), 0
+        for i in range(1, n):
+            candidate = self.order[(start + i) % n]
+            if candidate == self.me:
+                return True
+            if candidate in self.alive and not self._suspect(candidate, now):
+                ahead += 1
+                if ahead >= within:
+                    return False
+        return False  # not in the order: never handed it
 
     def next_deadline(self, now: float, own_seq: int) -> float:
         """The earliest time :meth:`tick` may act (``now`` when it would act at once), so a

@@ -62,6 +62,18 @@ _WAKE = Sample("", b"", "wake")
 #: robot and in its teammates on the same machine. A body that times its own motions (a
 #: BrainStem's drive pulses) keeps the control thread's priority.
 CONTROL_NICE = BACKGROUND_NICE
+#: A robot with a simulated body gets ready for its turn over the last 1/READY_SHARE of
+#: the ring's rotation (``len(members) // READY_SHARE`` hops ahead; not at all in a team
+#: of fewer): it takes teammates' entries in on the network loop, and starts no new
+#: cycle until the turn is over (at most READY_WAIT per cycle, so a stalled ring does
+#: not stop it). A thread holding the interpreter cannot hand it over while the
+#: processor runs somebody else's: a cycle running when the token came, at its lower
+#: priority, kept the turn waiting (a lower priority still, nice 19, made eight mapping
+#: robots' rotation longer, 49 against 40 ms). Getting ready took that rotation from
+#: about 42 to 32 ms (``collective bench ring``), for about a fifth of each robot's
+#: cycles, whose processor the others used.
+READY_SHARE = 4
+READY_WAIT = 0.05
 #: The interpreter's thread switch interval in a robot process (default 5 ms): how long a
 #: thread that Zenoh wakes with a token may wait for a CPU-bound cycle to let it run.
 SWITCH_INTERVAL = 0.001
@@ -143,7 +155,12 @@ class RobotNode:
         self._backlog: deque[tuple[float, Sample]] = deque(maxlen=INBOX_LIMIT)
         self._deferring = False  # entries go to the backlog (once the control thread runs)
         self._cycling = False  # the control thread is running cycles (not finished or faulted)
-        self._due = False  # holding the token or next to (Member.due), as of the loop's last look
+        self._due = False  # holding the token or near it (Member.due), as of the loop's last look
+        #: How many hops ahead of its turn the robot gets ready (READY_SHARE), and whether
+        #: it is not getting ready now (the control thread waits for this).
+        self._ready_hops = len(config.members) // READY_SHARE if remote_body else 0
+        self._unready = threading.Event()
+        self._unready.set()
         self.keys = TeamKeys(config.team)
         self.lock = threading.Lock()
         self.counters = Counters()
@@ -194,6 +211,7 @@ class RobotNode:
                 return 0
             finally:
                 self._stop.set()
+                self._unready.set()
                 if control is not None:
                     self._halt(control)
                 self._summary()
@@ -331,6 +349,8 @@ class RobotNode:
                     self._cycling = False
                     self._stop.wait(0.05)
                     continue
+            if not self._unready.is_set():
+                self._unready.wait(READY_WAIT)  # the turn needs the interpreter (READY_SHARE)
             try:
                 begin = getattr(self.body, "begin_cycle", None)
                 if begin is not None:
@@ -416,14 +436,25 @@ class RobotNode:
                 for s in ring:  # without the board: a token's "taken" goes out at once
                     self._send(link, member.heard_ring(s.key, s.payload, now))
                 with self.lock:
-                    self._due = member.due(now)
+                    self._get_ready(now)
                     entries = self._backlog_for_loop()
                     outputs = member.heard_all(entries + [(s.key, s.payload, s.kind) for s in rest], now)
                     asks = self._send(link, outputs + member.tick(now))
-                    self._due = member.due(now)
+                    self._get_ready(now)
                 await self._ask(link, asks)
         finally:
             stopping.cancel()
+
+    def _get_ready(self, now: float) -> None:
+        """Whether the turn is near (READY_SHARE): then the backlog is taken in on the
+        network loop, and the control thread starts no new cycle."""
+        member = self.member
+        assert member is not None
+        self._due = member.due(now, max(1, self._ready_hops))
+        if self._ready_hops and self._due:
+            self._unready.clear()
+        else:
+            self._unready.set()
 
     def _send(self, link: TeamLink, outputs: list[Output]) -> list[Ask]:
         """Put and say what the member says; returns its questions, to be asked without the lock.

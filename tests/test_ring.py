@@ -305,16 +305,39 @@ def test_a_token_taken_without_the_board_is_announced_at_once_and_decided_with_i
 def test_a_robot_is_due_while_it_holds_the_token_or_is_next_to_take_it():
     net = Net(["r1", "r2", "r3", "r4"])
     kick(net)
-    seen, nexts = 0, 0
+    seen, nexts, seconds = 0, 0, 0
     for _ in range(200):
         net.advance(0.001)
         holder = next((n for n, r in net.rings.items() if r.holding is not None), None)
         if holder is None:
             continue
         following = net.names[(net.names.index(holder) + 1) % 4]
+        after = net.names[(net.names.index(holder) + 2) % 4]
         due = {n for n, r in net.rings.items() if r.due(net.now)}
         # the holder, and whoever has heard the token handed to its predecessor: never more
         assert holder in due and due <= {holder, following}, (holder, due)
+        # within two hops: the one after that too, once it has heard
+        within2 = {n for n, r in net.rings.items() if r.due(net.now, within=2)}
+        assert due <= within2 <= {holder, following, after}, (holder, within2)
         seen += 1
         nexts += following in due
-    assert seen > 20 and nexts > 0
+        seconds += after in within2
+    assert seen > 20 and nexts > 0 and seconds > 0
+
+
+def test_a_dead_robot_is_no_hop_between_a_robot_and_its_turn():
+    net = Net(["r1", "r2", "r3", "r4"])
+    kick(net)
+    r1 = net.rings["r1"]
+    heard = {}
+    for _ in range(30):
+        net.advance(0.001)
+        heard.setdefault(("alive", r1.newest[2]), (r1.due(net.now), r1.due(net.now, within=2)))
+    net.kill("r3")
+    net.advance(0.05)
+    for _ in range(30):
+        net.advance(0.001)
+        heard.setdefault(("r3 dead", r1.newest[2]), (r1.due(net.now), r1.due(net.now, within=2)))
+    # (due, due within two) for r1 as it hears who took the token
+    assert heard[("alive", "r3")] == (False, True) and heard[("alive", "r2")] == (False, False)
+    assert heard[("r3 dead", "r4")] == (True, True) and heard[("r3 dead", "r2")] == (False, True)
