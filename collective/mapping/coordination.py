@@ -25,7 +25,7 @@ import numpy as np
 
 from collective.grid import EMPTY, OccupancyGrid
 from collective.heading import Heading, step
-from collective.mapping.frontier import Planner
+from collective.mapping.frontier import Planner, Reach
 
 Cell = tuple[int, int]
 #: A stand this close (Manhattan) to a better claim is that claimant's business.
@@ -44,6 +44,9 @@ GAIN = 8
 NEAR = 6
 SEARCH_FROM = 18
 SEARCH_GROWTH = 2
+#: Cells a robot standing by drifts toward the nearest stand (a teammate's) before it
+#: holds still.
+DRIFT = 3
 #: A claim's discount runs over this many cells, in whole sevenths.
 _SPAN = CLAIM_FAR - CLAIM_NEAR
 
@@ -134,6 +137,16 @@ class Choice:
     standby: bool = False
 
 
+def _stand_by(found: Reach, xs: np.ndarray, ys: np.ndarray, steps: np.ndarray) -> Choice:
+    """Standing by, with the first cells of the way to the nearest stand the search
+    reached (a teammate's, or none): the robot drifts that far toward it, so that it
+    is near when the claimant gives it up or what it finds there opens more."""
+    if not len(xs):
+        return Choice(None, [], standby=False)
+    i = int(np.argmin(steps))
+    return Choice(None, found.path((int(xs[i]), int(ys[i])))[:DRIFT], standby=True)
+
+
 def choose(planner: Planner, view: OccupancyGrid, here: Cell, heading: Heading, robot: str,
            claims: Sequence[Claim], blocked: Collection[Cell] = ()) -> Choice:
     """The stand of highest worth minus distance, searching no farther than it must.
@@ -159,7 +172,7 @@ def choose(planner: Planner, view: OccupancyGrid, here: Cell, heading: Heading, 
             if value[i] > -np.inf:
                 target, best = (int(xs[i]), int(ys[i])), value[i]
         if found.complete:
-            return Choice(target, found.path(target)) if target else Choice(None, [], standby=len(xs) > 0)
+            return Choice(target, found.path(target)) if target else _stand_by(found, xs, ys, steps)
         if target is not None and best >= GAIN - found.limit - 1:
             return Choice(target, found.path(target))  # no stand beyond can do better
         if stands is None:
@@ -171,7 +184,7 @@ def choose(planner: Planner, view: OccupancyGrid, here: Cell, heading: Heading, 
             if target is not None:
                 return Choice(target, found.path(target))
             # Every stand left is surely a teammate's: stand by (none at all: nothing is left).
-            return Choice(None, [], standby=len(xs) > 0 or bool(far.any()))
+            return _stand_by(found, xs, ys, steps) if len(xs) else Choice(None, [], standby=bool(far.any()))
         while limit < low[better].min():
             limit *= SEARCH_GROWTH  # a search that reaches no stand that could do better is no use
         found = planner.reach(view, here, heading, limit, blocked)

@@ -350,7 +350,15 @@ class ObjectRecognition:
         if asker is not None:
             return self._step_aside(board, board.poses[asker][:2])
         board.blackboard.update("status", "standing by", self.name)
-        return "wait"
+        return self._drift(board)
+
+    def _drift(self, board: MappingBoard) -> str:
+        """A few cells toward the nearest stand while standing by (the path the last look
+        left, :data:`~collective.mapping.coordination.DRIFT` cells at most), then hold still."""
+        if not self.path or board.teammate_at(self.path[0]) is not None or board.map.view.get(*self.path[0]) != EMPTY:
+            return "wait"
+        action = turn_toward(board.heading, board.cell, self.path[0])
+        return "wait" if action == "forward" and board.side_state("front") == "blocked" else action
 
     def _finished(self, board: MappingBoard) -> set[Cell]:
         """Cells no robot will leave again: teammates that are done, and obstructions."""
