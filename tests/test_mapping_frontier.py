@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 
 from collective.grid import EMPTY, FULL, UNKNOWN, OccupancyGrid
 from collective.heading import Heading, step
-from collective.mapping.coordination import GAIN, Claim, bound_beyond, choose, worth
+from collective.mapping.coordination import DRIFT, GAIN, Claim, bound_beyond, choose, worth
 from collective.mapping.frontier import Planner, is_stand
 
 
@@ -148,3 +148,18 @@ def test_a_stand_beyond_the_search_is_bounded_by_its_distance_and_the_claims_tha
     assert best(5, sure)[0] == -np.inf
     unsure = [Claim("r2", (30, 1), 35)]  # might come after us: not counted
     assert best(5, unsure)[0] == GAIN - 30
+
+
+def test_a_robot_standing_by_is_given_the_first_cells_toward_the_nearest_stand():
+    """Every stand is a teammate's (it is nearer): the robot stands by, and the choice
+    carries the first DRIFT cells of the way there, from the search it made anyway."""
+    cells = np.full((3, 12), FULL, dtype=np.int8)
+    cells[1, 1:7] = EMPTY
+    cells[1, 7:] = UNKNOWN  # a corridor east, unknown at its end: the stand is (6, 1)
+    mate = [Claim("r2", (6, 1), 1)]
+    got = choose(Planner(sight=1), grid_of(cells), (1, 1), Heading.EAST, "r1", mate)
+    assert got.standby and got.target is None
+    assert got.path == [(x, 1) for x in range(2, 2 + DRIFT)]
+    cells[1, 7:] = FULL  # nothing is left at all: no way to drift
+    got = choose(Planner(sight=1), grid_of(cells), (1, 1), Heading.EAST, "r1", mate)
+    assert (got.target, got.path, got.standby) == (None, [], False)

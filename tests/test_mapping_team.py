@@ -12,7 +12,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from collective.blackboard import Entry
-from collective.heading import Heading
+from collective.grid import EMPTY
+from collective.heading import Heading, step
 from collective.mapping import MappingBoard, MappingConfig
 import collective.mapping.recognition as recognition
 from collective.mapping.coordination import Choice, Claim, is_claim, read_claim, worth
@@ -199,3 +200,23 @@ def test_a_robot_standing_by_looks_again_on_the_cycle_after_the_claims_change(mo
     rec.attention(robot.board)
     rec.attention(robot.board)
     assert len(searches) == 1 and (mate.name, (mate.board.cell[0] + 2, mate.board.cell[1])) in rec._seen_claims
+
+def test_a_robot_standing_by_drifts_along_the_way_its_look_left_then_holds_still(monkeypatch):
+    """The drift cells a standby choice carries are driven, and only those."""
+    team = LocalTeam.build(SimOptions(bench_world("rooms:64:7:1"), 16, 1, "none", max_steps=3000))
+    recs = {r.name: r.cycle._by_name["recognition"] for r in team.robots}
+    while not any(rec.standby for rec in recs.values()):
+        assert team.step()
+    robot = next(r for r in team.robots if recs[r.name].standby)
+    rec, board = recs[robot.name], robot.board
+    ahead = next(c for h in Heading if board.map.view.get(*(c := step(board.cell, h))) == EMPTY
+                 and board.teammate_at(c) is None)
+    monkeypatch.setattr(recognition, "choose", lambda *a, **k: Choice(None, [ahead], standby=True))
+    monkeypatch.setattr(rec, "_may_pay", lambda board: True)  # it looks again at once
+    rec._seen_claims = set()
+    rec.attention(board)
+    assert rec.standby and rec._action in ("forward", "left", "right")
+    rec.path = []  # the way driven: hold still
+    monkeypatch.setattr(recognition, "choose", lambda *a, **k: Choice(None, [], standby=True))
+    rec.attention(board)
+    assert rec.standby and rec._action == "wait"
