@@ -11,8 +11,9 @@ takes each pocket, and a farther one that had claimed it gives it up when it see
 nearer robot's claim. Only live teammates' claims count (``team/alive``), so the claims
 of a dead or silent robot lapse with its liveliness.
 
-When every reachable stand is somebody else's, the robot stands by: it holds still,
-not done, and looks again when the claims change (the end-game: the robot nearest each
+When every reachable stand is somebody else's, the robot stands by: it drives a few
+cells toward the nearest of them (:data:`DRIFT`), then holds still, not done, and
+looks again when the claims change (the end-game: the robot nearest each
 remaining pocket takes it and the others stop). README, "The mapping task".
 """
 
@@ -44,8 +45,11 @@ GAIN = 8
 NEAR = 6
 SEARCH_FROM = 18
 SEARCH_GROWTH = 2
-#: Cells a robot standing by drifts toward the nearest stand (a teammate's) before it
-#: holds still.
+#: Cells a robot standing by drives toward the nearest stand (a teammate's) before it
+#: holds still: nearer when the claimant gives it up or finds more there. Three: on the
+#: issue-14 set sixteen robots took 1.246 of one robot's steps x N (1.265 holding
+#: still; 2 and 5 cells 1.245 and 1.246, the whole way 1.254), seeds 2 and 3 as many
+#: or fewer; fewer robots seldom stand by, and took the same steps.
 DRIFT = 3
 #: A claim's discount runs over this many cells, in whole sevenths.
 _SPAN = CLAIM_FAR - CLAIM_NEAR
