@@ -11,8 +11,9 @@ takes each pocket, and a farther one that had claimed it gives it up when it see
 nearer robot's claim. Only live teammates' claims count (``team/alive``), so the claims
 of a dead or silent robot lapse with its liveliness.
 
-When every reachable stand is somebody else's, the robot stands by: it holds still,
-not done, and looks again when the claims change (the end-game: the robot nearest each
+When every reachable stand is somebody else's, the robot stands by: it drives a few
+cells toward the nearest of them (:data:`DRIFT`), then holds still, not done, and
+looks again when the claims change (the end-game: the robot nearest each
 remaining pocket takes it and the others stop). README, "The mapping task".
 """
 
@@ -25,7 +26,7 @@ import numpy as np
 
 from collective.grid import EMPTY, OccupancyGrid
 from collective.heading import Heading, step
-from collective.mapping.frontier import Planner
+from collective.mapping.frontier import Planner, Reach
 
 Cell = tuple[int, int]
 #: A stand this close (Manhattan) to a better claim is that claimant's business.
@@ -44,6 +45,12 @@ GAIN = 8
 NEAR = 6
 SEARCH_FROM = 18
 SEARCH_GROWTH = 2
+#: Cells a robot standing by drives toward the nearest stand (a teammate's) before it
+#: holds still: nearer when the claimant gives it up or finds more there. Three: on the
+#: issue-14 set sixteen robots took 1.246 of one robot's steps x N (1.265 holding
+#: still; 2 and 5 cells 1.245 and 1.246, the whole way 1.254), seeds 2 and 3 as many
+#: or fewer; fewer robots seldom stand by, and took the same steps.
+DRIFT = 3
 #: A claim's discount runs over this many cells, in whole sevenths.
 _SPAN = CLAIM_FAR - CLAIM_NEAR
 
@@ -134,6 +141,16 @@ class Choice:
     standby: bool = False
 
 
+def _stand_by(found: Reach, xs: np.ndarray, ys: np.ndarray, steps: np.ndarray) -> Choice:
+    """Standing by, with the first cells of the way to the nearest stand the search
+    reached (a teammate's, or none): the robot drifts that far toward it, so that it
+    is near when the claimant gives it up or what it finds there opens more."""
+    if not len(xs):
+        return Choice(None, [], standby=False)
+    i = int(np.argmin(steps))
+    return Choice(None, found.path((int(xs[i]), int(ys[i])))[:DRIFT], standby=True)
+
+
 def choose(planner: Planner, view: OccupancyGrid, here: Cell, heading: Heading, robot: str,
            claims: Sequence[Claim], blocked: Collection[Cell] = ()) -> Choice:
     """The stand of highest worth minus distance, searching no farther than it must.
@@ -159,7 +176,7 @@ def choose(planner: Planner, view: OccupancyGrid, here: Cell, heading: Heading, 
             if value[i] > -np.inf:
                 target, best = (int(xs[i]), int(ys[i])), value[i]
         if found.complete:
-            return Choice(target, found.path(target)) if target else Choice(None, [], standby=len(xs) > 0)
+            return Choice(target, found.path(target)) if target else _stand_by(found, xs, ys, steps)
         if target is not None and best >= GAIN - found.limit - 1:
             return Choice(target, found.path(target))  # no stand beyond can do better
         if stands is None:
@@ -171,7 +188,7 @@ def choose(planner: Planner, view: OccupancyGrid, here: Cell, heading: Heading, 
             if target is not None:
                 return Choice(target, found.path(target))
             # Every stand left is surely a teammate's: stand by (none at all: nothing is left).
-            return Choice(None, [], standby=len(xs) > 0 or bool(far.any()))
+            return _stand_by(found, xs, ys, steps) if len(xs) else Choice(None, [], standby=bool(far.any()))
         while limit < low[better].min():
             limit *= SEARCH_GROWTH  # a search that reaches no stand that could do better is no use
         found = planner.reach(view, here, heading, limit, blocked)
