@@ -201,6 +201,24 @@ def test_a_robot_standing_by_looks_again_on_the_cycle_after_the_claims_change(mo
     rec.attention(robot.board)
     assert len(searches) == 1 and (mate.name, (mate.board.cell[0] + 2, mate.board.cell[1])) in rec._seen_claims
 
+
+def test_a_robot_standing_by_that_finds_nothing_reachable_searches_once(monkeypatch):
+    """A look that finds no stand within reach at all (teammates block every way) is not
+    made a second time in the same cycle."""
+    team = LocalTeam.build(SimOptions(bench_world("rooms:64:7:1"), 16, 1, "none", max_steps=3000))
+    recs = {r.name: r.cycle._by_name["recognition"] for r in team.robots}
+    while not any(rec.standby for rec in recs.values()):
+        assert team.step()
+    robot = next(r for r in team.robots if recs[r.name].standby)
+    rec = recs[robot.name]
+    searches = []
+    monkeypatch.setattr(recognition, "choose", lambda *a, **k: searches.append(1) or Choice(None, [], standby=False))
+    monkeypatch.setattr(rec, "_may_pay", lambda board: True)
+    rec._seen_claims = set()  # the claims changed: it looks again
+    rec.attention(robot.board)
+    assert len(searches) == 1 and not rec.standby and rec.target is None
+
+
 def test_a_robot_standing_by_drifts_along_the_way_its_look_left_then_holds_still(monkeypatch):
     """The drift cells a standby choice carries are driven, and only those."""
     team = LocalTeam.build(SimOptions(bench_world("rooms:64:7:1"), 16, 1, "none", max_steps=3000))

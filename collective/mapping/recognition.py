@@ -341,7 +341,8 @@ class ObjectRecognition:
         if self.waits % STANDBY_LOOK == 0 or (claims != self._seen_claims and self._may_pay(board)):
             self._replan(board)
             if not self.standby:
-                return self._explore(board)
+                # Nothing reachable at all: a second search in _explore would find the same.
+                return self._explore(board) if self.target is not None else self._no_target(board)
         self._seen_claims = claims
         if not self._unknown_left(board):
             return self._finish(board)
