@@ -458,10 +458,8 @@ def _usable(board: MappingBoard, side: str) -> bool:
     if r is None or r > cfg.sonar_range_inches - cfg.cell_inches:
         return False
     heading = board.heading.relative(side)
-    reach = r // cfg.cell_inches + 1
     x, y = board.cell
-    for tx, ty, _ in board.teammates().values():
-        k = (tx - x) * heading.dx + (ty - y) * heading.dy  # how far along this side's axis
-        if 0 < k <= reach and (tx - x, ty - y) == (heading.dx * k, heading.dy * k):
-            return False  # that echo is a teammate, which will not stay put
-    return True
+    # That echo is a teammate, which will not stay put (cells looked up, not teammates
+    # looped over: a big team has more teammates than a sonar has cells).
+    return all(board.teammate_at((x + heading.dx * k, y + heading.dy * k)) is None
+               for k in range(1, r // cfg.cell_inches + 2))
