@@ -362,6 +362,11 @@ class Ring:
                     return False
         return False  # not in the order: never handed it
 
+    def live(self, now: float) -> int:
+        """How many robots the token goes round now: this one, and the live teammates not
+        suspected of being gone."""
+        return sum(1 for r in self.order if r == self.me or (r in self.alive and not self._suspect(r, now)))
+
     def next_deadline(self, now: float, own_seq: int) -> float:
         """The earliest time :meth:`tick` may act (``now`` when it would act at once), so a
         driver can sleep until then instead of polling."""

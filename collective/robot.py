@@ -63,8 +63,8 @@ _WAKE = Sample("", b"", "wake")
 #: BrainStem's drive pulses) keeps the control thread's priority.
 CONTROL_NICE = BACKGROUND_NICE
 #: A robot with a simulated body gets ready for its turn over the last 1/READY_SHARE of
-#: the ring's rotation (``len(members) // READY_SHARE`` hops ahead; not at all in a team
-#: of fewer): it takes teammates' entries in on the network loop, and starts no new
+#: the ring's rotation (``live robots // READY_SHARE`` hops ahead; not at all with fewer
+#: live): it takes teammates' entries in on the network loop, and starts no new
 #: cycle until the turn is over (at most READY_WAIT per cycle, so a stalled ring does
 #: not stop it). A thread holding the interpreter cannot hand it over while the
 #: processor runs somebody else's: a cycle running when the token came, at its lower
@@ -156,9 +156,8 @@ class RobotNode:
         self._deferring = False  # entries go to the backlog (once the control thread runs)
         self._cycling = False  # the control thread is running cycles (not finished or faulted)
         self._due = False  # holding the token or near it (Member.due), as of the loop's last look
-        #: How many hops ahead of its turn the robot gets ready (READY_SHARE), and whether
-        #: it is not getting ready now (the control thread waits for this).
-        self._ready_hops = len(config.members) // READY_SHARE if remote_body else 0
+        #: Whether the robot is not getting ready for its turn now (READY_SHARE; the
+        #: control thread waits for this).
         self._unready = threading.Event()
         self._unready.set()
         self.keys = TeamKeys(config.team)
@@ -351,6 +350,8 @@ class RobotNode:
                     continue
             if not self._unready.is_set():
                 self._unready.wait(READY_WAIT)  # the turn needs the interpreter (READY_SHARE)
+                if self._stop.is_set():
+                    return
             try:
                 begin = getattr(self.body, "begin_cycle", None)
                 if begin is not None:
@@ -450,8 +451,11 @@ class RobotNode:
         network loop, and the control thread starts no new cycle."""
         member = self.member
         assert member is not None
-        self._due = member.due(now, max(1, self._ready_hops))
-        if self._ready_hops and self._due:
+        # A quarter of the ring as it goes round now: with teammates gone, a survivor is
+        # always near its turn (or holds the token for good), and must not wait for it.
+        hops = member.ring.live(now) // READY_SHARE if self.remote_body else 0
+        self._due = member.due(now, max(1, hops))
+        if hops and self._due:
             self._unready.clear()
         else:
             self._unready.set()

@@ -215,8 +215,26 @@ def test_a_robot_standing_by_that_finds_nothing_reachable_searches_once(monkeypa
     monkeypatch.setattr(recognition, "choose", lambda *a, **k: searches.append(1) or Choice(None, [], standby=False))
     monkeypatch.setattr(rec, "_may_pay", lambda board: True)
     rec._seen_claims = set()  # the claims changed: it looks again
+    rec.waits = 0  # not a cycle whose wait makes a search of its own (PATIENCE)
     rec.attention(robot.board)
     assert len(searches) == 1 and not rec.standby and rec.target is None
+
+
+def test_a_robot_moved_off_its_drift_holds_still(monkeypatch):
+    """A drift's way that no longer starts next to the robot (it stepped aside for a
+    teammate) is dropped, not followed."""
+    team = LocalTeam.build(SimOptions(bench_world("rooms:64:7:1"), 16, 1, "none", max_steps=3000))
+    recs = {r.name: r.cycle._by_name["recognition"] for r in team.robots}
+    while not any(rec.standby for rec in recs.values()):
+        assert team.step()
+    robot = next(r for r in team.robots if recs[r.name].standby)
+    rec, board = recs[robot.name], robot.board
+    x, y = board.cell
+    far = next(c for c in ((x + 2, y), (x - 2, y), (x, y + 2), (x, y - 2)) if board.map.view.get(*c) == EMPTY)
+    monkeypatch.setattr(rec, "_may_pay", lambda board: False)  # no look: the old way stays
+    rec.path = [far]
+    rec.attention(board)
+    assert rec.standby and rec._action == "wait" and rec.path == []
 
 
 def test_a_robot_standing_by_drifts_along_the_way_its_look_left_then_holds_still(monkeypatch):

@@ -45,13 +45,13 @@ def test_the_board_lock_is_let_go_while_the_body_works_and_taken_back_after():
     assert wrapped.forward(None).ok and body.held[-1] is False and not lock.locked()  # outside a cycle: untouched
 
 
-def _node(members: list[str], remote_body: bool) -> RobotNode:
+def _node(members: list[str], remote_body: bool, dead: tuple[str, ...] = ()) -> RobotNode:
     """A robot node with a member and its ring, not brought up (no Zenoh, no body)."""
     config = RobotConfig("r1", "t", members)
     node = RobotNode(config, None, {}, None, None, None, remote_body=remote_body)  # type: ignore[arg-type]
     ring = Ring("t", "r1", members, now=0.0)
     for m in members:
-        ring.membership(m, True, 0.0, {}, 0)
+        ring.membership(m, m not in dead, 0.0, {}, 0)
     node.member = Member(node.keys, "r1", SimpleNamespace(blackboard=Blackboard("r1")), ring)
     return node
 
@@ -74,3 +74,13 @@ def test_a_simulated_robot_gets_ready_for_its_turn_over_the_last_quarter_of_the_
     assert _ready_when(_node(eight, remote_body=False), "r7") == (False, False)
     # in a team of three a quarter is no hop: never held back, though due when next
     assert _ready_when(_node(["r1", "r2", "r3"], remote_body=True), "r3") == (True, False)
+
+
+def test_a_survivor_gets_ready_over_a_quarter_of_the_ring_that_is_left():
+    eight = [f"r{i}" for i in range(1, 9)]
+    # four of eight left (r1, r2, r7, r8): a quarter is one hop, next after r8
+    assert _ready_when(_node(eight, True, dead=("r3", "r4", "r5", "r6")), "r8") == (True, True)
+    assert _ready_when(_node(eight, True, dead=("r3", "r4", "r5", "r6")), "r7") == (False, False)
+    # three left: no hop is a quarter, so it never holds its thinking back (it would
+    # always be near its turn)
+    assert _ready_when(_node(eight, True, dead=("r2", "r3", "r4", "r5", "r6")), "r8") == (True, False)

@@ -349,6 +349,7 @@ class ObjectRecognition:
         asker = next((r for r in board.teammates() if board.blackboard.read("make_room", owner=r) == board.robot),
                      None)
         if asker is not None:
+            self.path = []  # the drift's way starts where the robot no longer is
             return self._step_aside(board, board.poses[asker][:2])
         board.blackboard.update("status", "standing by", self.name)
         return self._drift(board)
@@ -356,9 +357,12 @@ class ObjectRecognition:
     def _drift(self, board: MappingBoard) -> str:
         """A few cells toward the nearest stand while standing by (the path the last look
         left, :data:`~collective.mapping.coordination.DRIFT` cells at most), then hold still."""
+        here = board.cell
+        if self.path and abs(self.path[0][0] - here[0]) + abs(self.path[0][1] - here[1]) != 1:
+            self.path = []  # not a step from here (the robot was moved off it): hold still
         if not self.path or board.teammate_at(self.path[0]) is not None or board.map.view.get(*self.path[0]) != EMPTY:
             return "wait"
-        action = turn_toward(board.heading, board.cell, self.path[0])
+        action = turn_toward(board.heading, here, self.path[0])
         return "wait" if action == "forward" and board.side_state("front") == "blocked" else action
 
     def _finished(self, board: MappingBoard) -> set[Cell]:
