@@ -46,10 +46,11 @@ NEAR = 6
 SEARCH_FROM = 18
 SEARCH_GROWTH = 2
 #: Cells a robot standing by drives toward the nearest stand (a teammate's) before it
-#: holds still: nearer when the claimant gives it up or finds more there. Three: on the
-#: issue-14 set sixteen robots took 1.246 of one robot's steps x N (1.265 holding
-#: still; 2 and 5 cells 1.245 and 1.246, the whole way 1.254), seeds 2 and 3 as many
-#: or fewer; fewer robots seldom stand by, and took the same steps.
+#: holds still: nearer when the claimant gives it up or finds more there. Three: with
+#: ``collective bench team --noise none`` on the set of docs/scaling.md, sixteen robots
+#: took 1.246 of one robot's steps x N (1.265 holding still; 2 and 5 cells 1.245 and
+#: 1.246, the whole way 1.254, stopping a cell short of the stand 1.255); seeds 2 and 3
+#: about as many; fewer robots seldom stand by, and took the same steps.
 DRIFT = 3
 #: A claim's discount runs over this many cells, in whole sevenths.
 _SPAN = CLAIM_FAR - CLAIM_NEAR
