@@ -69,9 +69,10 @@ CONTROL_NICE = BACKGROUND_NICE
 #: not stop it). A thread holding the interpreter cannot hand it over while the
 #: processor runs somebody else's: a cycle running when the token came, at its lower
 #: priority, kept the turn waiting (a lower priority still, nice 19, made eight mapping
-#: robots' rotation longer, 49 against 40 ms). Getting ready took that rotation from
-#: about 42 to 32 ms (``collective bench ring``), for about a fifth of each robot's
-#: cycles, whose processor the others used.
+#: robots' rotation longer, 49 against 40 ms). How much getting ready gains depends on
+#: how crowded the processor is (``collective bench ring``, docs/scaling.md): on a
+#: crowded one it took that rotation from 36-43 to 29-36 ms, on a quieter one it made
+#: no difference.
 READY_SHARE = 4
 READY_WAIT = 0.05
 #: The interpreter's thread switch interval in a robot process (default 5 ms): how long a
