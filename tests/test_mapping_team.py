@@ -170,13 +170,19 @@ def test_a_team_in_a_maze_stops_once_its_map_is_whole():
     assert team.rotations - whole <= 2, (whole, team.rotations)
 
 
-def test_a_robot_standing_by_looks_again_on_the_cycle_after_the_claims_change(monkeypatch):
+def _standing_by():
+    """Sixteen robots on rooms:64:7:1, run until one stands by: the team, the first robot
+    standing by and its object recognition."""
     team = LocalTeam.build(SimOptions(bench_world("rooms:64:7:1"), 16, 1, "none", max_steps=3000))
     recs = {r.name: r.cycle._by_name["recognition"] for r in team.robots}
     while not any(rec.standby for rec in recs.values()):
         assert team.step()
     robot = next(r for r in team.robots if recs[r.name].standby)
-    rec = recs[robot.name]
+    return team, robot, recs[robot.name]
+
+
+def test_a_robot_standing_by_looks_again_on_the_cycle_after_the_claims_change(monkeypatch):
+    team, robot, rec = _standing_by()
     mate = next(r for r in team.robots if r is not robot and not r.done)
     searches = []  # every search finds nothing to do: the robot stays standing by
     monkeypatch.setattr(recognition, "choose", lambda *a, **k: searches.append(1) or Choice(None, [], standby=True))
@@ -205,12 +211,7 @@ def test_a_robot_standing_by_looks_again_on_the_cycle_after_the_claims_change(mo
 def test_a_robot_standing_by_that_finds_nothing_reachable_searches_once(monkeypatch):
     """A look that finds no stand within reach at all (teammates block every way) is not
     made a second time in the same cycle."""
-    team = LocalTeam.build(SimOptions(bench_world("rooms:64:7:1"), 16, 1, "none", max_steps=3000))
-    recs = {r.name: r.cycle._by_name["recognition"] for r in team.robots}
-    while not any(rec.standby for rec in recs.values()):
-        assert team.step()
-    robot = next(r for r in team.robots if recs[r.name].standby)
-    rec = recs[robot.name]
+    _, robot, rec = _standing_by()
     searches = []
     monkeypatch.setattr(recognition, "choose", lambda *a, **k: searches.append(1) or Choice(None, [], standby=False))
     monkeypatch.setattr(rec, "_may_pay", lambda board: True)
@@ -223,12 +224,8 @@ def test_a_robot_standing_by_that_finds_nothing_reachable_searches_once(monkeypa
 def test_a_robot_moved_off_its_drift_holds_still(monkeypatch):
     """A drift's way that no longer starts next to the robot (it stepped aside for a
     teammate) is dropped, not followed."""
-    team = LocalTeam.build(SimOptions(bench_world("rooms:64:7:1"), 16, 1, "none", max_steps=3000))
-    recs = {r.name: r.cycle._by_name["recognition"] for r in team.robots}
-    while not any(rec.standby for rec in recs.values()):
-        assert team.step()
-    robot = next(r for r in team.robots if recs[r.name].standby)
-    rec, board = recs[robot.name], robot.board
+    _, robot, rec = _standing_by()
+    board = robot.board
     x, y = board.cell
     far = next(c for c in ((x + 2, y), (x - 2, y), (x, y + 2), (x, y - 2)) if board.map.view.get(*c) == EMPTY)
     monkeypatch.setattr(rec, "_may_pay", lambda board: False)  # no look: the old way stays
@@ -239,12 +236,8 @@ def test_a_robot_moved_off_its_drift_holds_still(monkeypatch):
 
 def test_a_robot_standing_by_drifts_along_the_way_its_look_left_then_holds_still(monkeypatch):
     """The drift cells a standby choice carries are driven, and only those."""
-    team = LocalTeam.build(SimOptions(bench_world("rooms:64:7:1"), 16, 1, "none", max_steps=3000))
-    recs = {r.name: r.cycle._by_name["recognition"] for r in team.robots}
-    while not any(rec.standby for rec in recs.values()):
-        assert team.step()
-    robot = next(r for r in team.robots if recs[r.name].standby)
-    rec, board = recs[robot.name], robot.board
+    _, robot, rec = _standing_by()
+    board = robot.board
     ahead = next(c for h in Heading if board.map.view.get(*(c := step(board.cell, h))) == EMPTY
                  and board.teammate_at(c) is None)
     monkeypatch.setattr(recognition, "choose", lambda *a, **k: Choice(None, [ahead], standby=True))
