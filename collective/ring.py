@@ -351,16 +351,11 @@ class Ring:
         holder = self.newest[2]
         if not holder or holder == self.me or holder not in self.order:
             return False
-        n, start, ahead = len(self.order), self.order.index(holder), 0
-        for i in range(1, n):
-            candidate = self.order[(start + i) % n]
-            if candidate == self.me:
-                return True
-            if candidate in self.alive and not self._suspect(candidate, now):
-                ahead += 1
-                if ahead >= within:
-                    return False
-        return False  # not in the order: never handed it
+        for _ in range(within):
+            holder = self._successor(holder, now)
+            if holder is None:
+                return True  # we come next (or nobody else may take it)
+        return False
 
     def live(self, now: float) -> int:
         """How many robots the token goes round now: this one, and the live teammates not
