@@ -530,7 +530,7 @@ def run_robot(config: RobotConfig, stopping: Any) -> int:
     from collective.bodies import body_spec, open_body
     from collective.task import resolve_options
     from collective.tasks import load_task
-    from collective.transport.link import open_session
+    from collective.transport.link import open_session, reserve_rx_workers
 
     task = load_task(config.task)
     options = resolve_options(task.options, config.task_options, task.name)
@@ -551,6 +551,7 @@ def run_robot(config: RobotConfig, stopping: Any) -> int:
         node = RobotNode(config, task, options, body, spec, session, remote_body=config.body == "sim")
         return await node.run(stop)
 
+    reserve_rx_workers(len(config.members) - 1)
     with open_session(config.zenoh) as session, open_body(config, session, stopping) as body:
         if stopping.is_set():
             return 0

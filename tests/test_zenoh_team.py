@@ -96,7 +96,10 @@ def test_a_hung_robot_is_skipped_and_the_others_finish():
 def test_a_restarted_robot_recovers_its_state_and_rejoins_the_ring():
     # A map r1 cannot finish alone while r2's process starts again (on the office it
     # sometimes had: r2 then came back to a whole map, and had nothing left to do).
-    team, r = mission(str(MOVINGAI / "room-32-32-4.map"), 2, faults=(Fault("restart", "r2", 30),))
+    # Restarted once it has handed the token on, so it has a state to recover: at its
+    # step 30 alone, on a loaded machine, r2 had sometimes had no turn yet (1 run in 45)
+    # and came back to nothing of its own.
+    team, r = mission(str(MOVINGAI / "room-32-32-4.map"), 2, faults=(Fault("restart", "r2", 30, "passed"),))
     assert r["survivors"] == ["r1", "r2"] and r["done"] in ("met", "explored"), r
     assert r["coverage"] >= 0.99 and r["lost_entries"] == 0
     # it kept mapping after the restart, and its map layer still holds what it had before
@@ -123,6 +126,10 @@ def test_the_lowest_robot_killed_just_as_the_token_is_lost():
 def test_fault_specs_are_checked():
     assert Fault.parse("kill", "r2@40:holding", ["r1", "r2"]) == Fault("kill", "r2", 40, "holding")
     assert Fault.parse("stop", "r1@3", ["r1"]).when == "step"
+    passed = Fault.parse("restart", "r2@30:passed", ["r1", "r2"])
+    # due once r2, at step 30 or later, hands the token on; not when it takes it, nor when r1 passes it
+    assert passed.due(30, None, "r2") and not passed.due(29, None, "r2")
+    assert not passed.due(30, "r2") and not passed.due(30, None, "r1")
     for bad in ("r2", "r2@x", "r9@3", "r2@0", "r2@3:sometimes", "r2@3:holds=r7"):
         with pytest.raises(FaultError):
             Fault.parse("kill", bad, ["r1", "r2"])

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import os
 from dataclasses import dataclass
 from typing import Callable, Iterable, Iterator
 
@@ -35,6 +36,27 @@ def zenoh_message(text: str) -> str:
     if 'msg: "' in text:
         text = text.split('msg: "', 1)[1].split('"', 1)[0]
     return text.split(" at /")[0].split(": [")[0].strip().rstrip(":.") or "no reason given"
+
+
+#: Zenoh's runtimes are sized from this variable, read once, when a process's first
+#: session opens (zenoh-runtime's ZENOH_RUNTIME, e.g. ``(rx: (worker_threads: 4))``).
+RUNTIME_ENV = "ZENOH_RUNTIME"
+
+
+def reserve_rx_workers(teammates: int) -> str:
+    """Size zenoh's receiving runtime so that links failing together do not silence the rest
+    (deploy/GUIDE.md, "Replace a robot").
+
+    Zenoh ends a failed link (a teammate out of range, past its lease) by closing its socket
+    with a 10 s SO_LINGER, fixed in zenoh-link-tls and -tcp, on a worker of its RX runtime,
+    which has 2 by default. A teammate that drops out leaves data unsent on both links to it
+    (each robot connects to the other): both workers waited in ``close`` for up to 10 s, and
+    the robot heard nobody meanwhile, not the other teammates' tokens, not its world. A worker
+    for each of two links per teammate, and two more, keep it hearing. An operator's own
+    ``ZENOH_RUNTIME`` is kept. Call before the process opens its first session; returns the
+    setting in force.
+    """
+    return os.environ.setdefault(RUNTIME_ENV, f"(rx: (worker_threads: {2 * teammates + 2}))")
 
 
 @contextlib.contextmanager

@@ -62,8 +62,9 @@ class Fault:
     the first moment the token is where ``when`` says.
 
     ``when`` is ``step`` (at once), ``holding`` (``robot`` has just taken the token),
-    ``idle`` (someone else has) or ``holds=R`` (robot R has; then ``step`` counts R's
-    steps, so faults on two robots can land on the same event).
+    ``idle`` (someone else has), ``passed`` (``robot`` has just handed it on: what it
+    wrote so far is published) or ``holds=R`` (robot R has taken it; then ``step``
+    counts R's steps, so faults on two robots can land on the same event).
     """
 
     action: str
@@ -73,17 +74,17 @@ class Fault:
 
     @classmethod
     def parse(cls, action: str, spec: str, robots: list[str]) -> Fault:
-        """``R@STEP`` or ``R@STEP:holding|idle|holds=R2``."""
+        """``R@STEP`` or ``R@STEP:holding|idle|passed|holds=R2``."""
         where, _, when = spec.partition(":")
         robot, sep, step = where.partition("@")
         if not sep or not step.isdigit() or int(step) < 1:
-            raise FaultError(f"--{action} {spec!r}: expected ROBOT@STEP[:holding|:idle|:holds=R], e.g. r2@40")
+            raise FaultError(f"--{action} {spec!r}: expected ROBOT@STEP[:holding|:idle|:passed|:holds=R], e.g. r2@40")
         if robot not in robots:
             raise FaultError(f"--{action} {spec!r}: no robot {robot!r} in a team of {', '.join(robots)}")
         when = when or "step"
         other = when.removeprefix("holds=")
-        if when not in ("step", "holding", "idle") and not (when.startswith("holds=") and other in robots):
-            raise FaultError(f"--{action} {spec!r}: {when!r} is not holding, idle or holds=<robot>")
+        if when not in ("step", "holding", "idle", "passed") and not (when.startswith("holds=") and other in robots):
+            raise FaultError(f"--{action} {spec!r}: {when!r} is not holding, idle, passed or holds=<robot>")
         return cls(action, robot, int(step), when)
 
     @property
@@ -91,12 +92,15 @@ class Fault:
         """Whose steps ``step`` counts."""
         return self.when.removeprefix("holds=") if self.when.startswith("holds=") else self.robot
 
-    def due(self, robot_steps: int, taker: str | None) -> bool:
-        """Whether to act now, given the robot's steps and who just took the token (if anyone)."""
+    def due(self, robot_steps: int, taker: str | None, passer: str | None = None) -> bool:
+        """Whether to act now, given the robot's steps, who just took the token and who just
+        handed it on (if anyone)."""
         if robot_steps < self.step:
             return False
         if self.when == "step":
             return True
+        if self.when == "passed":
+            return passer == self.robot
         if taker is None:
             return False
         if self.when == "holding":
@@ -223,13 +227,13 @@ class ZenohTeam:
                 self._stood[robot] = step
                 self.timeline.stood(robot, pose, step)
 
-    def _trigger(self, taker: str | None, steps: dict[str, int] | None = None) -> None:
+    def _trigger(self, taker: str | None, steps: dict[str, int] | None = None, passer: str | None = None) -> None:
         """Inject every pending fault that is due (at a step, or as the token moves)."""
         with self._lock:
             due = []
             for fault in list(self._pending):
                 at = (steps or {}).get(fault.counted, self.world.cycles[fault.counted] + 1)
-                if (steps is None or fault.counted in steps) and fault.due(at, taker):
+                if (steps is None or fault.counted in steps) and fault.due(at, taker, passer):
                     self._pending.remove(fault)
                     due.append((fault, at))
         for fault, at in due:
@@ -326,8 +330,12 @@ class ZenohTeam:
                 self.timeline.step_done(self.team_steps())
             elif isinstance(heard, HeardRing):
                 self.ring.saw(heard.message, time.monotonic(), sample.stamp)
-        if isinstance(heard, HeardRing) and isinstance(heard.message, Taken) and self._pending:
-            threading.Thread(target=self._trigger, args=(heard.message.by,), daemon=True).start()
+        if isinstance(heard, HeardRing) and self._pending:
+            message = heard.message
+            if isinstance(message, Taken):
+                threading.Thread(target=self._trigger, args=(message.by,), daemon=True).start()
+            elif any(f.when == "passed" for f in self._pending):
+                threading.Thread(target=self._trigger, args=(None, None, message.sender), daemon=True).start()
 
     # -- the run --------------------------------------------------------------------------
     def run(self, progress: Callable[[ZenohTeam], None] | None = None, every: int = 25,

@@ -2,6 +2,7 @@
 
 import asyncio
 import json
+import os
 import threading
 from pathlib import Path
 
@@ -14,6 +15,7 @@ from collective.transport.bridge import Inbox
 from collective.transport.codec import MAX_PAYLOAD, CodecError, decode, decode_entry, encode_entry
 from collective.transport.config import ConfigError, ZenohSettings
 from collective.transport.keys import KeySpaceError, TeamKeys
+from collective.transport.link import RUNTIME_ENV, reserve_rx_workers
 
 
 def test_key_space_builds_and_parses_keys():
@@ -62,6 +64,15 @@ def test_zenoh_settings_make_a_config_or_pass_a_file_through(tmp_path):
         ZenohSettings(mode="mesh")
     with pytest.raises(ConfigError, match="unknown"):
         ZenohSettings.from_dict({"modes": "peer"})
+
+
+def test_a_robot_keeps_a_receiving_worker_for_each_link_that_can_fail_and_an_operators_choice(monkeypatch):
+    monkeypatch.delenv(RUNTIME_ENV, raising=False)
+    # three robots: two links to each of two teammates, and two more
+    assert reserve_rx_workers(2) == "(rx: (worker_threads: 6))"
+    assert os.environ[RUNTIME_ENV] == "(rx: (worker_threads: 6))"
+    monkeypatch.setenv(RUNTIME_ENV, "(rx: (worker_threads: 3), app: (worker_threads: 2))")
+    assert reserve_rx_workers(15) == "(rx: (worker_threads: 3), app: (worker_threads: 2))"
 
 
 def test_robot_configs_round_trip_and_errors_name_the_file(tmp_path):
