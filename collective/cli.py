@@ -502,7 +502,7 @@ def _world(args: argparse.Namespace) -> int:
     from collective.transport.bodies import BodyServer
     from collective.transport.config import ZenohSettings
     from collective.transport.keys import TeamKeys
-    from collective.transport.link import open_session
+    from collective.transport.link import open_session, reserve_rx_workers
     from collective.sim.world import load_world
 
     world = load_world(args.world).with_targets(args.targets, args.seed)
@@ -510,6 +510,7 @@ def _world(args: argparse.Namespace) -> int:
     names = [f"r{i + 1}" for i in range(len(starts))]
     service = WorldService(world, starts, names, NOISE[args.noise], args.seed)
     settings = ZenohSettings(config_file=args.zenoh_config) if args.zenoh_config else ZenohSettings(listen=[args.listen])
+    reserve_rx_workers(len(names))  # a robot's body link dropping must not silence the others'
     with open_session(settings) as session, BodyServer(session, TeamKeys(args.team), service.handle):
         where = args.zenoh_config or args.listen
         return _serve_until_interrupted(

@@ -43,7 +43,7 @@ def zenoh_message(text: str) -> str:
 RUNTIME_ENV = "ZENOH_RUNTIME"
 
 
-def reserve_rx_workers(teammates: int) -> str:
+def reserve_rx_workers(peers: int) -> str:
     """Size zenoh's receiving runtime so that links failing together do not silence the rest
     (deploy/GUIDE.md, "Replace a robot").
 
@@ -52,11 +52,11 @@ def reserve_rx_workers(teammates: int) -> str:
     which has 2 by default. A teammate that drops out leaves data unsent on both links to it
     (each robot connects to the other): both workers waited in ``close`` for up to 10 s, and
     the robot heard nobody meanwhile, not the other teammates' tokens, not its world. A worker
-    for each of two links per teammate, and two more, keep it hearing. An operator's own
-    ``ZENOH_RUNTIME`` is kept. Call before the process opens its first session; returns the
-    setting in force.
+    for each of two links to each of ``peers`` (a robot's teammates, a world's robots), and two
+    more, keep it hearing. An operator's own ``ZENOH_RUNTIME`` is kept. Call before the process
+    opens its first session; returns the setting in force.
     """
-    return os.environ.setdefault(RUNTIME_ENV, f"(rx: (worker_threads: {2 * teammates + 2}))")
+    return os.environ.setdefault(RUNTIME_ENV, f"(rx: (worker_threads: {2 * peers + 2}))")
 
 
 @contextlib.contextmanager
