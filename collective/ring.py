@@ -206,6 +206,8 @@ class Ring:
         # the first one on its first tick instead of waiting out a loss timeout.
         self.last_activity = now - self.loss_timeout if eager else now
         self.published = 0
+        #: Whether this robot has left the ring (see :meth:`leave`).
+        self.away = False
         self.stats = RingStats()
 
     # -- inputs ------------------------------------------------------------------------------
@@ -226,11 +228,24 @@ class Ring:
                     *self._hand_on(token, now, own_seq)]
         holder = self.newest[2]
         if holder and holder != self.me and holder not in self.alive and self.holding is None \
-                and self.passing is None and self._live_position(now) == 0:
+                and self.passing is None and not self.away and self._live_position(now) == 0:
             # The newest token we know of is held by the dead: lost with them. The lowest
             # live robot need not wait out the loss timeout to be sure.
             return self._issue(now, have, own_seq, f"{holder} died with the token")
         return []
+
+    def leave(self) -> None:
+        """This robot has left the ring (its liveliness is gone: its body faulted), while its
+        process runs on and hears the ring: its teammates take it for dead and skip it, and
+        it issues no token until it joins again. A teammate left alone holds the token and
+        passes nothing on; that silence looked like a lost token, and the token issued then,
+        newer, voided the lone teammate's own turn after turn."""
+        self.away = True
+
+    def join(self, now: float) -> None:
+        """Back in the ring: it may issue tokens again, after a loss timeout of silence."""
+        self.away = False
+        self.last_activity = now
 
     def receive(self, message: Message, now: float, have: VersionVector | None, own_seq: int | None) -> list[Effect]:
         """A ring message seen on any robot's ring key (we watch the whole team's).
@@ -330,7 +345,7 @@ class Ring:
             return [Log(f"skipping {token.holder}: it did not take the token within "
                         f"{self.hop_timeout * 1000:.0f} ms"), *self._hand_on(token, now, own_seq)]
         silence = now - self.last_activity
-        if self.holding is None and self.passing is None and silence >= self.loss_timeout:
+        if self.holding is None and self.passing is None and not self.away and silence >= self.loss_timeout:
             # The lowest live robot issues a new token; the next ones wait one more loss
             # timeout each, in case the lowest is hung rather than dead.
             if silence >= (self._live_position(now) + 1) * self.loss_timeout:
@@ -373,6 +388,8 @@ class Ring:
             return now if own_seq > self.published else self.held_since + self.idle_hold
         if self.passing is not None:
             return self.passing[2]
+        if self.away:
+            return float("inf")  # no token to issue: only news wakes us
         return self.last_activity + (self._live_position(now) + 1) * self.loss_timeout
 
     # -- internals ---------------------------------------------------------------------------

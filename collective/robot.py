@@ -401,6 +401,7 @@ class RobotNode:
         """
         self.faulted = why
         with self.lock:
+            self.member.ring.leave()  # type: ignore[union-attr]
             e = self.board.blackboard.put("fault", why, "runtime")
             link.put(self.keys.entry(self.config.robot, e.path), encode_entry(e))
         link.log(f"body faulted, leaving the ring: {why}", kind="fault")
@@ -414,6 +415,7 @@ class RobotNode:
         self.faulted = None
         with self.lock:
             self.board.blackboard.take("fault", "runtime")
+            self.member.ring.join(time.time())  # type: ignore[union-attr]
         link.join()
 
     # -- the network loop ---------------------------------------------------------------------------

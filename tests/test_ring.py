@@ -341,3 +341,36 @@ def test_a_dead_robot_is_no_hop_between_a_robot_and_its_turn():
     # (due, due within two) for r1 as it hears who took the token
     assert heard[("alive", "r3")] == (False, True) and heard[("alive", "r2")] == (False, False)
     assert heard[("r3 dead", "r4")] == (True, True) and heard[("r3 dead", "r2")] == (False, True)
+
+
+def test_a_robot_that_left_the_ring_issues_no_token_over_a_lone_teammates_turns():
+    # r1's body faulted: it left the ring (its liveliness went) while its process runs on
+    # and hears the ring. r2, alone, holds the token and passes nothing on: that silence
+    # must not make r1 issue a token, which, newer, would void r2's turn after turn.
+    net = Net(["r1", "r2"])
+    kick(net)
+    r1, r2 = net.rings["r1"], net.rings["r2"]
+    net.writing = False  # nothing to publish: holders keep the token a while
+    for _ in range(500):  # a moment when r2 holds the token and r1 knows it took it
+        if r2.holding is not None and r1.passing is None and r1.holding is None:
+            break
+        net.advance(0.001)
+    assert r2.holding is not None
+    net.writing = True
+    r1.leave()
+    net.apply("r2", r2.membership("r1", False, net.now, net.have("r2"), net.own_seq["r2"]))
+    net.advance(0.5)
+    issued, epoch, turns = r1.stats.regenerated, r2.newest[0], r2.stats.turns
+    net.advance(5.0)
+    assert r1.stats.regenerated == issued and r2.newest[0] == epoch and r2.holding is not None
+    assert r2.stats.turns > turns + 500  # a turn every write (5 ms), none lost
+    # back: its teammate hears it alive again and hands it the token
+    r1.join(net.now)
+    net.apply("r2", r2.membership("r1", True, net.now, net.have("r2"), net.own_seq["r2"]))
+    before = r1.stats.turns
+    net.advance(1.0)
+    assert r1.stats.turns > before + 10 and len(net.holders()) == 1
+    # away with no token, it has nothing to wake for: a driver sleeps until news comes
+    away = Ring("t", "r1", ["r1", "r2"], HOP, eager=True)
+    away.leave()
+    assert away.next_deadline(0.0, 0) == float("inf") and away.tick(100.0, {}, 0) == []
