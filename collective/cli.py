@@ -277,7 +277,9 @@ def _parser(task: Task | None) -> argparse.ArgumentParser:
                             "(default: the bundled worlds, the MovingAI maps in $COLLECTIVE_MOVINGAI, and generated maps)")
     bteam.add_argument("--robots", type=int, action="append", help="team sizes (repeatable; default 1 2 4 8 16)")
     bteam.add_argument("--noise", choices=["none", "realistic"], default="none", help="sensor and motion noise")
-    bteam.add_argument("--seed", type=int, default=1, help="seed of every run")
+    bteam.add_argument("--seed", type=int, action="append",
+                       help="seed of the runs (repeatable: every world and size per seed, and the means over them; "
+                            "default 1)")
     bteam.add_argument("--png", metavar="OUT", help="also plot the ratio against team size to this PNG")
     return parser
 

@@ -46,6 +46,7 @@ class TeamRun:
 
     world: str
     robots: int
+    seed: int
     steps: int
     ratio: float
     t90: int | None
@@ -65,61 +66,80 @@ def run_team(world: World, robots: int, seed: int = 1, noise: str = "none", max_
     return team.report(done, time.perf_counter() - t0)
 
 
-def bench_team(worlds: Iterable[str], sizes: Sequence[int] = SIZES, seed: int = 1, noise: str = "none",
-               on_run: Callable[[TeamRun], None] | None = None) -> list[TeamRun]:
-    """Every world at every size, each against a one-robot run of the same world and seed.
+def bench_team(worlds: Iterable[str], sizes: Sequence[int] = SIZES, seeds: Sequence[int] = (1,),
+               noise: str = "none", on_run: Callable[[TeamRun], None] | None = None) -> list[TeamRun]:
+    """Every world at every size and seed, each against a one-robot run of the same world
+    and seed (the seed places the robots, so it is a different mission).
 
     A size the world has no room to place is left out, with every larger one.
     """
+    loaded = [bench_world(spec) for spec in worlds]
     runs: list[TeamRun] = []
-    for spec in worlds:
-        world = bench_world(spec)
-        solo: int | None = None
-        for n in sorted(set(sizes) | {1}):
-            try:
-                r = run_team(world, n, seed, noise)
-            except WorldError:
-                break  # no room along the outer wall for this many robots, nor for more
-            if n == 1:
-                solo = int(r["steps"])
-            if n not in sizes:
-                continue
-            run = TeamRun(world.name, n, int(r["steps"]), steps_x_n(int(r["steps"]), n, solo or 1), r["t90"],
-                          r["travel_overlap"], r["straggler"], r["coverage"], r["accuracy"], str(r["done"]),
-                          r["wall_s"])
-            runs.append(run)
-            if on_run is not None:
-                on_run(run)
+    for seed in seeds:
+        for world in loaded:
+            runs += _bench_world(world, sizes, seed, noise, on_run)
     return runs
 
 
-HEADER = (f"{'world':24s} {'N':>3s} {'steps':>6s} {'steps*N':>8s} {'t90':>6s} {'travel':>7s} {'strag':>6s} "
+def _bench_world(world: World, sizes: Sequence[int], seed: int, noise: str,
+                 on_run: Callable[[TeamRun], None] | None) -> list[TeamRun]:
+    """One world at every size, with one seed."""
+    runs: list[TeamRun] = []
+    solo: int | None = None
+    for n in sorted(set(sizes) | {1}):
+        try:
+            r = run_team(world, n, seed, noise)
+        except WorldError:
+            break  # no room along the outer wall for this many robots, nor for more
+        if n == 1:
+            solo = int(r["steps"])
+        if n not in sizes:
+            continue
+        run = TeamRun(world.name, n, seed, int(r["steps"]), steps_x_n(int(r["steps"]), n, solo or 1), r["t90"],
+                      r["travel_overlap"], r["straggler"], r["coverage"], r["accuracy"], str(r["done"]),
+                      r["wall_s"])
+        runs.append(run)
+        if on_run is not None:
+            on_run(run)
+    return runs
+
+
+HEADER = (f"{'world':24s} {'N':>3s} {'seed':>4s} {'steps':>6s} {'steps*N':>8s} {'t90':>6s} {'travel':>7s} {'strag':>6s} "
           f"{'cover':>6s} {'accur':>6s} {'done':>9s} {'wall s':>7s}")
 
 
 def row(run: TeamRun) -> str:
     """One table row."""
     t90 = "-" if run.t90 is None else str(run.t90)
-    return (f"{run.world[:24]:24s} {run.robots:3d} {run.steps:6d} {run.ratio:8.2f} {t90:>6s} "
+    return (f"{run.world[:24]:24s} {run.robots:3d} {run.seed:4d} {run.steps:6d} {run.ratio:8.2f} {t90:>6s} "
             f"{run.travel_overlap:7.3f} {run.straggler:6.3f} {run.coverage:6.3f} {run.accuracy:6.3f} "
             f"{run.done:>9s} {run.wall_s:7.2f}")
 
 
 def summary(runs: Sequence[TeamRun]) -> list[str]:
-    """Per team size, the mean of each figure over the worlds."""
+    """Per team size, the mean of each figure over the worlds (and seeds); with several
+    seeds, also the lowest and highest of the per-seed means of steps x N, since one
+    seed's mean can sit well inside or outside the spread of the others."""
     lines = []
     for n in sorted({r.robots for r in runs}):
         at = [r for r in runs if r.robots == n]
-        lines.append(f"mean over {len(at)} worlds, {n:2d} robots: steps*N {statistics.mean(r.ratio for r in at):.3f} "
-                     f"(worst {max(r.ratio for r in at):.2f}), travel overlap "
-                     f"{statistics.mean(r.travel_overlap for r in at):.3f}, straggler "
-                     f"{statistics.mean(r.straggler for r in at):.3f}, coverage {min(r.coverage for r in at):.3f} "
-                     f"min, accuracy {min(r.accuracy for r in at):.3f} min")
+        seeds = sorted({r.seed for r in at})
+        over = f"{len(at)} worlds" if len(seeds) == 1 else f"{len(at) // len(seeds)} worlds x {len(seeds)} seeds"
+        line = (f"mean over {over}, {n:2d} robots: steps*N {statistics.mean(r.ratio for r in at):.3f} "
+                f"(worst {max(r.ratio for r in at):.2f}), travel overlap "
+                f"{statistics.mean(r.travel_overlap for r in at):.3f}, straggler "
+                f"{statistics.mean(r.straggler for r in at):.3f}, coverage {min(r.coverage for r in at):.3f} "
+                f"min, accuracy {min(r.accuracy for r in at):.3f} min")
+        if len(seeds) > 1:
+            per_seed = [statistics.mean(r.ratio for r in at if r.seed == s) for s in seeds]
+            line += f"; per seed steps*N {min(per_seed):.3f} to {max(per_seed):.3f}"
+        lines.append(line)
     return lines
 
 
 def plot(runs: Sequence[TeamRun], out: Path) -> Path:
-    """A PNG of the steps x N ratio against team size: each world, their mean, and the ideal."""
+    """A PNG of the steps x N ratio against team size: each world (its mean over the
+    seeds), the mean of them all, and the ideal."""
     import matplotlib
 
     matplotlib.use("Agg")  # files only: no display needed
@@ -128,7 +148,8 @@ def plot(runs: Sequence[TeamRun], out: Path) -> Path:
     fig, ax = plt.subplots(figsize=(7, 4.5), dpi=110)
     sizes = sorted({r.robots for r in runs})
     for world in dict.fromkeys(r.world for r in runs):
-        pts = sorted((r.robots, r.ratio) for r in runs if r.world == world)
+        pts = [(n, statistics.mean(r.ratio for r in runs if r.world == world and r.robots == n))
+               for n in sizes if any(r.world == world and r.robots == n for r in runs)]
         ax.plot([p[0] for p in pts], [p[1] for p in pts], marker=".", linewidth=0.8, alpha=0.6, label=world)
     means = [statistics.mean(r.ratio for r in runs if r.robots == n) for n in sizes]
     ax.plot(sizes, means, color="black", linewidth=2.2, marker="o", label="mean")
@@ -146,15 +167,16 @@ def plot(runs: Sequence[TeamRun], out: Path) -> Path:
     return out
 
 
-def run_bench(worlds: list[str] | None, sizes: list[int] | None, noise: str, seed: int, png: str | None) -> int:
+def run_bench(worlds: list[str] | None, sizes: list[int] | None, noise: str, seeds: list[int] | None,
+              png: str | None) -> int:
     """``collective bench team``: the table as runs finish, the means, and the plot if asked."""
     import sys
 
     if png is not None:
         _check_writable(Path(png))
     print(HEADER, flush=True)
-    runs = bench_team(worlds or default_worlds(), sorted(set(sizes or SIZES)), seed, noise,
-                      on_run=lambda r: print(row(r), flush=True))
+    runs = bench_team(worlds or default_worlds(), sorted(set(sizes or SIZES)), list(dict.fromkeys(seeds or [1])),
+                      noise, on_run=lambda r: print(row(r), flush=True))
     print("\n".join(summary(runs)))
     if png is not None and runs:
         try:

@@ -152,9 +152,31 @@ def test_bench_team_prints_the_table_and_plots_the_ratio(tmp_path, capsys):
     rows = [line.split() for line in text.splitlines() if line.startswith(("tabletop", "rooms-32-7-s1"))]
     assert [(r[0], r[1]) for r in rows] == [("tabletop", "1"), ("tabletop", "2"),
                                              ("rooms-32-7-s1", "1"), ("rooms-32-7-s1", "2")]
-    assert all(r[3] == "1.00" for r in rows if r[1] == "1") and "mean over 2 worlds,  2 robots" in text
+    assert all(r[4] == "1.00" for r in rows if r[1] == "1") and "mean over 2 worlds,  2 robots" in text
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert main(["bench", "team", "--world", "rooms:32:7"]) == 2  # a clear error, not a traceback
+
+
+def test_bench_team_over_seeds_runs_each_seed_and_averages_them(capsys):
+    """Each seed places the robots anew: a run and its one-robot yardstick per seed, and
+    the mean over every world and seed, with the spread of the per-seed means."""
+    from collective.cli import main
+
+    assert main(["bench", "team", "--world", "rooms:32:7:1", "--world", "maze:32:4:1", "--robots", "2",
+                 "--seed", "1", "--seed", "2"]) == 0
+    text = capsys.readouterr().out
+    rows = [line.split() for line in text.splitlines() if line.startswith(("rooms-32-7-s1", "maze-32-4-s1"))]
+    assert [(r[0], r[1], r[2]) for r in rows] == [("rooms-32-7-s1", "2", "1"), ("maze-32-4-s1", "2", "1"),
+                                                   ("rooms-32-7-s1", "2", "2"), ("maze-32-4-s1", "2", "2")]
+    # Seeds place the robots differently, so the missions differ.
+    assert [r[3] for r in rows[:2]] != [r[3] for r in rows[2:]]
+    ratios = [float(r[4]) for r in rows]
+    line = next(line for line in text.splitlines() if line.startswith("mean over 2 worlds x 2 seeds,  2 robots"))
+    mean = float(line.split("steps*N ")[1].split()[0])
+    assert abs(mean - sum(ratios) / 4) < 0.01
+    low, high = sorted([(ratios[0] + ratios[1]) / 2, (ratios[2] + ratios[3]) / 2])
+    spread = line.split("per seed steps*N ")[1].split(" to ")
+    assert abs(float(spread[0]) - low) < 0.01 and abs(float(spread[1]) - high) < 0.01
 
 
 
