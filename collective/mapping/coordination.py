@@ -35,8 +35,10 @@ CLAIM_NEAR = 3
 CLAIM_FAR = 10
 #: What an undiscounted stand is worth, in steps of travel. Eight rather than ten: over
 #: the team bench worlds (README, "Coordinated exploration") sixteen robots took 2% fewer
-#: steps on average over three seeds, four and eight as many or fewer; seven measured
-#: worse (3-7%), since a utility in sevenths times seven ties with whole step counts.
+#: steps on average over three seeds, four and eight as many or fewer (over seeds 1-10,
+#: 1.285 of one robot's steps x N against 1.292 for ten and 1.305 for six); seven
+#: measured worse (3-7%), since a utility in sevenths times seven ties with whole step
+#: counts.
 GAIN = 8
 #: The first search is a numpy wave this many cycles out, stopping at the first stand
 #: (most frontiers are a few cells away); then graph searches of a radius growing
@@ -48,9 +50,10 @@ SEARCH_GROWTH = 2
 #: Cells a robot standing by drives toward the nearest stand (a teammate's) before it
 #: holds still: nearer when the claimant gives it up or finds more there. Three: with
 #: ``collective bench team --noise none`` on the set of docs/scaling.md, sixteen robots
-#: took 1.246 of one robot's steps x N (1.265 holding still; 2 and 5 cells 1.245 and
-#: 1.246, the whole way 1.254, stopping a cell short of the stand 1.255); seeds 2 and 3
-#: about as many; fewer robots seldom stand by, and took the same steps.
+#: took 1.246 of one robot's steps x N with seed 1 (1.265 holding still; 2 and 5 cells
+#: 1.245 and 1.246, the whole way 1.254, stopping a cell short of the stand 1.255), and
+#: 1.285 over seeds 1-10 (1.295 holding still); fewer robots seldom stand by, and took
+#: about the same steps.
 DRIFT = 3
 #: A claim's discount runs over this many cells, in whole sevenths.
 _SPAN = CLAIM_FAR - CLAIM_NEAR
