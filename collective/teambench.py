@@ -124,7 +124,8 @@ def summary(runs: Sequence[TeamRun]) -> list[str]:
     for n in sorted({r.robots for r in runs}):
         at = [r for r in runs if r.robots == n]
         seeds = sorted({r.seed for r in at})
-        over = f"{len(at)} worlds" if len(seeds) == 1 else f"{len(at) // len(seeds)} worlds x {len(seeds)} seeds"
+        worlds = len({r.world for r in at})
+        over = f"{worlds} worlds" if len(seeds) == 1 else f"{worlds} worlds x {len(seeds)} seeds"
         line = (f"mean over {over}, {n:2d} robots: steps*N {statistics.mean(r.ratio for r in at):.3f} "
                 f"(worst {max(r.ratio for r in at):.2f}), travel overlap "
                 f"{statistics.mean(r.travel_overlap for r in at):.3f}, straggler "
