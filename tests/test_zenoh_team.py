@@ -97,7 +97,7 @@ def test_a_restarted_robot_recovers_its_state_and_rejoins_the_ring():
     # A map r1 cannot finish alone while r2's process starts again (on the office it
     # sometimes had: r2 then came back to a whole map, and had nothing left to do).
     # Restarted once it has handed the token on, so it has a state to recover: at its
-    # step 30 alone, on a loaded machine, r2 had sometimes had no turn yet (1 run in 45)
+    # step 30 alone, on a loaded machine, r2 had sometimes had no turn yet (1 loaded run in 67)
     # and came back to nothing of its own.
     team, r = mission(str(MOVINGAI / "room-32-32-4.map"), 2, faults=(Fault("restart", "r2", 30, "passed"),))
     assert r["survivors"] == ["r1", "r2"] and r["done"] in ("met", "explored"), r
