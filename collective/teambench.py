@@ -104,8 +104,8 @@ def _bench_world(world: World, sizes: Sequence[int], seed: int, noise: str,
     return runs
 
 
-HEADER = (f"{'world':24s} {'N':>3s} {'seed':>4s} {'steps':>6s} {'steps*N':>8s} {'t90':>6s} {'travel':>7s} {'strag':>6s} "
-          f"{'cover':>6s} {'accur':>6s} {'done':>9s} {'wall s':>7s}")
+HEADER = (f"{'world':24s} {'N':>3s} {'seed':>4s} {'steps':>6s} {'steps*N':>8s} {'t90':>6s} {'travel':>7s} "
+          f"{'strag':>6s} {'cover':>6s} {'accur':>6s} {'done':>9s} {'wall s':>7s}")
 
 
 def row(run: TeamRun) -> str:
