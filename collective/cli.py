@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import logging
 import os
+import signal
 import sys
 from pathlib import Path
 
@@ -284,6 +285,41 @@ def _parser(task: Task | None) -> argparse.ArgumentParser:
     return parser
 
 
+def _dispatch(args: argparse.Namespace) -> int:
+    """Run the command ``args`` names; its exit code."""
+    if getattr(args, "func", None) is not None:
+        return args.func(args)
+    if args.command == "sim":
+        return _sim(args)
+    if args.command in ("watch", "record", "replay", "map"):
+        return _monitor(args)
+    if args.command == "world":
+        return _world(args)
+    if args.command == "router":
+        return _router(args)
+    if args.command == "run":
+        from collective.robot import run_robot
+        from collective.robot_config import load_robot_config
+
+        config = load_robot_config(args.config)
+        if args.port:
+            config.body, config.port = "brainstem", args.port
+        if args.task:
+            config.task = args.task
+        from collective.body import BodyError
+
+        args.signals.graceful = True
+        try:
+            return run_robot(config, args.signals)
+        except BodyError as err:
+            where = ", ".join(config.zenoh.connect) or config.zenoh.config_file or "its endpoints"
+            print(f"collective: error: {config.robot}'s body does not answer ({err}); for a simulated body, "
+                  f"is `collective world --team {config.team}` running and reachable at {where}?",
+                  file=sys.stderr)
+            return 2
+    return _bench(args)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit code (2 for bad input)."""
     argv = sys.argv[1:] if argv is None else argv
@@ -317,39 +353,16 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(levelname)s %(name)s: %(message)s")
     try:
-        if getattr(args, "func", None) is not None:
-            return args.func(args)
-        if args.command == "sim":
-            return _sim(args)
-        if args.command in ("watch", "record", "replay", "map"):
-            return _monitor(args)
-        if args.command == "world":
-            return _world(args)
-        if args.command == "router":
-            return _router(args)
-        if args.command == "run":
-            from collective.robot import run_robot
-            from collective.robot_config import load_robot_config
-
-            config = load_robot_config(args.config)
-            if args.port:
-                config.body, config.port = "brainstem", args.port
-            if args.task:
-                config.task = args.task
-            from collective.body import BodyError
-
-            args.signals.graceful = True
-            try:
-                return run_robot(config, args.signals)
-            except BodyError as err:
-                where = ", ".join(config.zenoh.connect) or config.zenoh.config_file or "its endpoints"
-                print(f"collective: error: {config.robot}'s body does not answer ({err}); for a simulated body, "
-                      f"is `collective world --team {config.team}` running and reachable at {where}?",
-                      file=sys.stderr)
-                return 2
-        return _bench(args)
+        code = _dispatch(args)
+        sys.stdout.flush()  # a reader gone away shows here, not as a traceback at exit
+        return code
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:
+        # The reader went away (`collective bench team | head`): what is left to print has
+        # nobody to read it. Point stdout at nothing, so the exit's flush cannot fail again.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 128 + signal.SIGPIPE
     except Exception as err:
         said = _said(err)
         if said is None:

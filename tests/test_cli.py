@@ -1,6 +1,8 @@
 """The `collective` command as a user runs it: a real process, its output and exit code."""
 
 import json
+import os
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -88,3 +90,22 @@ def test_bench_sim_prints_figures():
     sizes = [line for line in run.stdout.splitlines() if line.endswith("a mission)")]
     assert len(sizes) == 4 and " x1.00 " in sizes[0] and "tabletop,  2 robots" in sizes[1]
     assert "rooms-40-7-s1" in sizes[3] and "robot-cycles/s" in run.stdout and "control cycle" in run.stdout
+
+
+def test_a_reader_that_goes_away_ends_the_command_quietly():
+    # `collective sim ... | head`: the pipe's reader is gone before the map is printed.
+    script = Path(sys.executable).with_name("collective")
+    command = [str(script)] if script.exists() else [sys.executable, "-m", "collective"]
+    read, write = os.pipe()
+    os.close(read)
+    proc = subprocess.Popen([*command, "sim", "--transport", "local", "--world", "tabletop", "--noise", "none"],
+                            stdout=write, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    os.close(write)
+    try:
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 128 + signal.SIGPIPE, err
+    assert "Traceback" not in err and "BrokenPipeError" not in err
