@@ -81,13 +81,13 @@ def bench_sim(world: World, robots: int = 2, seconds: float = 3.0, seed: int = 1
         cycles += sum(r.steps for r in team.robots)
         runs += 1
     # A separate, instrumented run: each cycle's time minus its sensing. Every robot's
-    # sensor manager appends to one list, in the same order the team times cycles.
+    # sensor manager (``sensors``) appends to one list, in the same order the team times cycles.
     team = LocalTeam.build(options)
     sensing: list[float] = []
     for robot in team.robots:
         c = robot.cycle
-        robot.cycle = Cycle([TimedManager(c.sensors[0], sensing), *c.sensors[1:]], c.behaviors,
-                            c.actuators, c.arbiter)
+        robot.cycle = Cycle([TimedManager(s, sensing) if s.name == "sensors" else s for s in c.sensors],
+                            c.behaviors, c.actuators, c.arbiter)
     team.cycle_seconds = []
     team.run()
     control = sorted(t - s for t, s in zip(team.cycle_seconds, sensing))

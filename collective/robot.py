@@ -130,6 +130,12 @@ class _LetGo:
     def stop(self) -> None:
         self._call(self._body.stop)
 
+    def settle(self) -> MoveResult | None:
+        """The body's word on a motion it gave up waiting for (see RemoteBody.settle), if it
+        can give one."""
+        settle = getattr(self._body, "settle", None)
+        return None if settle is None else self._call(settle)
+
 
 @dataclass
 class Counters:

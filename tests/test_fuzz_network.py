@@ -212,7 +212,8 @@ class FakeQuery:
     def reply(self, key, payload, encoding=None) -> None:
         self.replies.append(payload)
 
-    def reply_err(self, payload) -> None:
+    def reply_err(self, payload, encoding=None) -> None:
+        assert encoding is not None  # a refusal says it is the world's word, not the network's
         self.errors.append(payload)
 
 

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 
+from collective.heading import Heading
 from collective.sim.team import LocalTeam, SimOptions
 from collective.sim.world import load_world
 from collective.sim.zenoh_team import Fault, FaultError, ZenohTeam, free_endpoint
@@ -167,10 +168,13 @@ def _state(pid: int) -> str:
         return "gone"
 
 
-def test_a_motion_asked_for_twice_moves_the_robot_once():
+def test_a_motion_answered_too_late_is_made_once_and_settled_before_the_next_reading():
+    from collective.mapping.actuation import ActuatorManagement
+    from collective.mapping.board import MappingBoard, MappingConfig
+    from collective.mapping.sensing import SensorManagement
     from collective.sim.models import NOISE
     from collective.sim.service import WorldService
-    from collective.transport.bodies import BodyServer, RemoteBody
+    from collective.transport.bodies import MOTION_TRIES, BodyRefused, BodyServer, BodyTimeout, RemoteBody
     from collective.transport.config import ZenohSettings
     from collective.transport.keys import TeamKeys
     from collective.transport.link import open_session
@@ -178,17 +182,56 @@ def test_a_motion_asked_for_twice_moves_the_robot_once():
     world = load_world("hall")
     service = WorldService(world, world.starts[:1], ["r1"], NOISE["none"], 1)
     physics = service.physics
+    timeout = 0.2
+    slow_until = [0.0]  # forward replies wait until then (the motion itself is made at once)
+
+    def handle(robot: str, op: str, args: dict) -> object:
+        result = service.handle(robot, op, args)
+        if op == "forward":
+            time.sleep(max(0.0, slow_until[0] - time.monotonic()))
+        return result
+
     endpoint = free_endpoint()
     with open_session(ZenohSettings(listen=[endpoint])) as server_session, \
             open_session(ZenohSettings(connect=[endpoint])) as robot_session:
-        server = BodyServer(server_session, TeamKeys("t"), service.handle)
-        body = RemoteBody(robot_session, TeamKeys("t"), "r1")
-        assert body.wait_for_world(patience=30).sonar_range_inches == world.sonar_range_inches  # the world says what the body is
+        server = BodyServer(server_session, TeamKeys("t"), handle)
+        body = RemoteBody(robot_session, TeamKeys("t"), "r1", timeout=timeout)
+        assert body.wait_for_world(patience=30).sonar_range_inches == world.sonar_range_inches
         assert body.turn(1).ok  # from west to north, into the open hall
-        start = physics.cells[0]
-        assert body.forward(None).ok
+        x, y = physics.cells[0]
+        board = MappingBoard(MappingConfig("r1", ["r1"], (x, y, physics.headings[0]), world.cell_inches,
+                                           world.sonar_range_inches))
+        sensing, actuators = SensorManagement(body), ActuatorManagement(body)
+        sensing.run(board)
+        # Every try of this forward goes unanswered in time; the world made it on the first.
+        slow_until[0] = time.monotonic() + MOTION_TRIES * timeout + 0.5
+        board.blackboard.put("motion", "forward", "test")
+        with pytest.raises(BodyTimeout):
+            actuators.run(board)
         moved = physics.cells[0]
-        again = body._moved("forward", {"anchor": None})  # the reply "was lost": ask again, same id
-        assert again.ok and physics.cells[0] == moved != start
-        assert body.forward(None).ok and physics.cells[0] != moved  # a new id: a new move
+        assert moved != (x, y) and board.pose[:2] == (x, y)  # the body moved, the pose does not know
+        time.sleep(max(0.0, slow_until[0] - time.monotonic()) + 0.1)
+        actuators.settle(board)  # the next cycle, before it reads: asked again under its id
+        assert board.pose[:2] == moved == physics.cells[0]  # made once, and now believed
+        assert body.settle() is None and actuators.unsettled is None
+        sensing.run(board)
+        board.blackboard.put("motion", "forward", "test")
+        actuators.run(board)  # a new motion, a new id: a new move
+        assert physics.cells[0] != moved and board.pose[:2] == physics.cells[0]
+        # A motion the world never heard of (it was gone) is made when it is settled.
+        server.close()
+        with pytest.raises(BodyTimeout):
+            body.turn(1)
+        server = BodyServer(server_session, TeamKeys("t"), handle)
+        deadline = time.monotonic() + 30
+        while True:  # the queryable reaches the robot's session a moment after it is declared
+            try:
+                settled = body.settle()
+                break
+            except BodyTimeout:
+                assert time.monotonic() < deadline
+        assert settled is not None and settled.ok and physics.headings[0] is Heading.EAST
+        with pytest.raises(BodyRefused):
+            body.forward("sideways")  # answered, with a refusal: not made, so nothing to settle
+        assert body.settle() is None and physics.headings[0] is Heading.EAST
         server.close()

@@ -33,6 +33,10 @@ class BodyTimeout(BodyError):
     """The world did not answer a body request in time, or refused it."""
 
 
+class BodyRefused(BodyTimeout):
+    """The world answered a body request with a refusal (a motion refused was not made)."""
+
+
 class BodyServer:
     """The world's queryable for every body of a team."""
 
@@ -54,7 +58,7 @@ class BodyServer:
         except (KeySpaceError, CodecError, ValueError, TypeError, KeyError) as err:
             self.rejected += 1
             log.warning("world rejected %s: %s", query.selector, err)
-            query.reply_err(encode({"error": str(err)}))
+            query.reply_err(encode({"error": str(err)}), encoding=ENCODING)
 
     def close(self) -> None:
         self._queryable.undeclare()
@@ -76,6 +80,9 @@ class RemoteBody:
         # Motions carry an id, so one whose reply was lost can be asked again safely.
         # It starts from the clock: a restarted robot never reuses a previous life's ids.
         self._motion = time.time_ns()
+        #: The motion (op and arguments) asked for under the current id and not answered
+        #: yet: the world may have made it, so it is asked again (``settle``) before anything else.
+        self._unsettled: tuple[str, dict[str, Any]] | None = None
         self._interrupted = False
 
     def interrupt(self) -> None:
@@ -90,7 +97,9 @@ class RemoteBody:
                                       encoding=ENCODING, timeout=self.timeout):
             if reply.ok is not None:
                 return decode(reply.ok.payload.to_bytes())
-            raise BodyTimeout(f"world refused {op}: {reply.err.payload.to_bytes()!r}")
+            if reply.err.encoding == ENCODING:  # the world's own word (Zenoh says "Timeout" as a string)
+                raise BodyRefused(f"world refused {op}: {reply.err.payload.to_bytes()!r}")
+            break
         raise BodyTimeout(f"no answer from the world to {op} within {self.timeout} s")
 
     def begin_cycle(self) -> None:
@@ -121,16 +130,38 @@ class RemoteBody:
     def _move(self, op: str, **args: Any) -> MoveResult:
         self._motion += 1
         self._sense = None
+        self._unsettled = (op, args)
         for _ in range(MOTION_TRIES - 1):
             try:
-                return self._moved(op, args)
+                return self._moved()
+            except BodyRefused:
+                raise
             except BodyTimeout:
                 log.warning("%s: no answer to %s, asking again", self.robot, op)
-        return self._moved(op, args)  # the last try's timeout reaches the caller
+        return self._moved()  # the last try's timeout reaches the caller, the motion unsettled
 
-    def _moved(self, op: str, args: dict[str, Any]) -> MoveResult:
-        ok, pulses, detail = self._ask(op, id=self._motion, **args)
+    def _moved(self) -> MoveResult:
+        """Ask for the unsettled motion under its id; settled once the world answers."""
+        op, args = self._unsettled  # type: ignore[misc]
+        try:
+            ok, pulses, detail = self._ask(op, id=self._motion, **args)
+        except BodyRefused:
+            self._unsettled = None  # refused: not made
+            raise
+        self._unsettled = None
         return MoveResult(bool(ok), int(pulses), str(detail))
+
+    def settle(self) -> MoveResult | None:
+        """How the last motion went, if no try of it was answered (``None``: every motion
+        was). It is asked for once more under its id: a world that made it says how it
+        went, and one that never heard of it makes it now, so either way the robot learns
+        where its body is. The readings of this cycle are fetched again after it (they may
+        be from before the motion). Raises :class:`BodyTimeout` while the world does not answer.
+        """
+        if self._unsettled is None:
+            return None
+        self._sense = None
+        return self._moved()
 
     def forward(self, anchor: str | None) -> MoveResult:
         return self._move("forward", anchor=anchor)

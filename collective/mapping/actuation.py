@@ -3,14 +3,22 @@
 Three motions: forward one cell, a 90-degree turn left or right. It refuses to drive
 into a full cell or a teammate (the thesis threw up an error; so do we, on the board as
 ``error``) and checks a turn against the compass before believing it.
+
+A motion whose answer never came (a body behind a network that gave up waiting) may
+still have been made. The pose stays as it was, and the next cycle settles the motion
+before it reads a sensor (:class:`MotionSettling`, first of the cycle): the body says
+how it went, and the pose follows, so the robot never maps from where it is not.
 """
 
 from __future__ import annotations
 
-from collective.body import Body
+import logging
+
+from collective.body import Body, BodyError, MoveResult
 from collective.heading import Heading, step
 from collective.mapping.board import MappingBoard
 
+log = logging.getLogger(__name__)
 TURNS = {"left": -1, "right": 1}
 
 
@@ -22,6 +30,8 @@ class ActuatorManagement:
     def __init__(self, body: Body) -> None:
         self.body = body
         self.pulses = 0
+        #: A motion the body gave up waiting for, and the pose it started from.
+        self.unsettled: tuple[str, tuple[int, int, Heading]] | None = None
 
     def run(self, board: MappingBoard) -> None:
         bb = board.blackboard
@@ -30,29 +40,65 @@ class ActuatorManagement:
         if motion is None:
             return
         x, y, heading = board.pose
+        if motion == "forward" and not board.side_free("front"):
+            self._error(board, f"refused to drive into the occupied cell {step((x, y), heading)}")
+            return
+        if motion != "forward" and motion not in TURNS:
+            self._error(board, f"unknown motion command {motion!r}")
+            return
+        try:
+            result = self.body.forward(bb.read("anchor")) if motion == "forward" else self.body.turn(TURNS[motion])
+        except BodyError:
+            self.unsettled = (motion, board.pose)
+            raise
+        self._made(board, motion, (x, y, heading), result)
+
+    def settle(self, board: MappingBoard) -> None:
+        """Learn how an unsettled motion went, from a body that can tell (its ``settle``),
+        and move the pose accordingly; raises :class:`BodyError` while the body cannot
+        answer (the motion stays unsettled). A body that cannot tell leaves the pose."""
+        if self.unsettled is None:
+            return
+        motion, pose = self.unsettled
+        ask = getattr(self.body, "settle", None)
+        result = ask() if ask is not None else None
+        self.unsettled = None
+        if result is not None:
+            log.info("%s: the %s asked for in an earlier cycle was answered: %s", board.robot, motion,
+                     "made" if result.ok else f"not made ({result.detail})")
+            self._made(board, motion, pose, result)
+
+    def _made(self, board: MappingBoard, motion: str, pose: tuple[int, int, Heading], result: MoveResult) -> None:
+        """Bring the pose up to date with how ``motion``, begun at ``pose``, went."""
+        x, y, heading = pose
+        self.pulses += result.pulses
         if motion == "forward":
-            if not board.side_free("front"):
-                self._error(board, f"refused to drive into the occupied cell {step((x, y), heading)}")
-                return
-            result = self.body.forward(bb.read("anchor"))
-            self.pulses += result.pulses
             if not result.ok:
                 self._error(board, f"forward failed: {result.detail}")
                 return
             nx, ny = step((x, y), heading)
             board.set_pose(nx, ny, heading, self.name)
-        elif motion in TURNS:
-            result = self.body.turn(TURNS[motion])
-            self.pulses += result.pulses
-            expected = heading.right() if motion == "right" else heading.left()
-            measured = Heading.from_degrees(self.body.compass())
-            if not result.ok or measured is not expected:
-                self._error(board, f"turn {motion} ended facing {measured.name}, not {expected.name}"
-                                   + (f": {result.detail}" if result.detail else ""))
-                expected = measured  # the compass is the truth about where we face
-            board.set_pose(x, y, expected, self.name)
-        else:
-            self._error(board, f"unknown motion command {motion!r}")
+            return
+        expected = heading.right() if motion == "right" else heading.left()
+        measured = Heading.from_degrees(self.body.compass())
+        if not result.ok or measured is not expected:
+            self._error(board, f"turn {motion} ended facing {measured.name}, not {expected.name}"
+                               + (f": {result.detail}" if result.detail else ""))
+            expected = measured  # the compass is the truth about where we face
+        board.set_pose(x, y, expected, self.name)
 
     def _error(self, board: MappingBoard, message: str) -> None:
         board.blackboard.put("error", message, self.name)
+
+
+class MotionSettling:
+    """First of a cycle: settles the motion a cycle before gave up waiting for (see
+    :meth:`ActuatorManagement.settle`), so that sensing reads from the pose the body is at."""
+
+    name = "settling"
+
+    def __init__(self, actuators: ActuatorManagement) -> None:
+        self.actuators = actuators
+
+    def run(self, board: MappingBoard) -> None:
+        self.actuators.settle(board)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from collective.arbiter import Arbiter, Cycle, WinnerTakeAll
 from collective.body import Body
-from collective.mapping.actuation import ActuatorManagement
+from collective.mapping.actuation import ActuatorManagement, MotionSettling
 from collective.mapping.board import MappingBoard
 from collective.mapping.mapper import MapBuilder, Mapping
 from collective.mapping.recognition import ObjectRecognition
@@ -12,8 +12,10 @@ from collective.mapping.sensing import SensorManagement
 
 
 def mapping_cycle(body: Body, arbiter: Arbiter | None = None) -> Cycle[MappingBoard]:
-    """The four behaviors of the mapping task over ``body``."""
-    return Cycle(sensors=[SensorManagement(body), MapBuilder()],
+    """The four behaviors of the mapping task over ``body``, after settling any motion an
+    earlier cycle left unanswered."""
+    actuators = ActuatorManagement(body)
+    return Cycle(sensors=[MotionSettling(actuators), SensorManagement(body), MapBuilder()],
                  behaviors=[ObjectRecognition(), Mapping()],
-                 actuators=[ActuatorManagement(body)],
+                 actuators=[actuators],
                  arbiter=arbiter or WinnerTakeAll())

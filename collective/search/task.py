@@ -27,7 +27,7 @@ from typing import Sequence
 
 from collective.arbiter import Arbiter, Cycle
 from collective.body import Body
-from collective.mapping.actuation import ActuatorManagement
+from collective.mapping.actuation import ActuatorManagement, MotionSettling
 from collective.mapping.mapper import MapBuilder
 from collective.mapping.sensing import SensorManagement
 from collective.mapping.task import TASK as MAPPING
@@ -40,11 +40,13 @@ Cell = tuple[int, int]
 
 
 def search_cycle(body: Body, arbiter: Arbiter) -> Cycle[SearchBoard]:
-    """Sensing, the map builder and light sensing; then confirm, avoid, home in and explore
-    through the arbiter (listed in that order, which breaks ties); then actuators."""
-    return Cycle(sensors=[SensorManagement(body), MapBuilder(), LightSensing()],
+    """Settling a motion left unanswered, sensing, the map builder and light sensing; then
+    confirm, avoid, home in and explore through the arbiter (listed in that order, which
+    breaks ties); then actuators."""
+    actuators = ActuatorManagement(body)
+    return Cycle(sensors=[MotionSettling(actuators), SensorManagement(body), MapBuilder(), LightSensing()],
                  behaviors=[Confirm(), Avoid(), HomeIn(), Explore()],
-                 actuators=[ActuatorManagement(body)],
+                 actuators=[actuators],
                  arbiter=arbiter)
 
 
