@@ -74,11 +74,18 @@ def _positive(text: str) -> float:
     return value
 
 
+def _not_negative(text: str) -> float:
+    value = float(text)
+    if not value >= 0:
+        raise argparse.ArgumentTypeError(f"must be 0 or more, got {text}")
+    return value
+
+
 def _at_least_one(text: str) -> int:
     try:
         value = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a whole number of steps, got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be at least 1, got {text}")
     return value
@@ -116,13 +123,15 @@ def _parser(task: Task | None) -> argparse.ArgumentParser:
                          description="Run a simulated team doing a task in a world, show its progress, "
                                      "and report what it did.")
     sim.add_argument("--world", default="office",
-                     help=f"a bundled world ({', '.join(BUNDLED)}) or a .world/.map file (default: office)")
+                     help=f"a bundled world ({', '.join(BUNDLED)}), a .world/.map file (any MovingAI map) or a "
+                          "generated map, KIND:SIDE:SIZE:SEED (rooms:64:7:1; see the README) (default: office)")
     sim.add_argument("--robots", type=int, default=2, help="team size (default: 2)")
     sim.add_argument("--seed", type=int, default=1, help="random seed: same seed, same run (default: 1)")
     sim.add_argument("--noise", choices=sorted(NOISE), default="realistic",
                      help="sensor and motion noise (default: realistic)")
     sim.add_argument("--max-steps", type=int, default=20000,
-                     help="give up once any robot has run this many cycles (over Zenoh, checked every 20 ms)")
+                     help="give up once any robot has run this many cycles (over Zenoh, checked every 20 ms; "
+                          "default: 20000)")
     sim.add_argument("--arbiter", choices=sorted(ARBITERS), default="winner-take-all",
                      help="arbitration strategy (default: winner-take-all, the thesis's)")
     sim.add_argument("--transport", choices=["zenoh", "local"], default=None,
@@ -225,7 +234,8 @@ def _parser(task: Task | None) -> argparse.ArgumentParser:
                             description="Draw what a recording's team knew at a moment, as text and a PNG.")
     mapcmd.add_argument("file", metavar="FILE", help="a recording made by `collective record`")
     mapcmd.add_argument("--png", metavar="OUT", help="also write the picture here")
-    mapcmd.add_argument("--at", type=float, metavar="SECONDS", help="the moment to draw (default: the end)")
+    mapcmd.add_argument("--at", type=_not_negative, metavar="SECONDS",
+                        help="the moment to draw, in seconds from the start (default: the end)")
     _task_flag(mapcmd)
 
     from collective.certs import register as register_certs
@@ -246,26 +256,26 @@ def _parser(task: Task | None) -> argparse.ArgumentParser:
     bsim.add_argument("--world", default="rooms:64:7:1",
                       help="the map for team sizes: a bundled world, a .world/.map file (any MovingAI map) or a "
                            "generated map, KIND:SIDE:SIZE:SEED (default: rooms:64:7:1, like MovingAI's room-64-64-8)")
-    bsim.add_argument("--robots", type=int, action="append", help="team sizes (repeatable; default 1, 4, 16)")
+    bsim.add_argument("--robots", type=_at_least_one, action="append", help="team sizes (repeatable; default 1, 4, 16)")
     bsim.add_argument("--small", default="rooms:32:3:1", help="the small map (default: rooms:32:3:1, 32x32)")
     bsim.add_argument("--large", default="rooms:194:7:1", help="the large map (default: rooms:194:7:1, 194x194)")
-    bsim.add_argument("--map-robots", type=int, default=2, help="team size on the small and large maps (default 2)")
-    bsim.add_argument("--rounds", type=int, default=3, help="missions per case; the median counts (default 3)")
+    bsim.add_argument("--map-robots", type=_at_least_one, default=2, help="team size on the small and large maps (default 2)")
+    bsim.add_argument("--rounds", type=_at_least_one, default=3, help="missions per case; the median counts (default 3)")
     bsim.add_argument("--seconds", type=float, default=1.0, help="how long to run missions for the control cycle")
     bsim.add_argument("--targets", type=int, default=0, metavar="K", help="place K light targets (as sim does)")
     _task_arguments(bsim, task)
     bspeed = bench_sub.add_parser("speedup", help="any task: how much sooner bigger teams finish, over seeds "
                                                   "(steps, not time)")
     bspeed.add_argument("--world", action="append", help="a world (repeatable; default office)")
-    bspeed.add_argument("--robots", type=int, action="append", help="team sizes (repeatable; default 1, 2, 4)")
-    bspeed.add_argument("--seeds", type=int, default=5, help="seeds 1..N (default 5)")
+    bspeed.add_argument("--robots", type=_at_least_one, action="append", help="team sizes (repeatable; default 1, 2, 4)")
+    bspeed.add_argument("--seeds", type=_at_least_one, default=5, help="seeds 1..N (default 5)")
     bspeed.add_argument("--noise", choices=sorted(NOISE), default="realistic",
                         help="sensor and motion noise (default: realistic)")
     bspeed.add_argument("--targets", type=int, default=0, metavar="K",
                         help="place K light targets per seed where a world has none")
     _task_arguments(bspeed, task)
     bring = bench_sub.add_parser("ring", help="token ring latency, rotation, recovery, bytes per hop, RSS")
-    bring.add_argument("--robots", type=int, action="append",
+    bring.add_argument("--robots", type=_at_least_one, action="append",
                        help="team sizes to measure (repeatable; default 2, 4, 8, 16)")
     bring.add_argument("--seconds", type=float, default=2.0, help="how long to watch each ring")
     bring.add_argument("--world", default="rooms:128:7:1",
@@ -276,7 +286,7 @@ def _parser(task: Task | None) -> argparse.ArgumentParser:
     bteam.add_argument("--world", action="append", metavar="NAME|PATH|SPEC",
                        help="a world, map file or generated map (rooms:64:7:1); repeatable "
                             "(default: the bundled worlds, the MovingAI maps in $COLLECTIVE_MOVINGAI, and generated maps)")
-    bteam.add_argument("--robots", type=int, action="append", help="team sizes (repeatable; default 1 2 4 8 16)")
+    bteam.add_argument("--robots", type=_at_least_one, action="append", help="team sizes (repeatable; default 1 2 4 8 16)")
     bteam.add_argument("--noise", choices=["none", "realistic"], default="none", help="sensor and motion noise")
     bteam.add_argument("--seed", type=int, action="append",
                        help="seed of the runs (repeatable: every world and size per seed, and the means over them; "
@@ -343,6 +353,9 @@ def main(argv: list[str] | None = None) -> int:
 
             takes = ", ".join(f"--{o.name}" for o in task.options) or "no options"
             hint = f"; the {task.name} task takes {takes}; known tasks: {', '.join(known_tasks())}"
+        if {"-v", "--verbose"} & set(extra):
+            verbose = f"; -v goes before the subcommand (collective -v {args.command})"
+            hint = verbose if set(extra) <= {"-v", "--verbose"} else hint + verbose
         print(f"{where}: error: unrecognized arguments: {' '.join(extra)}{hint} (see `{where} --help`)",
               file=sys.stderr)
         return 2
@@ -416,6 +429,10 @@ def _sim(args: argparse.Namespace) -> int:
     transport = args.transport or ("local" if args.body == "brainstem" else "zenoh")
     if transport == "local" and (args.kill or args.stop or args.restart):
         print("collective: error: faults need --transport zenoh (processes to kill)", file=sys.stderr)
+        return 2
+    if transport == "local" and args.logs:
+        print("collective: error: --logs keeps the robot processes' logs: it needs --transport zenoh",
+              file=sys.stderr)
         return 2
     if args.body == "brainstem" and transport != "local":
         print("collective: error: --body brainstem runs with --transport local for now", file=sys.stderr)

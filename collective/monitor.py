@@ -156,7 +156,8 @@ def watch(team: str, settings: ZenohSettings, rate: float, seconds: float | None
           out: TextIO = sys.stdout, task: Any = None) -> int:
     """Redraw the team's state ``rate`` times a second, in place, until interrupted; with
     ``png``, the picture of the map as it was at the end is written there too. Joining
-    late (even after the mission), it starts from what the team holds."""
+    late (even after the mission), it starts from what the team holds. Into a file or a
+    pipe (not a terminal) it writes the state once, as it was at the end."""
     from collective.transport.monitoring import joined
 
     stop = stop_on_signals()
@@ -171,15 +172,21 @@ def watch(team: str, settings: ZenohSettings, rate: float, seconds: float | None
     with joined(settings, team, sink, stop, sys.stderr, deadline) as up:
         if not up:
             return 0
-        out.write("\x1b[2J")
+        live = out.isatty()
+        if live:
+            out.write("\x1b[2J")
         while not stop.is_set() and (deadline is None or time.monotonic() < deadline):
-            with lock:
-                frame = view_text(observer)
-            # Home the cursor and overwrite line by line (erasing each line's rest): no
-            # clear between frames, so no flicker.
-            out.write("\x1b[H" + frame.replace("\n", "\x1b[K\n") + "\x1b[K\n\x1b[J")
-            out.flush()
+            if live:
+                with lock:
+                    frame = view_text(observer)
+                # Home the cursor and overwrite line by line (erasing each line's rest): no
+                # clear between frames, so no flicker.
+                out.write("\x1b[H" + frame.replace("\n", "\x1b[K\n") + "\x1b[K\n\x1b[J")
+                out.flush()
             stop.wait(1.0 / rate)
+        if not live:
+            with lock:
+                out.write(view_text(observer) + "\n")
     if png is not None:
         with lock:
             picture = observer.picture(f"team {team}, live: {len(observer.robots)} robots")

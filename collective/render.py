@@ -17,6 +17,8 @@ from collective.grid import EMPTY, FULL, UNKNOWN
 from collective.heading import Heading
 
 Cell = tuple[int, int]
+#: How to get the plotting extra (matplotlib), as the commands that plot say it.
+PLOT_INSTALL = "in the clone, pip install -e '.[plot]'"
 _TEXT = {UNKNOWN: " ", EMPTY: ".", FULL: "#"}
 _ARROWS = "^>v<"
 #: Cell colours: unknown, empty, full.

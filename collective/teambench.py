@@ -12,6 +12,7 @@ Worlds are bundled names, `.world` / MovingAI `.map` paths, or generated ones wr
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import statistics
 import time
@@ -19,6 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterable, Sequence
 
+from collective.render import PLOT_INSTALL
 from collective.sim.report import steps_x_n
 from collective.sim.team import LocalTeam, SimOptions
 from collective.sim.world import BUNDLED, World, WorldError, load_world
@@ -66,23 +68,27 @@ def run_team(world: World, robots: int, seed: int = 1, noise: str = "none", max_
     return team.report(done, time.perf_counter() - t0)
 
 
-def bench_team(worlds: Iterable[str], sizes: Sequence[int] = SIZES, seeds: Sequence[int] = (1,),
-               noise: str = "none", on_run: Callable[[TeamRun], None] | None = None) -> list[TeamRun]:
-    """Every world at every size and seed, each against a one-robot run of the same world
-    and seed (the seed places the robots, so it is a different mission).
+def bench_team(worlds: Iterable[str | World], sizes: Sequence[int] = SIZES, seeds: Sequence[int] = (1,),
+               noise: str = "none", on_run: Callable[[TeamRun], None] | None = None,
+               on_skip: Callable[[str, int], None] | None = None) -> list[TeamRun]:
+    """Every world (a spec, or a world loaded already) at every size and seed, each against
+    a one-robot run of the same world and seed (the seed places the robots, so it is a
+    different mission).
 
-    A size the world has no room to place is left out, with every larger one.
+    A size the world has no room to place is left out, with every larger one (``on_skip``
+    is told the world and the size).
     """
-    loaded = [bench_world(spec) for spec in worlds]
+    loaded = [w if isinstance(w, World) else bench_world(w) for w in worlds]
     runs: list[TeamRun] = []
     for seed in seeds:
         for world in loaded:
-            runs += _bench_world(world, sizes, seed, noise, on_run)
+            runs += _bench_world(world, sizes, seed, noise, on_run, on_skip)
     return runs
 
 
 def _bench_world(world: World, sizes: Sequence[int], seed: int, noise: str,
-                 on_run: Callable[[TeamRun], None] | None) -> list[TeamRun]:
+                 on_run: Callable[[TeamRun], None] | None,
+                 on_skip: Callable[[str, int], None] | None) -> list[TeamRun]:
     """One world at every size, with one seed."""
     runs: list[TeamRun] = []
     solo: int | None = None
@@ -90,6 +96,8 @@ def _bench_world(world: World, sizes: Sequence[int], seed: int, noise: str,
         try:
             r = run_team(world, n, seed, noise)
         except WorldError:
+            if on_skip is not None:
+                on_skip(world.name, n)
             break  # no room along the outer wall for this many robots, nor for more
         if n == 1:
             solo = int(r["steps"])
@@ -175,16 +183,21 @@ def run_bench(worlds: list[str] | None, sizes: list[int] | None, noise: str, see
 
     if png is not None:
         _check_writable(Path(png))
+        if importlib.util.find_spec("matplotlib") is None:  # before the runs, not after them
+            print(f"collective: error: the plot needs matplotlib ({PLOT_INSTALL})", file=sys.stderr)
+            return 2
+    loaded = [bench_world(spec) for spec in worlds or default_worlds()]  # a bad world: its error, no table
+
+    def skipped(world: str, n: int) -> None:
+        print(f"{world}: no room along its outer wall for {n} robots; left out, with larger teams",
+              file=sys.stderr, flush=True)
+
     print(HEADER, flush=True)
-    runs = bench_team(worlds or default_worlds(), sorted(set(sizes or SIZES)), list(dict.fromkeys(seeds or [1])),
-                      noise, on_run=lambda r: print(row(r), flush=True))
+    runs = bench_team(loaded, sorted(set(sizes or SIZES)), list(dict.fromkeys(seeds or [1])), noise,
+                      on_run=lambda r: print(row(r), flush=True), on_skip=skipped)
     print("\n".join(summary(runs)))
     if png is not None and runs:
-        try:
-            print(f"plot written to {plot(runs, Path(png))}")
-        except ImportError:
-            print("collective: error: the plot needs matplotlib (pip install 'collective[plot]')", file=sys.stderr)
-            return 2
+        print(f"plot written to {plot(runs, Path(png))}")
     return 0
 
 

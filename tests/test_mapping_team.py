@@ -154,7 +154,15 @@ def test_bench_team_prints_the_table_and_plots_the_ratio(tmp_path, capsys):
                                              ("rooms-32-7-s1", "1"), ("rooms-32-7-s1", "2")]
     assert all(r[4] == "1.00" for r in rows if r[1] == "1") and "mean over 2 worlds,  2 robots" in text
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert main(["bench", "team", "--world", "rooms:32:7"]) == 2  # a clear error, not a traceback
+    capsys.readouterr()
+    assert main(["bench", "team", "--world", "tabletop", "--world", "rooms:32:7"]) == 2  # a clear error,
+    said = capsys.readouterr()
+    assert said.out == "" and "rooms:32:7" in said.err  # before any run or table
+    # A size the world has no room for is left out, and the user is told so.
+    assert main(["bench", "team", "--world", "tabletop", "--robots", "1", "--robots", "99"]) == 0
+    said = capsys.readouterr()
+    assert [line.split()[1] for line in said.out.splitlines() if line.startswith("tabletop")] == ["1"]
+    assert "tabletop: no room along its outer wall for 99 robots" in said.err
 
 
 def test_bench_team_over_seeds_runs_each_seed_and_averages_them(capsys):

@@ -108,10 +108,12 @@ def kick(net: Net) -> None:
 def test_the_token_goes_round_and_everyone_publishes_in_turn():
     net = Net(["r1", "r2", "r3"])
     kick(net)
+    # A team starting has lost no token: the first one is issued, and said so as such.
+    issued = [line for line in net.logs if "issuing" in line]
+    assert len(issued) == 1 and issued[0].startswith("r1: no token yet: issuing the first, epoch "), net.logs
     assert min(net.turns().values()) > 20
     assert {n for n, _ in net.published} == {"r1", "r2", "r3"}
     assert len(net.holders()) == 1
-    assert any("issuing a new one, epoch" in line for line in net.logs)
     hops = net.rings["r1"].stats.hops
     assert hops and max(hops) < HOP
 

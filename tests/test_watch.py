@@ -56,3 +56,25 @@ def test_watch_draws_the_team_in_a_terminal():
     assert set(lines) == {"r1", "r2"}, pane
     assert all(" yes " in line for line in lines.values()), pane
     assert any("recognition" in line or "mapping" in line for line in lines.values()), pane
+
+
+def test_watch_into_a_file_writes_the_state_once_as_plain_text():
+    endpoint = free_endpoint()
+    team = ZenohTeam(SimOptions(load_world(str(MOVINGAI / "room-32-32-4.map")), 2, 1, "realistic"), endpoint)
+    runner = threading.Thread(target=team.run)
+    runner.start()
+    try:
+        watch = subprocess.Popen([sys.executable, "-m", "collective", "watch", "--connect", endpoint,
+                                  "--seconds", "4"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                 start_new_session=True)
+        try:
+            out, err = watch.communicate(timeout=60)
+        finally:
+            if watch.poll() is None:
+                os.killpg(watch.pid, 9)
+                watch.wait()
+    finally:
+        runner.join(timeout=120)
+    assert watch.returncode == 0, err
+    assert "\x1b" not in out  # no terminal codes in a file
+    assert out.count("token: ") == 1 and sum(line.count("#") >= 5 for line in out.splitlines()) >= 5, out

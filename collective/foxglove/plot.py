@@ -16,7 +16,7 @@ from typing import Any, Iterator
 from collective.foxglove.channels import ATTENTION, ROBOT_STATE, SAMPLE, TEAM_STATE, TeamChannels
 from collective.foxglove.mcap_file import MAGIC, read_logged
 from collective.recording import read as read_rec
-from collective.render import ROBOT_COLOURS
+from collective.render import PLOT_INSTALL, ROBOT_COLOURS
 
 Series = list[tuple[float, Any]]
 
@@ -104,7 +104,7 @@ def draw(line: Timeline, png: Path, robot: str | None = None, source: str = "") 
     try:
         from matplotlib.figure import Figure
     except ImportError:
-        raise PlotError("collective plot needs matplotlib: pip install 'collective[plot]'") from None
+        raise PlotError(f"collective plot needs matplotlib: {PLOT_INSTALL}") from None
     robots = line.robots()
     robot = robot or next(iter(sorted(line.ratings)), None)
     if robot is not None and robot not in robots:
