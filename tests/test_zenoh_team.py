@@ -183,12 +183,11 @@ def test_a_motion_answered_too_late_is_made_once_and_settled_before_the_next_rea
     service = WorldService(world, world.starts[:1], ["r1"], NOISE["none"], 1)
     physics = service.physics
     timeout = 0.2
-    slow_until = [0.0]  # forward replies wait until then (the motion itself is made at once)
+    slow_until = {"forward": 0.0, "compass": 0.0}  # replies wait until then (the request is served at once)
 
     def handle(robot: str, op: str, args: dict) -> object:
         result = service.handle(robot, op, args)
-        if op == "forward":
-            time.sleep(max(0.0, slow_until[0] - time.monotonic()))
+        time.sleep(max(0.0, slow_until.get(op, 0.0) - time.monotonic()))
         return result
 
     endpoint = free_endpoint()
@@ -204,13 +203,13 @@ def test_a_motion_answered_too_late_is_made_once_and_settled_before_the_next_rea
         sensing, actuators = SensorManagement(body), ActuatorManagement(body)
         sensing.run(board)
         # Every try of this forward goes unanswered in time; the world made it on the first.
-        slow_until[0] = time.monotonic() + MOTION_TRIES * timeout + 0.5
+        slow_until["forward"] = time.monotonic() + MOTION_TRIES * timeout + 0.5
         board.blackboard.put("motion", "forward", "test")
         with pytest.raises(BodyTimeout):
             actuators.run(board)
         moved = physics.cells[0]
         assert moved != (x, y) and board.pose[:2] == (x, y)  # the body moved, the pose does not know
-        time.sleep(max(0.0, slow_until[0] - time.monotonic()) + 0.1)
+        time.sleep(max(0.0, slow_until["forward"] - time.monotonic()) + 0.1)
         actuators.settle(board)  # the next cycle, before it reads: asked again under its id
         assert board.pose[:2] == moved == physics.cells[0]  # made once, and now believed
         assert body.settle() is None and actuators.unsettled is None
@@ -218,6 +217,16 @@ def test_a_motion_answered_too_late_is_made_once_and_settled_before_the_next_rea
         board.blackboard.put("motion", "forward", "test")
         actuators.run(board)  # a new motion, a new id: a new move
         assert physics.cells[0] != moved and board.pose[:2] == physics.cells[0]
+        # A turn answered, and the compass after it not: the heading is settled by the compass.
+        sensing.run(board)
+        slow_until["compass"] = time.monotonic() + timeout + 0.5
+        board.blackboard.put("motion", "right", "test")
+        with pytest.raises(BodyTimeout):
+            actuators.run(board)
+        assert physics.headings[0] is Heading.EAST and board.pose[2] is Heading.NORTH
+        time.sleep(max(0.0, slow_until["compass"] - time.monotonic()) + 0.1)
+        actuators.settle(board)
+        assert board.pose[2] is Heading.EAST and actuators.unsettled is None
         # A motion the world never heard of (it was gone) is made when it is settled.
         server.close()
         with pytest.raises(BodyTimeout):
@@ -230,8 +239,8 @@ def test_a_motion_answered_too_late_is_made_once_and_settled_before_the_next_rea
                 break
             except BodyTimeout:
                 assert time.monotonic() < deadline
-        assert settled is not None and settled.ok and physics.headings[0] is Heading.EAST
+        assert settled is not None and settled.ok and physics.headings[0] is Heading.SOUTH
         with pytest.raises(BodyRefused):
             body.forward("sideways")  # answered, with a refusal: not made, so nothing to settle
-        assert body.settle() is None and physics.headings[0] is Heading.EAST
+        assert body.settle() is None and physics.headings[0] is Heading.SOUTH
         server.close()

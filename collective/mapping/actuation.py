@@ -5,9 +5,10 @@ into a full cell or a teammate (the thesis threw up an error; so do we, on the b
 ``error``) and checks a turn against the compass before believing it.
 
 A motion whose answer never came (a body behind a network that gave up waiting) may
-still have been made. The pose stays as it was, and the next cycle settles the motion
-before it reads a sensor (:class:`MotionSettling`, first of the cycle): the body says
-how it went, and the pose follows, so the robot never maps from where it is not.
+still have been made; so may a turn whose compass did not answer after it. The pose
+stays as it was, and the next cycle settles the motion before it reads a sensor
+(:class:`MotionSettling`, first of the cycle): the body says how it went (or the compass
+where the robot faces), and the pose follows, so the robot never maps from where it is not.
 """
 
 from __future__ import annotations
@@ -30,8 +31,10 @@ class ActuatorManagement:
     def __init__(self, body: Body) -> None:
         self.body = body
         self.pulses = 0
-        #: A motion the body gave up waiting for, and the pose it started from.
-        self.unsettled: tuple[str, tuple[int, int, Heading]] | None = None
+        #: A motion not yet brought into the pose: the motion, the pose it started from,
+        #: and how it went (``None``: the body gave up waiting to hear; else a turn whose
+        #: compass did not answer after it).
+        self.unsettled: tuple[str, tuple[int, int, Heading], MoveResult | None] | None = None
 
     def run(self, board: MappingBoard) -> None:
         bb = board.blackboard
@@ -49,30 +52,33 @@ class ActuatorManagement:
         try:
             result = self.body.forward(bb.read("anchor")) if motion == "forward" else self.body.turn(TURNS[motion])
         except BodyError:
-            self.unsettled = (motion, board.pose)
+            self.unsettled = (motion, board.pose, None)
             raise
         self._made(board, motion, (x, y, heading), result)
 
     def settle(self, board: MappingBoard) -> None:
         """Learn how an unsettled motion went, from a body that can tell (its ``settle``),
-        and move the pose accordingly; raises :class:`BodyError` while the body cannot
-        answer (the motion stays unsettled). A body that cannot tell leaves the pose."""
+        or, for a turn that was answered, from the compass, and move the pose accordingly;
+        raises :class:`BodyError` while the body cannot answer (the motion stays
+        unsettled). A body that cannot tell leaves the pose."""
         if self.unsettled is None:
             return
-        motion, pose = self.unsettled
-        ask = getattr(self.body, "settle", None)
-        result = ask() if ask is not None else None
+        motion, pose, result = self.unsettled
+        if result is None:
+            ask = getattr(self.body, "settle", None)
+            result = ask() if ask is not None else None
+            if result is not None:
+                log.warning("%s: the %s asked for in an earlier cycle was answered: %s", board.robot, motion,
+                            "made" if result.ok else f"not made ({result.detail})")
         self.unsettled = None
         if result is not None:
-            log.info("%s: the %s asked for in an earlier cycle was answered: %s", board.robot, motion,
-                     "made" if result.ok else f"not made ({result.detail})")
             self._made(board, motion, pose, result)
 
     def _made(self, board: MappingBoard, motion: str, pose: tuple[int, int, Heading], result: MoveResult) -> None:
         """Bring the pose up to date with how ``motion``, begun at ``pose``, went."""
         x, y, heading = pose
-        self.pulses += result.pulses
         if motion == "forward":
+            self.pulses += result.pulses
             if not result.ok:
                 self._error(board, f"forward failed: {result.detail}")
                 return
@@ -80,7 +86,12 @@ class ActuatorManagement:
             board.set_pose(nx, ny, heading, self.name)
             return
         expected = heading.right() if motion == "right" else heading.left()
-        measured = Heading.from_degrees(self.body.compass())
+        try:
+            measured = Heading.from_degrees(self.body.compass())
+        except BodyError:
+            self.unsettled = (motion, pose, result)  # turned (or not): the compass tells next cycle
+            raise
+        self.pulses += result.pulses
         if not result.ok or measured is not expected:
             self._error(board, f"turn {motion} ended facing {measured.name}, not {expected.name}"
                                + (f": {result.detail}" if result.detail else ""))
