@@ -232,8 +232,8 @@ def test_watch_task_search_shows_sightings_and_confirmed_targets(tmp_path):
     finally:
         runner.join(timeout=120)
     assert watch.returncode == 0, watch.stderr
-    frame = watch.stdout.split("\x1b[H")[-1]
-    drawn, _, status = frame.partition("\n\x1b[K\n")
+    frame = watch.stdout.split("map written to")[0]  # into a pipe: the state once, at the end
+    drawn, _, status = frame.partition("\n\n")
     # Seen from outside, the world is unknown: the marks are sightings, then confirmed targets.
     assert MARK_TEXT[1] in drawn, frame
     assert "rejected: 0" in status, status

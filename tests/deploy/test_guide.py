@@ -75,7 +75,7 @@ def test_the_one_machine_tls_team_of_the_guide_runs_and_an_impostor_is_refused(t
                 run = subprocess.run(argv, cwd=work, capture_output=True, text=True, timeout=60)
                 assert run.returncode == 0, (line, run.stderr)
         assert watch is not None and watch.returncode == 0, watch and watch.stderr
-        frame = watch.stdout.split("\x1b[H")[-2]  # the last whole frame before the picture line
+        frame = watch.stdout.split("map written to")[0]  # into a pipe: the state once, at the end
         for robot in ("r1", "r2", "r3"):
             assert re.search(rf"^{robot} +yes ", frame, re.M), frame
         assert "token: r" in frame and frame.count("#") > 50, frame
