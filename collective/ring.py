@@ -349,8 +349,7 @@ class Ring:
             # The lowest live robot issues a new token; the next ones wait one more loss
             # timeout each, in case the lowest is hung rather than dead.
             if silence >= (self._live_position(now) + 1) * self.loss_timeout:
-                # Before any token was heard (a team starting), none was lost: the first is issued.
-                return self._issue(now, have, own_seq, "token lost" if self.newest[0] else "no token yet")
+                return self._issue(now, have, own_seq, "token lost")
         if self.holding is not None and not self.fetching and \
                 (own_seq > self.published or now - self.held_since >= self.idle_hold):
             # Something new to publish, or held long enough: pass it on. Alone in the
@@ -402,8 +401,9 @@ class Ring:
         # have missed, so its token is never taken for a stale one.
         epoch = max(self.newest[0] + 1, int(now * 1000))
         token = Token(self.team, epoch, 1, self.me, self.order, dict(have))
-        return [Log(f"{why}: issuing {'a new one' if self.newest[0] else 'the first'}, epoch {token.epoch}"),
-                *self.receive(token, now, have, own_seq)]
+        # Before any token was heard (a team starting), none was lost: the first is issued.
+        said = f"{why}: issuing a new one" if self.newest[0] else "no token yet: issuing the first"
+        return [Log(f"{said}, epoch {token.epoch}"), *self.receive(token, now, have, own_seq)]
 
     def _note(self, rank: tuple[int, int, str]) -> None:
         if rank > self.newest:

@@ -18,7 +18,7 @@ import statistics
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Iterable, Sequence
+from typing import Callable, Sequence
 
 from collective.render import PLOT_INSTALL
 from collective.sim.report import steps_x_n
@@ -68,20 +68,19 @@ def run_team(world: World, robots: int, seed: int = 1, noise: str = "none", max_
     return team.report(done, time.perf_counter() - t0)
 
 
-def bench_team(worlds: Iterable[str | World], sizes: Sequence[int] = SIZES, seeds: Sequence[int] = (1,),
+def bench_team(worlds: Sequence[World], sizes: Sequence[int] = SIZES, seeds: Sequence[int] = (1,),
                noise: str = "none", on_run: Callable[[TeamRun], None] | None = None,
                on_skip: Callable[[str, int], None] | None = None) -> list[TeamRun]:
-    """Every world (a spec, or a world loaded already) at every size and seed, each against
+    """Every world (loaded with :func:`bench_world`) at every size and seed, each against
     a one-robot run of the same world and seed (the seed places the robots, so it is a
     different mission).
 
     A size the world has no room to place is left out, with every larger one (``on_skip``
     is told the world and the size).
     """
-    loaded = [w if isinstance(w, World) else bench_world(w) for w in worlds]
     runs: list[TeamRun] = []
     for seed in seeds:
-        for world in loaded:
+        for world in worlds:
             runs += _bench_world(world, sizes, seed, noise, on_run, on_skip)
     return runs
 

@@ -42,7 +42,7 @@ class ActuatorManagement:
         bb.update("last_motion", motion, self.name)
         if motion is None:
             return
-        x, y, heading = board.pose
+        pose = x, y, heading = board.pose
         if motion == "forward" and not board.side_free("front"):
             self._error(board, f"refused to drive into the occupied cell {step((x, y), heading)}")
             return
@@ -52,9 +52,9 @@ class ActuatorManagement:
         try:
             result = self.body.forward(bb.read("anchor")) if motion == "forward" else self.body.turn(TURNS[motion])
         except BodyError:
-            self.unsettled = (motion, board.pose, None)
+            self.unsettled = (motion, pose, None)
             raise
-        self._made(board, motion, (x, y, heading), result)
+        self._made(board, motion, pose, result)
 
     def settle(self, board: MappingBoard) -> None:
         """Learn how an unsettled motion went, from a body that can tell (its ``settle``),
