@@ -12,10 +12,14 @@ from PIL import Image
 from collective.sim.zenoh_team import free_endpoint
 
 
-def collective(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
+def command() -> list[str]:
+    """How to start `collective`: its script beside the interpreter, or the module."""
     script = Path(sys.executable).with_name("collective")
-    command = [str(script)] if script.exists() else [sys.executable, "-m", "collective"]
-    return subprocess.run([*command, *args], capture_output=True, text=True, timeout=timeout)
+    return [str(script)] if script.exists() else [sys.executable, "-m", "collective"]
+
+
+def collective(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
+    return subprocess.run([*command(), *args], capture_output=True, text=True, timeout=timeout)
 
 
 def test_sim_prints_map_summary_and_json_report_last(tmp_path):
@@ -94,11 +98,9 @@ def test_bench_sim_prints_figures():
 
 def test_a_reader_that_goes_away_ends_the_command_quietly():
     # `collective sim ... | head`: the pipe's reader is gone before the map is printed.
-    script = Path(sys.executable).with_name("collective")
-    command = [str(script)] if script.exists() else [sys.executable, "-m", "collective"]
     read, write = os.pipe()
     os.close(read)
-    proc = subprocess.Popen([*command, "sim", "--transport", "local", "--world", "tabletop", "--noise", "none"],
+    proc = subprocess.Popen([*command(), "sim", "--transport", "local", "--world", "tabletop", "--noise", "none"],
                             stdout=write, stderr=subprocess.PIPE, text=True, start_new_session=True)
     os.close(write)
     try:
