@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 
 from collective.grid import EMPTY, FULL, UNKNOWN, OccupancyGrid
 from collective.heading import Heading, step
-from collective.mapping.coordination import DRIFT, GAIN, Claim, bound_beyond, choose, worth
+from collective.mapping.coordination import DRIFT, GAIN, RIVAL_COST, Claim, bound_beyond, choose, value
 from collective.mapping.frontier import Planner, is_stand
 
 
@@ -94,10 +94,10 @@ def test_a_stand_sees_the_unknown_along_a_row_and_not_through_a_body():
     assert 5 not in xs.tolist() and 9 in xs.tolist()
 
 
-def _far_unknown(seed: int) -> tuple[np.ndarray, list[Claim]]:
+def _far_unknown(seed: int) -> tuple[np.ndarray, list[Claim], np.ndarray]:
     """A 40x44 floor with scattered walls, known but for a few unknown patches (its stands
-    are few and mostly far from the middle, where the search starts), and teammates'
-    claims beside some of the patches."""
+    are few and mostly far from the middle, where the search starts), teammates' claims
+    beside some of the patches, and teammates (rivals) here and there."""
     rng = np.random.default_rng(seed)
     cells = np.where(rng.random((40, 44)) < 0.15, FULL, EMPTY).astype(np.int8)
     claims = []
@@ -106,7 +106,8 @@ def _far_unknown(seed: int) -> tuple[np.ndarray, list[Claim]]:
         cells[y:y + 3, x:x + 3] = UNKNOWN
         if rng.random() < 0.7:
             claims.append(Claim(f"r{k + 2}", (x + int(rng.integers(-2, 5)), y - 1), int(rng.integers(0, 40))))
-    return cells, claims
+    rivals = np.stack([rng.integers(0, 44, 4), rng.integers(0, 40, 4)], axis=1)[:int(rng.integers(0, 5))]
+    return cells, claims, rivals
 
 
 @settings(max_examples=80, deadline=None, derandomize=True, database=None)
@@ -116,23 +117,23 @@ def test_a_choice_that_stops_searching_early_is_as_good_as_searching_everything(
     stand worth as much as the best of a search of the whole map, finds none only when
     that search finds none worth anything, and says nothing is left only when it
     reaches no stand at all."""
-    cells, claims = world
+    cells, claims, rivals = world
     here = (20, 20)
     cells[here[1], here[0]] = EMPTY
     view = grid_of(cells)
-    got = choose(Planner(sight=1), view, here, heading, "r1", claims)
+    got = choose(Planner(sight=1), view, here, heading, "r1", claims, rivals=rivals)
     whole = Planner(sight=1).reach(view, here, heading, 10 ** 4)
     assert whole.complete
     xs, ys, steps = whole.reached_stands()
-    value = np.where((u := worth(xs, ys, steps, claims, "r1")) > 0, GAIN * u - steps, -np.inf)
-    best = value.max(initial=-np.inf)
+    values = value(xs, ys, steps, claims, rivals, "r1")
+    best = values.max(initial=-np.inf)
     if got.target is None:
         assert best == -np.inf
         if not got.standby:  # "nothing is left": a whole-map search reaches no stand either
             assert len(xs) == 0
     else:
         i = next(k for k in range(len(xs)) if (xs[k], ys[k]) == got.target)
-        assert value[i] == best
+        assert values[i] == best
         assert len(got.path) <= steps[i]  # the path to it is a quickest one (turns are not cells)
 
 
@@ -148,6 +149,27 @@ def test_a_stand_beyond_the_search_is_bounded_by_its_distance_and_the_claims_tha
     assert best(5, sure)[0] == -np.inf
     unsure = [Claim("r2", (30, 1), 35)]  # might come after us: not counted
     assert best(5, unsure)[0] == GAIN - 30
+    # A teammate 20 cells from the stand is surely nearer than our thirty; one 31 away may not be.
+    nearer, farther = np.array([[30, 20]]), np.array([[30, 31]])
+    assert bound_beyond(xs, ys, (0, 0), 5, [], nearer)[0][0] == GAIN - 30 - RIVAL_COST
+    assert bound_beyond(xs, ys, (0, 0), 5, [], farther)[0][0] == GAIN - 30
+
+
+def test_a_robot_leaves_the_nearer_stand_to_a_teammate_nearer_to_it_and_fans_out():
+    """A corridor unknown at both ends: the east stand is nearer (ahead), but a teammate
+    in an alcove is nearer to it, wherever that teammate is going; the robot turns west,
+    to the stand it is the nearest robot to. Counting no rivals, it goes east."""
+    cells = np.full((4, 16), FULL, dtype=np.int8)
+    cells[1, 1:15] = EMPTY
+    cells[2, 13] = EMPTY  # an alcove off the corridor, where the teammate is
+    cells[1, 0] = cells[1, 15] = UNKNOWN  # stands (1, 1) and (14, 1)
+    view = grid_of(cells)
+    alone = choose(Planner(sight=1), view, (9, 1), Heading.EAST, "r1", [], blocked={(13, 2)})
+    assert alone.target == (14, 1)
+    mate = np.array([[13, 2]])  # 2 cells from the east stand; the robot needs 5 cycles
+    fanned = choose(Planner(sight=1), view, (9, 1), Heading.EAST, "r1", [], blocked={(13, 2)}, rivals=mate)
+    assert fanned.target == (1, 1)
+    assert fanned.path[-1] == (1, 1) and len(fanned.path) == 8
 
 
 def test_a_robot_standing_by_is_given_the_first_cells_toward_the_nearest_stand():

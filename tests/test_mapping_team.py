@@ -268,8 +268,9 @@ def test_a_robot_standing_by_drifts_along_the_way_its_look_left_then_holds_still
     """The drift cells a standby choice carries are driven, and only those."""
     _, robot, rec = _standing_by()
     board = robot.board
-    ahead = next(c for h in Heading if board.map.view.get(*(c := step(board.cell, h))) == EMPTY
-                 and board.teammate_at(c) is None)
+    ahead = next(c for side in ("front", "left", "right", "back")
+                 if board.side_state(side) == "free" and board.teammate_at(c := step(board.cell, board.heading.relative(side))) is None
+                 and board.map.view.get(*c) == EMPTY)
     monkeypatch.setattr(recognition, "choose", lambda *a, **k: Choice(None, [ahead], standby=True))
     monkeypatch.setattr(rec, "_may_pay", lambda board: True)  # it looks again at once
     rec._seen_claims = set()

@@ -11,6 +11,12 @@ takes each pocket, and a farther one that had claimed it gives it up when it see
 nearer robot's claim. Only live teammates' claims count (``team/alive``), so the claims
 of a dead or silent robot lapse with its liveliness.
 
+A stand also loses :data:`RIVAL_COST` for each working teammate that may be nearer to
+it than the robot, wherever that teammate is going, after Bautin, Simonin and
+Charpillet (2012, "MinPos: a novel frontier allocation algorithm for multi-robot
+exploration"): a robot prefers the frontiers it is the nearest robot to, so a team fans
+out over the map instead of every robot taking the stand nearest to itself.
+
 When every reachable stand is somebody else's, the robot stands by: it drives a few
 cells toward the nearest of them (:data:`DRIFT`), then holds still, not done, and
 looks again when the claims change (the end-game: the robot nearest each
@@ -29,17 +35,19 @@ from collective.heading import Heading, step
 from collective.mapping.frontier import Planner, Reach
 
 Cell = tuple[int, int]
+#: No teammate's cell: a (0, 2) array of them.
+NO_RIVALS = np.zeros((0, 2), dtype=int)
 #: A stand this close (Manhattan) to a better claim is that claimant's business.
 CLAIM_NEAR = 3
 #: Beyond CLAIM_NEAR the discount falls linearly, to nothing at this distance.
 CLAIM_FAR = 10
-#: What an undiscounted stand is worth, in steps of travel. Eight rather than ten: over
-#: the team bench worlds (README, "Coordinated exploration") sixteen robots took 2% fewer
-#: steps on average over three seeds, four and eight as many or fewer (over seeds 1-10,
-#: 1.285 of one robot's steps x N against 1.292 for ten and 1.305 for six); seven
-#: measured worse (3-7%), since a utility in sevenths times seven ties with whole step
-#: counts.
-GAIN = 8
+#: What an undiscounted stand is worth, in steps of travel. Six: with the rivals' cost
+#: below, ``collective bench team --noise none`` on the set of docs/scaling.md (seeds
+#: 1-10) gave 1.059, 1.148 and 1.237 of one robot's steps x N for 4, 8 and 16 robots,
+#: against 1.066, 1.150 and 1.240 with eight. Without that cost eight measured best
+#: (ten and six were worse at sixteen robots); seven measured worse (3-7%), since a
+#: utility in sevenths times seven ties with whole step counts.
+GAIN = 6
 #: The first search is a numpy wave this many cycles out, stopping at the first stand
 #: (most frontiers are a few cells away); then graph searches of a radius growing
 #: SEARCH_GROWTH-fold from SEARCH_FROM, until no farther stand can do better (doubling:
@@ -55,6 +63,10 @@ SEARCH_GROWTH = 2
 #: 1.285 over seeds 1-10 (1.295 holding still); fewer robots seldom stand by, and took
 #: about the same steps.
 DRIFT = 3
+#: What a stand loses, in steps of travel, for each working teammate that may be nearer
+#: to it: one whose Manhattan distance to it (the fewest cycles its way could take) is
+#: less than the robot's cycles there.
+RIVAL_COST = 24
 #: A claim's discount runs over this many cells, in whole sevenths.
 _SPAN = CLAIM_FAR - CLAIM_NEAR
 
@@ -114,8 +126,27 @@ def worth(xs: np.ndarray, ys: np.ndarray, steps: np.ndarray, claims: Sequence[Cl
     return np.maximum(_SPAN - (_discounts(xs, ys, claims) * beats).sum(axis=1), 0) / _SPAN
 
 
+def rivals_nearer(xs: np.ndarray, ys: np.ndarray, steps: np.ndarray, rivals: np.ndarray) -> np.ndarray:
+    """Per stand, how many of the teammates at ``rivals`` (cells, one a row) may get there
+    in fewer than ``steps`` cycles: their Manhattan distance to it is less."""
+    if not len(rivals):
+        return np.zeros(len(xs), dtype=int)
+    near = np.abs(xs[:, None] - rivals[:, 0]) + np.abs(ys[:, None] - rivals[:, 1])
+    return (near < steps[:, None]).sum(axis=1)
+
+
+def value(xs: np.ndarray, ys: np.ndarray, steps: np.ndarray, claims: Sequence[Claim], rivals: np.ndarray,
+          robot: str) -> np.ndarray:
+    """What going for each stand is worth to ``robot``, which would get there in ``steps``,
+    in steps of travel: its utility less the cycles there and :data:`RIVAL_COST` per
+    teammate that may be nearer (``-inf``: a teammate's claim takes it all)."""
+    utility = worth(xs, ys, steps, claims, robot)
+    return np.where(utility > 0, GAIN * utility - steps - RIVAL_COST * rivals_nearer(xs, ys, steps, rivals),
+                    -np.inf)
+
+
 def bound_beyond(xs: np.ndarray, ys: np.ndarray, here: Cell, farther: int,
-                 claims: Sequence[Claim]) -> tuple[np.ndarray, np.ndarray]:
+                 claims: Sequence[Claim], rivals: np.ndarray = NO_RIVALS) -> tuple[np.ndarray, np.ndarray]:
     """The most (utility minus cost, as :func:`choose` counts it) each of the stands
     ``xs``, ``ys`` could be worth to a robot at ``here``, if each is more than ``farther``
     cycles away (``-inf``: nothing), and the fewest cycles each can take.
@@ -125,14 +156,16 @@ def bound_beyond(xs: np.ndarray, ys: np.ndarray, here: Cell, farther: int,
     real way, so its discount is certain. This bound lets a search stop as soon as no
     stand beyond it can do better, instead of growing to the whole map, skip radii that
     reach no stand that could, and lets a robot whose every stand is surely a teammate's
-    stand by without searching at all.
+    stand by without searching at all. So is a teammate nearer than that fewest: it is
+    nearer than the robot's real way.
     """
     low = np.maximum(np.abs(xs - here[0]) + np.abs(ys - here[1]), farther + 1)
     utility = np.full(len(xs), float(_SPAN))
     if claims:
         sure = np.array([c.steps for c in claims]) < low[:, None]
         utility -= (_discounts(xs, ys, claims) * sure).sum(axis=1)
-    return np.where(utility > 0, GAIN * utility / _SPAN - low, -np.inf), low
+    most = GAIN * utility / _SPAN - low - RIVAL_COST * rivals_nearer(xs, ys, low, rivals)
+    return np.where(utility > 0, most, -np.inf), low
 
 
 @dataclass
@@ -156,16 +189,17 @@ def _stand_by(found: Reach, xs: np.ndarray, ys: np.ndarray, steps: np.ndarray) -
 
 
 def choose(planner: Planner, view: OccupancyGrid, here: Cell, heading: Heading, robot: str,
-           claims: Sequence[Claim], blocked: Collection[Cell] = ()) -> Choice:
-    """The stand of highest worth minus distance, searching no farther than it must.
+           claims: Sequence[Claim], blocked: Collection[Cell] = (), rivals: np.ndarray = NO_RIVALS) -> Choice:
+    """The stand of highest :func:`value`, searching no farther than it must; ``rivals``
+    are the working teammates' cells.
 
     A stand with nothing discounting it one cycle away (ahead), or two (beside), is the
     best there can be: it is taken without a search, as after most sonar readings.
     """
     for side, cycles in ((heading, 1), (heading.left(), 2), (heading.right(), 2)):
         cell = step(here, side)
-        if view.get(*cell) == EMPTY and planner.is_stand(view, cell, blocked) \
-                and worth(np.array([cell[0]]), np.array([cell[1]]), np.array([float(cycles)]), claims, robot)[0] >= 1:
+        if view.get(*cell) == EMPTY and planner.is_stand(view, cell, blocked) and value(
+                np.array([cell[0]]), np.array([cell[1]]), np.array([cycles]), claims, rivals, robot)[0] >= GAIN - cycles:
             return Choice(cell, [cell])
     stands: tuple[np.ndarray, np.ndarray] | None = None  # every stand of the map, when first needed
     limit = SEARCH_FROM
@@ -174,11 +208,10 @@ def choose(planner: Planner, view: OccupancyGrid, here: Cell, heading: Heading, 
         xs, ys, steps = found.reached_stands()
         target, best = None, -np.inf
         if len(xs):
-            utility = worth(xs, ys, steps, claims, robot)
-            value = np.where(utility > 0, GAIN * utility - steps, -np.inf)
-            i = int(np.argmax(value))
-            if value[i] > -np.inf:
-                target, best = (int(xs[i]), int(ys[i])), value[i]
+            values = value(xs, ys, steps, claims, rivals, robot)
+            i = int(np.argmax(values))
+            if values[i] > -np.inf:
+                target, best = (int(xs[i]), int(ys[i])), values[i]
         if found.complete:
             return Choice(target, found.path(target)) if target else _stand_by(found, xs, ys, steps)
         if target is not None and best >= GAIN - found.limit - 1:
@@ -186,7 +219,7 @@ def choose(planner: Planner, view: OccupancyGrid, here: Cell, heading: Heading, 
         if stands is None:
             stands = planner.stands(view)
         far = ~found.reached(*stands)
-        bound, low = bound_beyond(stands[0][far], stands[1][far], here, found.limit, claims)
+        bound, low = bound_beyond(stands[0][far], stands[1][far], here, found.limit, claims, rivals)
         better = bound > best
         if not better.any():
             if target is not None:

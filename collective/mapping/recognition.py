@@ -12,6 +12,8 @@ Where to go comes from the task's phases, all on the board as ``mode``:
   teammate holds or has driven through (the robots have met: each has its share of
   the perimeter) or its own starting cell (the loop is closed), or when it makes a
   choice it made before, in the same cell facing the same way (a loop round a pillar).
+  In a big team only some robots start with a pass (:data:`PERIMETER_SHARED_FROM`);
+  the others start exploring.
 * ``explore``: both exceptions of chapter 5. Head for unknown area, coordinated with
   the team through ``claim`` entries (:mod:`collective.mapping.coordination`); that
   covers limited range, an open area the sonar could not see across. Arriving beside a
@@ -49,6 +51,16 @@ STANDBY_LOOK = 24
 PATIENCE = 3
 #: Turns in a row, without moving, after which the robot is boxed in.
 MAX_TURNS_IN_PLACE = 4
+#: In a team of at least PERIMETER_SHARED_FROM robots only every PERIMETER_EVERY-th one
+#: (by its place in the team) starts with a perimeter pass; the others head for the
+#: unknown from the start. Split sixteen ways, the outer wall keeps every robot on the
+#: edge of the map while its middle waits; with ``collective bench team --noise none``
+#: on the set of docs/scaling.md (seeds 1-10), sixteen robots took 1.237 of one robot's
+#: steps x N with every fourth on the perimeter, against 1.289 with all of them.
+#: Eight robots gained nothing (the mazes, where following walls is the exploration,
+#: lost 6% with every second one).
+PERIMETER_SHARED_FROM = 16
+PERIMETER_EVERY = 4
 OTHER = {"left": "right", "right": "left"}
 
 
@@ -119,7 +131,12 @@ class ObjectRecognition:
     def attention(self, board: MappingBoard) -> float:
         self.cycles += 1
         if not self.mode:
-            self._begin_perimeter(board, first=True)
+            team = board.config.team
+            if len(team) >= PERIMETER_SHARED_FROM and team.index(board.robot) % PERIMETER_EVERY:
+                board.blackboard.put("status", "mapping", self.name)
+                self._set_mode(board, "explore")
+            else:
+                self._begin_perimeter(board, first=True)
         if board.cell != self._last_cell:
             self._last_cell, self.turns_in_place, self._through = board.cell, 0, False
             self._moves += 1
@@ -303,10 +320,17 @@ class ObjectRecognition:
     def _blocked(self, board: MappingBoard) -> set[Cell]:
         return {(x, y) for x, y, _ in board.teammates().values()} | self.obstructions.cells(self.cycles)
 
+    def _rivals(self, board: MappingBoard) -> np.ndarray:
+        """The cells of the live teammates that will move again (one a row): a stand one
+        of them may be nearer to is worth less (:mod:`collective.mapping.coordination`)."""
+        stopped = board.stopped_teammates()
+        return np.array([(x, y) for r, (x, y, _) in board.teammates().items() if r not in stopped],
+                        dtype=int).reshape(-1, 2)
+
     def _replan(self, board: MappingBoard) -> None:
         claims = self._claims(board)
         choice = choose(self._planner(board), board.map.view, board.cell, board.heading, board.robot, claims,
-                        self._blocked(board))
+                        self._blocked(board), self._rivals(board))
         self.standby = choice.standby
         self._seen_claims = {(c.robot, c.cell) for c in claims}
         self._set_target(board, choice.target, choice.path)
@@ -330,7 +354,7 @@ class ObjectRecognition:
         """Whether some stand of the map could be worth going for, the claims as they are
         now (a search only when one could: claims change nearly every cycle in a big team)."""
         xs, ys = self._planner(board).stands(board.map.view)
-        bound, _ = bound_beyond(xs, ys, board.cell, 0, self._claims(board))
+        bound, _ = bound_beyond(xs, ys, board.cell, 0, self._claims(board), self._rivals(board))
         return bool((bound > -np.inf).any())
 
     def _stand_by(self, board: MappingBoard) -> str:
