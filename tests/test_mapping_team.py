@@ -280,3 +280,17 @@ def test_a_robot_standing_by_drifts_along_the_way_its_look_left_then_holds_still
     monkeypatch.setattr(recognition, "choose", lambda *a, **k: Choice(None, [], standby=True))
     rec.attention(board)
     assert rec.standby and rec._action == "wait"
+
+
+def test_in_a_team_of_sixteen_only_every_fourth_robot_starts_on_the_perimeter():
+    """Split sixteen ways the outer wall would hold the whole team at the map's edge: a
+    quarter of the robots start following it, the rest head for the unknown at once. A
+    team of eight all start on the perimeter, as the thesis's robots did."""
+    world = bench_world("rooms:64:7:1")
+    for size, on_wall in ((16, {"r1", "r5", "r9", "r13"}), (8, {f"r{i}" for i in range(1, 9)})):
+        team = LocalTeam.build(SimOptions(world, size, 1, "none", max_steps=10))
+        team.step()
+        modes = {r.name: r.board.blackboard.read("mode") for r in team.robots}
+        assert {r for r, m in modes.items() if m == "perimeter"} == on_wall
+        assert all(m == "explore" for r, m in modes.items() if r not in on_wall)
+        assert all(r.board.blackboard.read("status") == "mapping" for r in team.robots)
