@@ -4,7 +4,7 @@ A stand is a known-empty cell from which one of the four sonars reaches an unkno
 cell (a frontier cell, next to the unknown, is one): standing there, the robot learns
 something. :class:`Planner` counts cycles (a move forward or a quarter turn each) from
 the robot to every cell of a box of the map just big enough for the distance asked: a
-numpy wave for the nearest stands (:meth:`Planner.near`), a search in C (scipy's
+wave over bit planes for the nearest stands (:meth:`Planner.near`), a search in C (scipy's
 ``csgraph``) over the passable (cell, heading) states for the farther ones
 (:meth:`Planner.reach`). A robot looking for a stand a few cells away pays for those
 cells only, and one whose nearest stand is across the map for one search of it
@@ -242,42 +242,75 @@ class Planner:
 
     def near(self, view: OccupancyGrid, start: Cell, heading: Heading, limit: int,
              blocked: Collection[Cell] = ()) -> Reach:
-        """Like :meth:`reach`, for the nearest stands: a wave of numpy steps over a small
-        box that stops at the first cycle reaching a stand (its ``limit`` says which).
+        """Like :meth:`reach`, for the nearest stands: a wave over a small box that stops
+        at the first cycle reaching a stand (its ``limit`` says which).
 
-        Most frontiers are a few cells away, and for them a handful of array steps
-        costs less than building a graph; :meth:`reach` takes the farther ones.
+        Most frontiers are a few cells away, and for them a handful of steps costs less
+        than building a graph; :meth:`reach` takes the farther ones.
         """
         x0, y0, side = start[0] - limit, start[1] - limit, 2 * limit + 1
         passable, stands = self._box(view, x0, y0, side, side, start, blocked)
-        open_ = np.repeat(passable[:, :, None], 4, axis=2)
-        dist = np.full((side, side, 4), np.inf)
-        front = np.zeros((side, side, 4), dtype=bool)
-        front[limit, limit, int(heading)] = True
-        dist[front] = 0
-        seen = front.copy()
-        level, died_out = 0, False
-        while level < limit:
-            level += 1
-            new = np.zeros_like(front)
-            new[:-1, :, 0] = front[1:, :, 0]  # forward, per heading: N, E, S, W
-            new[:, 1:, 1] = front[:, :-1, 1]
-            new[1:, :, 2] = front[:-1, :, 2]
-            new[:, :-1, 3] = front[:, 1:, 3]
-            new[:, :, 1:] |= front[:, :, :-1]  # a quarter turn right
-            new[:, :, 0] |= front[:, :, 3]
-            new[:, :, :-1] |= front[:, :, 1:]  # and left
-            new[:, :, 3] |= front[:, :, 0]
-            new &= open_ & ~seen
-            if not new.any():
-                died_out = True  # all the robot can reach is in the box, and found
-                break
-            dist[new] = level
-            seen |= new
-            front = new
-            if (stands & new.any(axis=2)).any():
-                break
+        dist, level, died_out = _wave(passable, stands, int(heading), limit)
         return Reach(start, x0, y0, dist.min(axis=2), dist.reshape(-1), stands, level, died_out)
+
+
+def _bits(mask: np.ndarray, row: int) -> int:
+    """A boolean array as the bits of one int, its rows ``row`` bits apart (the bits
+    between a row's end and the next row's start stay clear)."""
+    h, w = mask.shape
+    padded = np.zeros((h, row), dtype=bool)
+    padded[:, :w] = mask
+    return int.from_bytes(np.packbits(padded.reshape(-1), bitorder="little").tobytes(), "little")
+
+
+def _wave(passable: np.ndarray, stands: np.ndarray, heading: int, limit: int) -> tuple[np.ndarray, int, bool]:
+    """Cycles from the middle of a ``2 * limit + 1`` square box, facing ``heading``, to each
+    (row, column, heading) state within ``limit`` (``inf``: not reached), growing one
+    cycle at a time until a cycle reaches a stand; with the last cycle and whether the
+    wave died out (the box holds all the robot can reach).
+
+    Each heading's states are one int, a bit per cell and a clear bit after each row,
+    so a move forward is a shift (the clear bit stops a row running into the next) and
+    a quarter turn an or: a cycle is a dozen operations on ints, against as many numpy
+    calls on (side, side, 4) arrays, which cost three times as much at these sizes.
+    """
+    side = passable.shape[0]
+    row = side + 1
+    open_, stand = _bits(passable, row), _bits(stands, row)
+    front = [0, 0, 0, 0]
+    front[heading] = 1 << (limit * row + limit)
+    seen = list(front)
+    waves: list[list[int]] = []
+    level, died_out = 0, False
+    while level < limit:
+        level += 1
+        n, e, s, w = front  # forward, per heading (N, E, S, W), then a quarter turn either way
+        new = [(n >> row) | w | e, (e << 1) | n | s, (s << row) | e | w, (w >> 1) | s | n]
+        new = [b & open_ & ~old for b, old in zip(new, seen)]
+        anywhere = new[0] | new[1] | new[2] | new[3]
+        if not anywhere:
+            died_out = True  # all the robot can reach is in the box, and found
+            break
+        waves.append(new)
+        seen = [a | b for a, b in zip(seen, new)]
+        front = new
+        if stand & anywhere:
+            break
+    dist = np.full((side, side, 4), np.inf)
+    dist[limit, limit, heading] = 0
+    if waves:
+        # Every wave's four ints into one, a byte-aligned plane each: one unpacking for all.
+        plane = -(-side * row // 8) * 8
+        packed = 0
+        for k, planes in enumerate(waves):
+            for h, b in enumerate(planes):
+                packed |= b << ((4 * k + h) * plane)
+        raw = np.frombuffer(packed.to_bytes(len(waves) * plane // 2, "little"), dtype=np.uint8)
+        cells = np.unpackbits(raw, bitorder="little").reshape(len(waves), 4, plane)[:, :, :side * row]
+        cells = cells.reshape(len(waves), 4, side, row)[:, :, :, :side].astype(bool)
+        first = np.where(cells.any(axis=0), np.argmax(cells, axis=0) + 1.0, np.inf)
+        dist = np.minimum(dist, first.transpose(1, 2, 0))
+    return dist, level, died_out
 
 
 class _Structure:
