@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from collective.grid import EMPTY, FULL, UNKNOWN, OccupancyGrid
 from collective.heading import Heading, step
 from collective.mapping.coordination import DRIFT, GAIN, RIVAL_COST, Claim, bound_beyond, choose, value
-from collective.mapping.frontier import Planner, is_stand
+from collective.mapping.frontier import Planner, _wave, is_stand
 
 
 def grid_of(cells: np.ndarray) -> OccupancyGrid:
@@ -21,8 +21,8 @@ def grid_of(cells: np.ndarray) -> OccupancyGrid:
     return g
 
 
-def cycles(cells: np.ndarray, start: tuple[int, int], heading: Heading) -> dict[tuple[int, int], int]:
-    """Cycles to every cell (a move forward or a quarter turn each), by a plain BFS."""
+def state_cycles(cells: np.ndarray, start: tuple[int, int], heading: Heading) -> dict[tuple[tuple[int, int], Heading], int]:
+    """Cycles to every (cell, heading) state (a move forward or a quarter turn each), by a plain BFS."""
     h, w = cells.shape
     first = (start, heading)
     seen = {first: 0}
@@ -37,8 +37,13 @@ def cycles(cells: np.ndarray, start: tuple[int, int], heading: Heading) -> dict[
             if s not in seen:
                 seen[s] = seen[state] + 1
                 queue.append(s)
+    return seen
+
+
+def cycles(cells: np.ndarray, start: tuple[int, int], heading: Heading) -> dict[tuple[int, int], int]:
+    """Cycles to every cell, facing any way."""
     out: dict[tuple[int, int], int] = {}
-    for (cell, _), d in seen.items():
+    for (cell, _), d in state_cycles(cells, start, heading).items():
         out[cell] = min(d, out.get(cell, d))
     return out
 
@@ -72,6 +77,32 @@ def test_both_searches_count_cycles_like_a_plain_search(cells, heading, limit):
         assert path[-1] == (x, y) and all(cells[c[1], c[0]] == EMPTY for c in path)
         assert all(abs(a[0] - b[0]) + abs(a[1] - b[1]) == 1 for a, b in zip(walk, walk[1:]))
         assert len(path) <= d
+
+
+@settings(max_examples=40, deadline=None, derandomize=True, database=None)
+@given(seed=st.integers(0, 10 ** 6), heading=st.sampled_from(list(Heading)))
+def test_the_near_wave_counts_every_state_like_a_plain_search(seed, heading):
+    """With no stand to stop it, the bit-plane wave reaches exactly the (cell, heading)
+    states a plain search reaches within its six cycles, each at the same count, and
+    a way back from any reached cell is a walk of free neighbours (no row runs into the
+    next, no bit falls off the box's edge onto the other side)."""
+    rng = np.random.default_rng(seed)
+    limit, side = 6, 13
+    cells = np.where(rng.random((side, side)) < rng.uniform(0.05, 0.4), FULL, EMPTY).astype(np.int8)
+    cells[limit, limit] = EMPTY
+    truth = {k: d for k, d in state_cycles(cells, (limit, limit), heading).items() if d <= limit}
+    dist, level, died_out = _wave(cells == EMPTY, np.zeros((side, side), dtype=bool), int(heading), limit)
+    assert int(np.isfinite(dist).sum()) == len(truth)
+    for ((x, y), hd), d in truth.items():
+        assert dist[y, x, int(hd)] == d
+    assert level == max(truth.values()) + (1 if died_out else 0) or (level == limit and not died_out)
+    view = grid_of(np.pad(cells, 1, constant_values=UNKNOWN))  # unknown all round: stands at the box's edge
+    found = Planner(sight=1).near(view, (limit + 1, limit + 1), heading, limit)
+    for x, y, d in zip(*found.reached_stands()):
+        path = found.path((int(x), int(y)))
+        walk = [(limit + 1, limit + 1), *path]
+        assert path[-1] == (x, y) and len(path) <= d
+        assert all(abs(a[0] - b[0]) + abs(a[1] - b[1]) == 1 for a, b in zip(walk, walk[1:]))
 
 
 def test_a_stand_sees_the_unknown_along_a_row_and_not_through_a_body():
@@ -153,6 +184,19 @@ def test_a_stand_beyond_the_search_is_bounded_by_its_distance_and_the_claims_tha
     nearer, farther = np.array([[30, 20]]), np.array([[30, 31]])
     assert bound_beyond(xs, ys, (0, 0), 5, [], nearer)[0][0] == GAIN - 30 - RIVAL_COST
     assert bound_beyond(xs, ys, (0, 0), 5, [], farther)[0][0] == GAIN - 30
+
+
+def test_a_stand_ahead_worth_more_than_one_beside_is_taken_though_a_far_claim_discounts_it():
+    """The stand ahead (one cycle) loses a seventh to a claim nine cells off; the one
+    beside (two cycles) loses nothing. Ahead is still worth more, and is taken."""
+    cells = np.full((5, 6), FULL, dtype=np.int8)
+    cells[2, 2] = cells[2, 3] = cells[1, 2] = EMPTY  # the robot, the stand ahead, the stand beside (left)
+    cells[3, 3] = cells[0, 2] = UNKNOWN
+    claim = [Claim("r2", (12, 2), 0)]  # 9 cells from (3, 2), 11 from (2, 1); it gets there first
+    got = choose(Planner(sight=1), grid_of(cells), (2, 2), Heading.EAST, "r1", claim)
+    ahead, beside = value(np.array([3, 2]), np.array([2, 1]), np.array([1, 2]), claim, np.zeros((0, 2), int), "r1")
+    assert beside == GAIN - 2 < ahead < GAIN - 1
+    assert got.target == (3, 2)
 
 
 def test_a_robot_leaves_the_nearer_stand_to_a_teammate_nearer_to_it_and_fans_out():

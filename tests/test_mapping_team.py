@@ -294,3 +294,25 @@ def test_in_a_team_of_sixteen_only_every_fourth_robot_starts_on_the_perimeter():
         assert {r for r, m in modes.items() if m == "perimeter"} == on_wall
         assert all(m == "explore" for r, m in modes.items() if r not in on_wall)
         assert all(r.board.blackboard.read("status") == "mapping" for r in team.robots)
+
+
+def test_the_robots_starting_a_pass_alternate_hands_by_their_place_among_themselves():
+    """In a split team the starters are every fourth robot: their places, not their
+    team indices (all even), decide the hand when no wall is on one side only."""
+    sixteen = [f"r{i}" for i in range(1, 17)]
+    places = {r: recognition.perimeter_place(sixteen, r) for r in sixteen}
+    assert {r: p for r, p in places.items() if p is not None} == {"r1": 0, "r5": 1, "r9": 2, "r13": 3}
+    eight = sixteen[:8]
+    assert [recognition.perimeter_place(eight, r) for r in eight] == list(range(8))
+
+
+def test_a_teammate_that_is_done_is_no_rival_and_a_working_one_is():
+    team = LocalTeam.build(SimOptions(bench_world("rooms:32:7:1"), 4, 1, "none", max_steps=100))
+    robot, mate = team.robots[0], team.robots[1]
+    rec = robot.cycle._by_name["recognition"]
+    cells = lambda: {tuple(c) for c in rec._rivals(robot.board).tolist()}
+    assert cells() == {r.board.cell for r in team.robots[1:]}
+    mate.board.blackboard.put("done", "explored", "runtime")
+    mate.board.publish()
+    team._share(mate)
+    assert cells() == {r.board.cell for r in team.robots[2:]}

@@ -35,8 +35,9 @@ from collective.heading import Heading, step
 from collective.mapping.frontier import Planner, Reach
 
 Cell = tuple[int, int]
-#: No teammate's cell: a (0, 2) array of them.
+#: No teammate's cell: a (0, 2) array of them (read-only: it is a shared default).
 NO_RIVALS = np.zeros((0, 2), dtype=int)
+NO_RIVALS.flags.writeable = False
 #: A stand this close (Manhattan) to a better claim is that claimant's business.
 CLAIM_NEAR = 3
 #: Beyond CLAIM_NEAR the discount falls linearly, to nothing at this distance.
@@ -44,11 +45,12 @@ CLAIM_FAR = 10
 #: What an undiscounted stand is worth, in steps of travel. Six: with the rivals' cost
 #: below, ``collective bench team --noise none`` on the set of docs/scaling.md (seeds
 #: 1-10) gave 1.059, 1.148 and 1.237 of one robot's steps x N for 4, 8 and 16 robots,
-#: against 1.066, 1.150 and 1.240 with eight. Without that cost eight measured best
-#: (ten and six were worse at sixteen robots); seven measured worse (3-7%), since a
-#: utility in sevenths times seven ties with whole step counts.
+#: against 1.066, 1.150 and 1.240 with eight (and in teams of eight, 1.148 against
+#: 1.152 for ten). Without the perimeter split six was worse at sixteen robots (1.289
+#: against 1.273), and without the rivals' cost eight measured best; seven measured
+#: worse then (3-7%), since a utility in sevenths times seven ties with whole step counts.
 GAIN = 6
-#: The first search is a numpy wave this many cycles out, stopping at the first stand
+#: The first search is a wave this many cycles out, stopping at the first stand
 #: (most frontiers are a few cells away); then graph searches of a radius growing
 #: SEARCH_GROWTH-fold from SEARCH_FROM, until no farther stand can do better (doubling:
 #: the last box is at most four times the area it needed, against nine for tripling).
@@ -193,14 +195,18 @@ def choose(planner: Planner, view: OccupancyGrid, here: Cell, heading: Heading, 
     """The stand of highest :func:`value`, searching no farther than it must; ``rivals``
     are the working teammates' cells.
 
-    A stand with nothing discounting it one cycle away (ahead), or two (beside), is the
-    best there can be: it is taken without a search, as after most sonar readings.
+    Every stand but the cells ahead (one cycle away) and beside (two) takes two cycles
+    or more, so it is worth ``GAIN - 2`` at most: the best of those three, when it is
+    worth that much, is taken without a search, as after most sonar readings.
     """
-    for side, cycles in ((heading, 1), (heading.left(), 2), (heading.right(), 2)):
-        cell = step(here, side)
-        if view.get(*cell) == EMPTY and planner.is_stand(view, cell, blocked) and value(
-                np.array([cell[0]]), np.array([cell[1]]), np.array([cycles]), claims, rivals, robot)[0] >= GAIN - cycles:
-            return Choice(cell, [cell])
+    nearest = [(c, cycles) for side, cycles in ((heading, 1), (heading.left(), 2), (heading.right(), 2))
+               if view.get(*(c := step(here, side))) == EMPTY and planner.is_stand(view, c, blocked)]
+    if nearest:
+        values = value(np.array([c[0] for c, _ in nearest]), np.array([c[1] for c, _ in nearest]),
+                       np.array([cycles for _, cycles in nearest]), claims, rivals, robot)
+        i = int(np.argmax(values))
+        if values[i] >= GAIN - 2:
+            return Choice(nearest[i][0], [nearest[i][0]])
     stands: tuple[np.ndarray, np.ndarray] | None = None  # every stand of the map, when first needed
     limit = SEARCH_FROM
     found = planner.near(view, here, heading, NEAR, blocked)

@@ -299,12 +299,13 @@ def _wave(passable: np.ndarray, stands: np.ndarray, heading: int, limit: int) ->
     dist = np.full((side, side, 4), np.inf)
     dist[limit, limit, heading] = 0
     if waves:
-        # Every wave's four ints into one, a byte-aligned plane each: one unpacking for all.
+        # Every wave's four ints into one, so that one unpacking serves them all: each
+        # plane gets its bits rounded up to whole bytes, so that each starts on a byte.
         plane = -(-side * row // 8) * 8
         packed = 0
         for k, planes in enumerate(waves):
-            for h, b in enumerate(planes):
-                packed |= b << ((4 * k + h) * plane)
+            for hd, b in enumerate(planes):
+                packed |= b << ((4 * k + hd) * plane)
         raw = np.frombuffer(packed.to_bytes(len(waves) * plane // 2, "little"), dtype=np.uint8)
         cells = np.unpackbits(raw, bitorder="little").reshape(len(waves), 4, plane)[:, :, :side * row]
         cells = cells.reshape(len(waves), 4, side, row)[:, :, :, :side].astype(bool)

@@ -131,8 +131,7 @@ class ObjectRecognition:
     def attention(self, board: MappingBoard) -> float:
         self.cycles += 1
         if not self.mode:
-            team = board.config.team
-            if len(team) >= PERIMETER_SHARED_FROM and team.index(board.robot) % PERIMETER_EVERY:
+            if perimeter_place(board.config.team, board.robot) is None:
                 board.blackboard.put("status", "mapping", self.name)
                 self._set_mode(board, "explore")
             else:
@@ -173,9 +172,9 @@ class ObjectRecognition:
         elif left == "blocked" and right != "blocked":
             self.hand = "left"
         elif first:
-            # No wall on one side only: alternate hands through the team so that
-            # neighbours still go opposite ways.
-            self.hand = ("left", "right")[board.config.team.index(board.robot) % 2]
+            # No wall on one side only: alternate hands through the robots starting a
+            # pass, so that neighbours still go opposite ways.
+            self.hand = ("left", "right")[(perimeter_place(board.config.team, board.robot) or 0) % 2]
         self.start = board.cell
         self._pass_states = {}
         board.blackboard.put("hand", self.hand, self.name)
@@ -354,7 +353,8 @@ class ObjectRecognition:
         """Whether some stand of the map could be worth going for, the claims as they are
         now (a search only when one could: claims change nearly every cycle in a big team)."""
         xs, ys = self._planner(board).stands(board.map.view)
-        bound, _ = bound_beyond(xs, ys, board.cell, 0, self._claims(board), self._rivals(board))
+        # Rivals lower a bound by whole cycles and never to nothing: they cannot tell.
+        bound, _ = bound_beyond(xs, ys, board.cell, 0, self._claims(board))
         return bool((bound > -np.inf).any())
 
     def _stand_by(self, board: MappingBoard) -> str:
@@ -438,6 +438,15 @@ class ObjectRecognition:
         if anchor is None:
             return choose_anchor(board, "front") is None
         return _usable(board, anchor)
+
+
+def perimeter_place(team: list[str], robot: str) -> int | None:
+    """The robot's place among the robots of ``team`` that start with a perimeter pass
+    (``None``: it starts exploring; see :data:`PERIMETER_SHARED_FROM`)."""
+    i = team.index(robot)
+    if len(team) < PERIMETER_SHARED_FROM:
+        return i
+    return None if i % PERIMETER_EVERY else i // PERIMETER_EVERY
 
 
 def _working_teammate_beside(board: MappingBoard) -> bool:
