@@ -56,7 +56,8 @@ MAX_TURNS_IN_PLACE = 4
 #: unknown from the start. Split sixteen ways, the outer wall keeps every robot on the
 #: edge of the map while its middle waits; with ``collective bench team --noise none``
 #: on the set of docs/scaling.md (seeds 1-10), sixteen robots took 1.237 of one robot's
-#: steps x N with every fourth on the perimeter, against 1.289 with all of them.
+#: steps x N with every fourth on the perimeter, against 1.289 with all of them (before
+#: the mended shortcut of the frontier choice; 1.240 after it).
 #: Eight robots gained nothing (the mazes, where following walls is the exploration,
 #: lost 6% with every second one).
 PERIMETER_SHARED_FROM = 16
