@@ -12,6 +12,8 @@ import pytest
 from collective.heading import Heading
 from collective.sim.team import LocalTeam, SimOptions
 from collective.sim.world import load_world
+from collective.sim.models import NOISE
+from collective.sim.service import WorldService
 from collective.sim.zenoh_team import Fault, FaultError, ZenohTeam, free_endpoint
 
 MOVINGAI = Path(os.environ["COLLECTIVE_MOVINGAI"])  # found by conftest.py
@@ -244,3 +246,26 @@ def test_a_motion_answered_too_late_is_made_once_and_settled_before_the_next_rea
             body.forward("sideways")  # answered, with a refusal: not made, so nothing to settle
         assert body.settle() is None and physics.headings[0] is Heading.SOUTH
         server.close()
+
+
+def test_a_robot_slower_than_its_teammates_is_no_straggler_while_it_keeps_moving():
+    """Robots in their own processes cycle at their own pace: one that gets half the
+    processor makes half the cycles, moving to the end. The timeline counts its moves on
+    the team's clock (its fastest robot's cycles), so it is no straggler (counted by its
+    own cycles it would stop at 5 of 10: half the mission); a robot that stops moving
+    early is still caught."""
+    def mission(slow_stops_at: int | None) -> dict[str, object]:
+        team = ZenohTeam(SimOptions(load_world("office"), 2, 1, "none"), free_endpoint())
+        team.world = WorldService(load_world("office"), team.starts, team.names, NOISE["none"], 1, team._on_cycle)
+        for k in range(10):
+            robots = ["r1"] + (["r2"] if k % 2 else [])  # r2 gets a cycle every other step
+            for robot in robots:
+                team.world.handle(robot, "sense", {})
+                if robot == "r1" or slow_stops_at is None or k < slow_stops_at:
+                    team.world.handle(robot, "turn", {"id": k, "direction": 1})
+        team._close_timeline()
+        return team.timeline.figures()
+    assert mission(None)["straggler"] == 0.0
+    # r2's last turn is in its cycle begun at team step 3, over when its next one begins
+    # (team step 6): the fast robot moved four steps longer.
+    assert mission(4)["straggler"] == 0.4

@@ -154,7 +154,9 @@ class Timeline:
         known |= fresh
 
     def stood(self, robot: str, pose: Pose, team_step: int) -> None:
-        """One step of ``robot`` (its ``team_step``-th), after which it is at ``pose``."""
+        """One step of ``robot``, over by the team's step ``team_step``, after which it is
+        at ``pose`` (robots in their own processes cycle at their own pace: the team's
+        clock is its fastest robot's cycles)."""
         cell = (pose[0], pose[1])
         bit = self._bits.get(robot, 0)
         before = self._visits.get(cell, 0)

@@ -180,6 +180,10 @@ class ZenohTeam:
         #: Coverage over time and where every body stood after each of its cycles.
         self.timeline = Timeline(world, self.starts, self.names)
         self._stood = {name: 0 for name in self.names}  # each robot's last cycle on the timeline
+        #: The team's step (its fastest robot's cycles) when each robot last sensed. Robots
+        #: in their own processes cycle at their own pace, so the timeline counts when a
+        #: robot moved on this one clock (a straggler is late on it, not merely slower).
+        self._sensed_at = {name: 0 for name in self.names}
 
     # -- processes ----------------------------------------------------------------------
     def _config(self, name: str) -> Path:
@@ -214,18 +218,21 @@ class ZenohTeam:
     def _on_cycle(self, robot: str, step: int) -> None:
         """Called by the world before it answers ``robot``'s ``step``-th sensing: the
         robot's previous cycle, motions and all, is over."""
-        self._stand(robot, step - 1)
+        now = self.team_steps()
+        self._stand(robot, step - 1, now)
+        self._sensed_at[robot] = now
         self._trigger(None, {robot: step})
 
-    def _stand(self, robot: str, step: int) -> None:
-        """Put on the timeline where ``robot``'s body stands after its ``step``-th cycle."""
+    def _stand(self, robot: str, step: int, at: int) -> None:
+        """Put on the timeline where ``robot``'s body stands after its ``step``-th cycle,
+        over by the team's step ``at``."""
         if step <= self._stood[robot]:
             return
         pose = self.world.pose(robot)
         with self._lock:
             if step > self._stood[robot]:
                 self._stood[robot] = step
-                self.timeline.stood(robot, pose, step)
+                self.timeline.stood(robot, pose, at)
 
     def _trigger(self, taker: str | None, steps: dict[str, int] | None = None, passer: str | None = None) -> None:
         """Inject every pending fault that is due (at a step, or as the token moves)."""
@@ -506,8 +513,8 @@ class ZenohTeam:
     def _close_timeline(self) -> None:
         """Every robot's last cycle, and the tiles only the final collection brought (a
         robot publishes at its token turns, and its last ones may not have been heard)."""
-        for name in self.names:
-            self._stand(name, self.world.cycles[name])
+        for name in self.names:  # a last cycle ends a step after it began
+            self._stand(name, self.world.cycles[name], min(self._sensed_at[name] + 1, self.team_steps()))
         with self._lock:
             for entry in self._board.snapshot():
                 if entry.path.startswith(Timeline.PATHS):
