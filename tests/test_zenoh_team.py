@@ -10,10 +10,10 @@ from pathlib import Path
 import pytest
 
 from collective.heading import Heading
-from collective.sim.team import LocalTeam, SimOptions
-from collective.sim.world import load_world
 from collective.sim.models import NOISE
 from collective.sim.service import WorldService
+from collective.sim.team import LocalTeam, SimOptions
+from collective.sim.world import load_world
 from collective.sim.zenoh_team import Fault, FaultError, ZenohTeam, free_endpoint
 
 MOVINGAI = Path(os.environ["COLLECTIVE_MOVINGAI"])  # found by conftest.py
@@ -174,8 +174,6 @@ def test_a_motion_answered_too_late_is_made_once_and_settled_before_the_next_rea
     from collective.mapping.actuation import ActuatorManagement
     from collective.mapping.board import MappingBoard, MappingConfig
     from collective.mapping.sensing import SensorManagement
-    from collective.sim.models import NOISE
-    from collective.sim.service import WorldService
     from collective.transport.bodies import MOTION_TRIES, BodyRefused, BodyServer, BodyTimeout, RemoteBody
     from collective.transport.config import ZenohSettings
     from collective.transport.keys import TeamKeys

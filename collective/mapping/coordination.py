@@ -46,9 +46,10 @@ CLAIM_FAR = 10
 #: below, ``collective bench team --noise none`` on the set of docs/scaling.md (seeds
 #: 1-10) gave 1.059, 1.148 and 1.237 of one robot's steps x N for 4, 8 and 16 robots,
 #: against 1.066, 1.150 and 1.240 with eight (and in teams of eight, 1.148 against
-#: 1.152 for ten), before the shortcut in :func:`choose` was mended. Without the perimeter split six was worse at sixteen robots (1.289
-#: against 1.273), and without the rivals' cost eight measured best; seven measured
-#: worse then (3-7%), since a utility in sevenths times seven ties with whole step counts.
+#: 1.152 for ten), before the shortcut in :func:`choose` was mended. Without the
+#: perimeter split six was worse at sixteen robots (1.289 against 1.273), and without
+#: the rivals' cost eight measured best; seven measured worse then (3-7%), since a
+#: utility in sevenths times seven ties with whole step counts.
 GAIN = 6
 #: The first search is a wave this many cycles out, stopping at the first stand
 #: (most frontiers are a few cells away); then graph searches of a radius growing
