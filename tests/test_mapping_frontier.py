@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from collective.grid import EMPTY, FULL, UNKNOWN, OccupancyGrid
 from collective.heading import Heading, step
 from collective.mapping.coordination import DRIFT, GAIN, RIVAL_COST, Claim, bound_beyond, choose, value
-from collective.mapping.frontier import Planner, _wave, is_stand
+from collective.mapping.frontier import Planner, is_stand
 
 
 def grid_of(cells: np.ndarray) -> OccupancyGrid:
@@ -80,29 +80,32 @@ def test_both_searches_count_cycles_like_a_plain_search(cells, heading, limit):
 
 
 @settings(max_examples=40, deadline=None, derandomize=True, database=None)
-@given(seed=st.integers(0, 10 ** 6), heading=st.sampled_from(list(Heading)))
-def test_the_near_wave_counts_every_state_like_a_plain_search(seed, heading):
+@given(seed=st.integers(0, 10 ** 6), heading=st.sampled_from(list(Heading)), far=st.booleans())
+def test_the_wave_counts_every_state_like_a_plain_search(seed, heading, far):
     """With no stand to stop it, the bit-plane wave reaches exactly the (cell, heading)
-    states a plain search reaches within its six cycles, each at the same count, and
-    a way back from any reached cell is a walk of free neighbours (no row runs into the
-    next, no bit falls off the box's edge onto the other side)."""
+    states a plain search reaches within its cycles, each at the same count, and a way
+    back from any reached cell is a walk of free neighbours (no row runs into the next,
+    no bit falls off the box's edge onto the other side), for the near search's square
+    box and for a far search's box clipped by the map's edge off centre."""
     rng = np.random.default_rng(seed)
-    limit, side = 6, 13
+    limit, side = (9, 17) if far else (6, 13)
     cells = np.where(rng.random((side, side)) < rng.uniform(0.05, 0.4), FULL, EMPTY).astype(np.int8)
-    cells[limit, limit] = EMPTY
-    truth = {k: d for k, d in state_cycles(cells, (limit, limit), heading).items() if d <= limit}
-    dist, level, died_out = _wave(cells == EMPTY, np.zeros((side, side), dtype=bool), int(heading), limit)
-    assert int(np.isfinite(dist).sum()) == len(truth)
+    here = (side - 3, 2) if far else (limit, limit)
+    cells[here[1], here[0]] = EMPTY
+    truth = {k: d for k, d in state_cycles(cells, here, heading).items() if d <= limit}
+    view = grid_of(cells)
+    planner = Planner(sight=1)
+    found = (planner.reach if far else planner.near)(view, here, heading, limit)
+    assert 1 + sum(bin(b).count("1") for planes in found.waves for b in planes) == len(truth)
     for ((x, y), hd), d in truth.items():
-        assert dist[y, x, int(hd)] == d
-    assert level == max(truth.values()) + (1 if died_out else 0) or (level == limit and not died_out)
-    view = grid_of(np.pad(cells, 1, constant_values=UNKNOWN))  # unknown all round: stands at the box's edge
-    found = Planner(sight=1).near(view, (limit + 1, limit + 1), heading, limit)
-    for x, y, d in zip(*found.reached_stands()):
-        path = found.path((int(x), int(y)))
-        walk = [(limit + 1, limit + 1), *path]
-        assert path[-1] == (x, y) and len(path) <= d
+        assert found.cycles_to((x, y), int(hd)) == d
+    assert found.limit == limit or found.complete
+    for (x, y), _ in list(truth)[:: max(1, len(truth) // 12)]:
+        path = found.path((x, y))
+        walk = [here, *path]
+        assert (path[-1] if path else here) == (x, y) and len(path) <= found.dist[y - found.y0, x - found.x0]
         assert all(abs(a[0] - b[0]) + abs(a[1] - b[1]) == 1 for a, b in zip(walk, walk[1:]))
+        assert all(cells[c[1], c[0]] == EMPTY for c in path)
 
 
 def test_a_stand_sees_the_unknown_along_a_row_and_not_through_a_body():

@@ -52,7 +52,7 @@ CLAIM_FAR = 10
 #: utility in sevenths times seven ties with whole step counts.
 GAIN = 6
 #: The first search is a wave this many cycles out, stopping at the first stand
-#: (most frontiers are a few cells away); then graph searches of a radius growing
+#: (most frontiers are a few cells away); then waves over boxes of a radius growing
 #: SEARCH_GROWTH-fold from SEARCH_FROM, until no farther stand can do better (doubling:
 #: the last box is at most four times the area it needed, against nine for tripling).
 NEAR = 6

@@ -3,12 +3,14 @@
 A stand is a known-empty cell from which one of the four sonars reaches an unknown
 cell (a frontier cell, next to the unknown, is one): standing there, the robot learns
 something. :class:`Planner` counts cycles (a move forward or a quarter turn each) from
-the robot to every cell of a box of the map just big enough for the distance asked: a
-wave over bit planes for the nearest stands (:meth:`Planner.near`), a search in C (scipy's
-``csgraph``) over the passable (cell, heading) states for the farther ones
-(:meth:`Planner.reach`). A robot looking for a stand a few cells away pays for those
-cells only, and one whose nearest stand is across the map for one search of it
-(README, "Coordinated exploration"); no replan is a Python loop over the grid.
+the robot to every cell of a box of the map just big enough for the distance asked,
+with a wave over bit planes: each heading's states are one Python int with a bit per
+cell, so a cycle of the wave is a dozen operations on ints however big the box is. A
+small box for the nearest stands (:meth:`Planner.near`), a box of the radius asked for
+the farther ones (:meth:`Planner.reach`): a robot looking for a stand a few cells away
+pays for those cells only, and one whose nearest stand is across the map for one
+search of it (README, "Coordinated exploration"); no replan is a Python loop over the
+grid's cells.
 """
 
 from __future__ import annotations
@@ -17,8 +19,6 @@ from dataclasses import dataclass
 from typing import Collection
 
 import numpy as np
-from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import dijkstra
 
 from collective.grid import EMPTY, FULL, UNKNOWN, OccupancyGrid
 from collective.heading import Heading
@@ -88,79 +88,111 @@ def _sight_stands(around: np.ndarray, sight: int) -> np.ndarray:
     return out[sight:-sight, sight:-sight]
 
 
-@dataclass
 class Reach:
     """How many cycles the robot needs to reach each cell of a box, over known-empty cells.
 
     A cycle is one move forward or one quarter turn, so the search runs over (cell,
-    heading) states: the robot's real time, turns included. ``dist[i, j]`` is the
-    cycles to stand on cell ``(x0 + j, y0 + i)`` facing any way (``inf``: not within
-    ``limit``, or not reachable); ``stands`` marks the box's frontier stands.
-    ``complete`` says the box holds every known cell, so what is not reached is not
-    reachable at all.
+    heading) states: the robot's real time, turns included. It is a wave over bit
+    planes: ``waves[k - 1]`` holds the states first reached at cycle ``k``, an int per
+    heading with a bit per cell of the box (rows ``w + 1`` bits apart, the extra bit
+    clear). ``stands`` marks the box's frontier stands; ``limit`` is the last cycle the
+    wave ran. ``complete`` says nothing reachable lies beyond what the wave reached
+    (the box holds every known cell, or the wave died out).
     """
 
-    start: Cell
-    x0: int
-    y0: int
-    dist: np.ndarray
-    #: Cycles per state (cell * 4 + heading) of the ``cells`` searched (flat box indices;
-    #: ``None``: every cell of the box, in order). Only a path needs them per state.
-    state_dist: np.ndarray
-    stands: np.ndarray
-    limit: int
-    complete: bool
-    cells: np.ndarray | None = None
+    def __init__(self, start: Cell, heading: int, x0: int, y0: int, stands: np.ndarray, limit: int,
+                 complete: bool, waves: list[list[int]], hits: list[tuple[int, int]], seen: int) -> None:
+        self.start, self.heading, self.x0, self.y0 = start, heading, x0, y0
+        self.stands, self.limit, self.complete = stands, limit, complete
+        self.waves = waves
+        #: (cycle, the stands first reached then) for each cycle that reached any.
+        self._hits = hits
+        #: Every cell reached by any heading, start included.
+        self._seen = seen
+        self._h, self._w = stands.shape
+        self._row = self._w + 1
 
     def reached_stands(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The frontier stands reached (start excluded): their x, y and cycles."""
-        ok = self.stands & np.isfinite(self.dist)
-        ok[self.start[1] - self.y0, self.start[0] - self.x0] = False
-        i, j = np.nonzero(ok)
-        return j + self.x0, i + self.y0, self.dist[i, j]
+        """The frontier stands reached (start excluded): their x, y and cycles, in
+        row-major order."""
+        if not self._hits:
+            empty = np.zeros(0, dtype=np.intp)
+            return empty, empty, np.zeros(0)
+        planes = _unpack([b for _, b in self._hits], self._h * self._row)
+        k, flat = np.nonzero(planes)
+        order = np.argsort(flat, kind="stable")
+        flat = flat[order]
+        levels = np.array([level for level, _ in self._hits], dtype=float)[k[order]]
+        return flat % self._row + self.x0, flat // self._row + self.y0, levels
 
     def reached(self, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
         """Which of the cells ``xs``, ``ys`` the search reached."""
-        h, w = self.dist.shape
+        h, w = self._h, self._w
         i, j = ys - self.y0, xs - self.x0
         inside = (i >= 0) & (i < h) & (j >= 0) & (j < w)
+        seen = _unpack([self._seen], h * self._row)[0].reshape(h, self._row)
         out = np.zeros(len(xs), dtype=bool)
-        out[inside] = np.isfinite(self.dist[i[inside], j[inside]])
+        out[inside] = seen[i[inside], j[inside]]
         return out
+
+    @property
+    def dist(self) -> np.ndarray:
+        """The cycles to stand on each cell of the box, facing any way (``inf``: not
+        reached): ``dist[i, j]`` for cell ``(x0 + j, y0 + i)``."""
+        h, w, row = self._h, self._w, self._row
+        dist = np.full(h * row, np.inf)
+        dist[(self.start[1] - self.y0) * row + self.start[0] - self.x0] = 0
+        if self.waves:
+            any_heading = _unpack([a | b | c | d for a, b, c, d in self.waves], h * row)
+            first = np.where(any_heading.any(axis=0), np.argmax(any_heading, axis=0) + 1.0, np.inf)
+            dist = np.minimum(dist, first)
+        return dist.reshape(h, row)[:, :w]
+
+    def cycles_to(self, cell: Cell, heading: int) -> int | None:
+        """The cycle at which the wave first reached the state (``cell``, ``heading``)."""
+        i, j = cell[1] - self.y0, cell[0] - self.x0
+        if not (0 <= i < self._h and 0 <= j < self._w):
+            return None
+        if cell == self.start and heading == self.heading:
+            return 0
+        bit = 1 << (i * self._row + j)
+        return next((k + 1 for k, planes in enumerate(self.waves) if planes[heading] & bit), None)
 
     def path(self, target: Cell) -> list[Cell]:
         """The cells of a quickest way to ``target`` (start excluded)."""
-        h, w = self.dist.shape
         i, j = target[1] - self.y0, target[0] - self.x0
-        if not (0 <= i < h and 0 <= j < w) or not np.isfinite(self.dist[i, j]):
+        if not (0 <= i < self._h and 0 <= j < self._w):
             return []
-        # Walk back one cycle at a time: to the cell behind (it came forward) when that
-        # is a cycle nearer, else to a quarter turn that is.
-        if self.cells is None:
-            states = self.state_dist.reshape(h, w, 4)
-        else:
-            states = np.full((h * w, 4), np.inf)
-            states[self.cells] = self.state_dist.reshape(-1, 4)
-            states = states.reshape(h, w, 4)
-        hd = int(np.argmin(states[i, j]))
+        row = self._row
+        bit = 1 << (i * row + j)
+        level = next((k + 1 for k, p in enumerate(self.waves) if (p[0] | p[1] | p[2] | p[3]) & bit), None)
+        if level is None:
+            return []
+        # The lowest heading reached first, then back one cycle at a time: to the cell
+        # behind (it came forward) when that state is a cycle nearer, else to a quarter
+        # turn that is.
+        hd = next(h for h in range(4) if self.waves[level - 1][h] & bit)
         back = [target]
-        while states[i, j, hd] > 0:
-            d = states[i, j, hd] - 1
+        while level > 0:
+            level -= 1
             heading = Heading(hd)
             pi, pj = i - heading.dy, j - heading.dx
-            if 0 <= pi < h and 0 <= pj < w and states[pi, pj, hd] == d:
+            if 0 <= pi < self._h and 0 <= pj < self._w and self._at(pi, pj, hd, level):
                 i, j = pi, pj
                 back.append((j + self.x0, i + self.y0))
             else:
-                hd = (hd + 1) % 4 if states[i, j, (hd + 1) % 4] == d else (hd + 3) % 4
+                hd = (hd + 1) % 4 if self._at(i, j, (hd + 1) % 4, level) else (hd + 3) % 4
         return back[::-1][1:]
+
+    def _at(self, i: int, j: int, hd: int, level: int) -> bool:
+        """Whether the state (box cell ``i``, ``j``; heading ``hd``) was first reached at ``level``."""
+        if level == 0:
+            return (j + self.x0, i + self.y0) == self.start and hd == self.heading
+        return bool(self.waves[level - 1][hd] >> (i * self._row + j) & 1)
 
 
 class Planner:
-    """Searches a robot's map; keeps the index arrays of the box shapes it searched last,
-    since a box of the same radius has the same shape wherever the robot is."""
-
-    KEPT = 8
+    """Searches a robot's map, and keeps the stands it has spent."""
 
     def __init__(self, sight: int = 1) -> None:
         #: How far a stand may be from the unknown cell it would let the robot sense.
@@ -168,7 +200,6 @@ class Planner:
         #: Stands the robot stood on and still saw something unknown from (a sonar that
         #: fell short, a body in the way): from now on only a bordering unknown counts.
         self.spent: set[Cell] = set()
-        self._shapes: dict[tuple[int, int], _Structure] = {}
 
     def reach(self, view: OccupancyGrid, start: Cell, heading: Heading, limit: int,
               blocked: Collection[Cell] = ()) -> Reach:
@@ -187,26 +218,8 @@ class Planner:
         complete = (x0, y0, x1, y1) == (ox, oy, ox + sw, oy + sh)
         if complete:
             limit = 6 * sw * sh  # the whole map is in the box: search all of it
-        w, h = x1 - x0, y1 - y0
-        passable, stands = self._box(view, x0, y0, w, h, start, blocked)
-        si, sj = start[1] - y0, start[0] - x0
-        if not complete:
-            # Each cycle changes the distance from the start by one at most: only the
-            # diamond of that radius can be reached, half the box's cells for its graph.
-            passable &= np.add.outer(np.abs(np.arange(h) - si), np.abs(np.arange(w) - sj)) <= limit
-        structure = self._shapes.pop((h, w), None) or _Structure(h, w)
-        self._shapes[(h, w)] = structure  # most recent last
-        while len(self._shapes) > self.KEPT:
-            del self._shapes[next(iter(self._shapes))]
-        # Only the passable cells are in the graph: in most boxes they are few.
-        graph, cells = structure.graph(passable)
-        source = int(np.searchsorted(cells, si * w + sj)) * 4 + int(heading)
-        # Every edge weighs one cycle already, so the weights serve as they are: asking
-        # csgraph for an unweighted search gives the same distances at half again the cost.
-        found = dijkstra(graph, indices=source, limit=limit)
-        dist = np.full(h * w, np.inf)
-        dist[cells] = found.reshape(-1, 4).min(axis=1)
-        return Reach(start, x0, y0, dist.reshape(h, w), found, stands, limit, complete, cells)
+        passable, stands = self._box(view, x0, y0, x1 - x0, y1 - y0, start, blocked)
+        return _wave(start, int(heading), x0, y0, passable, stands, limit, first_stand=False, complete=complete)
 
     def stands(self, view: OccupancyGrid) -> tuple[np.ndarray, np.ndarray]:
         """The x and y of every stand of the whole map as far as the map alone says (no
@@ -245,13 +258,12 @@ class Planner:
         """Like :meth:`reach`, for the nearest stands: a wave over a small box that stops
         at the first cycle reaching a stand (its ``limit`` says which).
 
-        Most frontiers are a few cells away, and for them a handful of steps costs less
-        than building a graph; :meth:`reach` takes the farther ones.
+        Most frontiers are a few cells away, and for them a handful of cycles over a
+        small box costs less than a box of the radius a farther one needs.
         """
         x0, y0, side = start[0] - limit, start[1] - limit, 2 * limit + 1
         passable, stands = self._box(view, x0, y0, side, side, start, blocked)
-        dist, level, died_out = _wave(passable, stands, int(heading), limit)
-        return Reach(start, x0, y0, dist.min(axis=2), dist.reshape(-1), stands, level, died_out)
+        return _wave(start, int(heading), x0, y0, passable, stands, limit, first_stand=True, complete=False)
 
 
 def _bits(mask: np.ndarray, row: int) -> int:
@@ -263,91 +275,60 @@ def _bits(mask: np.ndarray, row: int) -> int:
     return int.from_bytes(np.packbits(padded.reshape(-1), bitorder="little").tobytes(), "little")
 
 
-def _wave(passable: np.ndarray, stands: np.ndarray, heading: int, limit: int) -> tuple[np.ndarray, int, bool]:
-    """Cycles from the middle of a ``2 * limit + 1`` square box, facing ``heading``, to each
-    (row, column, heading) state within ``limit`` (``inf``: not reached), growing one
-    cycle at a time until a cycle reaches a stand; with the last cycle and whether the
-    wave died out (the box holds all the robot can reach).
+def _unpack(planes: list[int], bits: int) -> np.ndarray:
+    """Ints of ``bits`` bits each (as :func:`_bits` makes them) as a (len, bits) boolean
+    array, with one conversion for all of them: each is placed on a whole byte."""
+    plane = -(-bits // 8) * 8
+    packed = 0
+    for k, b in enumerate(planes):
+        packed |= b << (k * plane)
+    raw = np.frombuffer(packed.to_bytes(len(planes) * plane // 8, "little"), dtype=np.uint8)
+    return np.unpackbits(raw, bitorder="little").reshape(len(planes), plane)[:, :bits].astype(bool)
+
+
+def _wave(start: Cell, heading: int, x0: int, y0: int, passable: np.ndarray, stands: np.ndarray, limit: int,
+          first_stand: bool, complete: bool) -> Reach:
+    """The wave from ``start`` facing ``heading`` over the box at (``x0``, ``y0``) of
+    ``passable`` cells, one cycle at a time, to ``limit`` cycles, until it dies out
+    (the box holds all the robot can reach) or, with ``first_stand``, until a cycle
+    reaches a stand.
 
     Each heading's states are one int, a bit per cell and a clear bit after each row,
     so a move forward is a shift (the clear bit stops a row running into the next) and
-    a quarter turn an or: a cycle is a dozen operations on ints, against as many numpy
-    calls on (side, side, 4) arrays, which cost three times as much at these sizes.
+    a quarter turn an or: a cycle is a dozen operations on ints, whatever the box's
+    size, where a graph search in C first has to build the graph.
     """
-    side = passable.shape[0]
-    row = side + 1
+    h, w = passable.shape
+    row = w + 1
     open_, stand = _bits(passable, row), _bits(stands, row)
+    here = 1 << ((start[1] - y0) * row + start[0] - x0)
     front = [0, 0, 0, 0]
-    front[heading] = 1 << (limit * row + limit)
-    seen = list(front)
+    front[heading] = here
+    seen, reached = list(front), here
     waves: list[list[int]] = []
-    level, died_out = 0, False
+    hits: list[tuple[int, int]] = []
+    level = 0
     while level < limit:
         level += 1
-        n, e, s, w = front  # forward, per heading (N, E, S, W), then a quarter turn either way
-        new = [(n >> row) | w | e, (e << 1) | n | s, (s << row) | e | w, (w >> 1) | s | n]
+        n, e, s, w_ = front  # forward, per heading (N, E, S, W), then a quarter turn either way
+        new = [(n >> row) | w_ | e, (e << 1) | n | s, (s << row) | e | w_, (w_ >> 1) | s | n]
         new = [b & open_ & ~old for b, old in zip(new, seen)]
         anywhere = new[0] | new[1] | new[2] | new[3]
         if not anywhere:
-            died_out = True  # all the robot can reach is in the box, and found
+            # All the robot can reach is in the box, and found. (A far search's box
+            # counts as complete only when it holds the whole map: beyond its reach, a
+            # teammate in the way may yet move.)
+            complete = complete or first_stand
             break
         waves.append(new)
         seen = [a | b for a, b in zip(seen, new)]
         front = new
-        if stand & anywhere:
-            break
-    dist = np.full((side, side, 4), np.inf)
-    dist[limit, limit, heading] = 0
-    if waves:
-        # Every wave's four ints into one, so that one unpacking serves them all: each
-        # plane gets its bits rounded up to whole bytes, so that each starts on a byte.
-        plane = -(-side * row // 8) * 8
-        packed = 0
-        for k, planes in enumerate(waves):
-            for hd, b in enumerate(planes):
-                packed |= b << ((4 * k + hd) * plane)
-        raw = np.frombuffer(packed.to_bytes(len(waves) * plane // 2, "little"), dtype=np.uint8)
-        cells = np.unpackbits(raw, bitorder="little").reshape(len(waves), 4, plane)[:, :, :side * row]
-        cells = cells.reshape(len(waves), 4, side, row)[:, :, :, :side].astype(bool)
-        first = np.where(cells.any(axis=0), np.argmax(cells, axis=0) + 1.0, np.inf)
-        dist = np.minimum(dist, first.transpose(1, 2, 0))
-    return dist, level, died_out
-
-
-class _Structure:
-    """The neighbour index of an ``h`` x ``w`` box: for each cell, the cell ahead per
-    heading (or -1 at the box's edge)."""
-
-    def __init__(self, h: int, w: int) -> None:
-        cells = np.arange(h * w, dtype=np.int32).reshape(h, w)
-        ahead = np.full((h, w, 4), -1, dtype=np.int32)
-        ahead[1:, :, 0] = cells[:-1]
-        ahead[:, :-1, 1] = cells[:, 1:]
-        ahead[:-1, :, 2] = cells[1:]
-        ahead[:, 1:, 3] = cells[:, :-1]
-        self.ahead = ahead.reshape(h * w, 4)
-        self._compact = np.full(h * w + 1, -1, dtype=np.int32)  # the extra slot maps -1 to -1
-        self._turns = np.array([3, 1], dtype=np.int32)
-
-    def graph(self, passable: np.ndarray) -> tuple[csr_matrix, np.ndarray]:
-        """The (cell, heading) graph over the passable cells only, and those cells (flat
-        box indices, in graph order): from each state, forward when the next cell is
-        passable, and a quarter turn either way. Built straight into CSR form, no sort."""
-        cells = np.flatnonzero(passable.reshape(-1)).astype(np.int32)
-        m = len(cells)
-        compact = self._compact
-        compact[cells] = np.arange(m, dtype=np.int32)
-        ahead = compact[self.ahead[cells]]  # (m, 4): the passable cell ahead, or -1
-        compact[cells] = -1
-        headings = np.arange(4, dtype=np.int32)
-        targets = np.empty((m, 4, 3), dtype=np.int32)
-        targets[:, :, 0] = ahead * 4 + headings
-        targets[:, :, 1:] = (np.arange(m, dtype=np.int32)[:, None, None] * 4
-                             + (headings[:, None] + self._turns) % 4)
-        forward = (ahead >= 0).reshape(-1)
-        ok = np.ones((4 * m, 3), dtype=bool)
-        ok[:, 0] = forward
-        indices = targets.reshape(-1)[ok.reshape(-1)]
-        indptr = np.zeros(4 * m + 1, dtype=np.int32)
-        np.cumsum(2 + forward, out=indptr[1:])
-        return csr_matrix((np.ones(len(indices)), indices, indptr), shape=(4 * m, 4 * m)), cells
+        hit = stand & anywhere & ~reached
+        reached |= anywhere
+        if hit:
+            hits.append((level, hit))
+            if first_stand:
+                break
+    if not first_stand:
+        level = limit  # as far as asked: a wave that died out reached all it could
+    return Reach(start, heading, x0, y0, stands, level, complete, waves, hits, reached)
