@@ -26,7 +26,7 @@ remaining pocket takes it and the others stop). README, "The mapping task".
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Collection, NamedTuple, Sequence
+from typing import Any, Collection, Iterable, Iterator, NamedTuple
 
 import numpy as np
 
@@ -110,22 +110,55 @@ def read_claim(robot: str, value: Any) -> Claim | None:
     return Claim(robot, (value[0], value[1]), value[2])
 
 
-def _discounts(xs: np.ndarray, ys: np.ndarray, claims: Sequence[Claim]) -> np.ndarray:
+class Claims:
+    """Teammates' claims, and their cells, steps and robots as arrays (made when first
+    weighed against stands, then kept for every search of the cycle; README,
+    "Coordinated exploration")."""
+
+    __slots__ = ("items", "_arrays")
+
+    def __init__(self, claims: Iterable[Claim] = ()) -> None:
+        self.items = tuple(claims)
+        self._arrays: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
+
+    def __len__(self) -> int:
+        return len(self.items)
+
+    def __iter__(self) -> Iterator[Claim]:
+        return iter(self.items)
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The claims' x, y, steps and robots, one array each."""
+        if self._arrays is None:
+            items = self.items
+            self._arrays = (np.array([c.cell[0] for c in items], dtype=int),
+                            np.array([c.cell[1] for c in items], dtype=int),
+                            np.array([c.steps for c in items], dtype=int),
+                            np.array([c.robot for c in items], dtype=str))
+        return self._arrays
+
+
+def as_claims(claims: Claims | Iterable[Claim]) -> Claims:
+    """``claims`` as :class:`Claims` (made from a plain sequence of :class:`Claim`)."""
+    return claims if isinstance(claims, Claims) else Claims(claims)
+
+
+def _discounts(xs: np.ndarray, ys: np.ndarray, claims: Claims) -> np.ndarray:
     """Per stand (rows) and claim (columns), the claim's discount in sevenths (whole
     numbers, so that sums are exact): all of it within CLAIM_NEAR, none at CLAIM_FAR."""
-    cx = np.array([c.cell[0] for c in claims])
-    cy = np.array([c.cell[1] for c in claims])
+    cx, cy, _, _ = claims.arrays()
     d = np.abs(xs[:, None] - cx) + np.abs(ys[:, None] - cy)
     return np.clip(CLAIM_FAR - d, 0, _SPAN)
 
 
-def worth(xs: np.ndarray, ys: np.ndarray, steps: np.ndarray, claims: Sequence[Claim], robot: str) -> np.ndarray:
+def worth(xs: np.ndarray, ys: np.ndarray, steps: np.ndarray, claims: Claims | Iterable[Claim],
+          robot: str) -> np.ndarray:
     """Each stand's utility in [0, 1] for ``robot``, which would get there in ``steps``."""
-    if not claims:
+    claims = as_claims(claims)
+    if not len(claims):
         return np.ones(len(xs))
-    ahead = np.array([c.steps for c in claims])
-    lower = np.array([c.robot < robot for c in claims])
-    beats = (ahead < steps[:, None]) | ((ahead == steps[:, None]) & lower)
+    _, _, ahead, robots = claims.arrays()
+    beats = (ahead < steps[:, None]) | ((ahead == steps[:, None]) & (robots < robot))
     return np.maximum(_SPAN - (_discounts(xs, ys, claims) * beats).sum(axis=1), 0) / _SPAN
 
 
@@ -138,8 +171,8 @@ def rivals_nearer(xs: np.ndarray, ys: np.ndarray, steps: np.ndarray, rivals: np.
     return (near < steps[:, None]).sum(axis=1)
 
 
-def value(xs: np.ndarray, ys: np.ndarray, steps: np.ndarray, claims: Sequence[Claim], rivals: np.ndarray,
-          robot: str) -> np.ndarray:
+def value(xs: np.ndarray, ys: np.ndarray, steps: np.ndarray, claims: Claims | Iterable[Claim],
+          rivals: np.ndarray, robot: str) -> np.ndarray:
     """What going for each stand is worth to ``robot``, which would get there in ``steps``,
     in steps of travel: its utility less the cycles there and :data:`RIVAL_COST` per
     teammate that may be nearer (``-inf``: a teammate's claim takes it all)."""
@@ -149,7 +182,7 @@ def value(xs: np.ndarray, ys: np.ndarray, steps: np.ndarray, claims: Sequence[Cl
 
 
 def bound_beyond(xs: np.ndarray, ys: np.ndarray, here: Cell, farther: int,
-                 claims: Sequence[Claim], rivals: np.ndarray = NO_RIVALS) -> tuple[np.ndarray, np.ndarray]:
+                 claims: Claims | Iterable[Claim], rivals: np.ndarray = NO_RIVALS) -> tuple[np.ndarray, np.ndarray]:
     """The most (utility minus cost, as :func:`choose` counts it) each of the stands
     ``xs``, ``ys`` could be worth to a robot at ``here``, if each is more than ``farther``
     cycles away (``-inf``: nothing), and the fewest cycles each can take.
@@ -164,8 +197,9 @@ def bound_beyond(xs: np.ndarray, ys: np.ndarray, here: Cell, farther: int,
     """
     low = np.maximum(np.abs(xs - here[0]) + np.abs(ys - here[1]), farther + 1)
     utility = np.full(len(xs), float(_SPAN))
-    if claims:
-        sure = np.array([c.steps for c in claims]) < low[:, None]
+    claims = as_claims(claims)
+    if len(claims):
+        sure = claims.arrays()[2] < low[:, None]
         utility -= (_discounts(xs, ys, claims) * sure).sum(axis=1)
     most = GAIN * utility / _SPAN - low - RIVAL_COST * rivals_nearer(xs, ys, low, rivals)
     return np.where(utility > 0, most, -np.inf), low
@@ -192,7 +226,8 @@ def _stand_by(found: Reach, xs: np.ndarray, ys: np.ndarray, steps: np.ndarray) -
 
 
 def choose(planner: Planner, view: OccupancyGrid, here: Cell, heading: Heading, robot: str,
-           claims: Sequence[Claim], blocked: Collection[Cell] = (), rivals: np.ndarray = NO_RIVALS) -> Choice:
+           claims: Claims | Iterable[Claim], blocked: Collection[Cell] = (),
+           rivals: np.ndarray = NO_RIVALS) -> Choice:
     """The stand of highest :func:`value`, searching no farther than it must; ``rivals``
     are the working teammates' cells.
 
@@ -200,6 +235,7 @@ def choose(planner: Planner, view: OccupancyGrid, here: Cell, heading: Heading, 
     or more, so it is worth ``GAIN - 2`` at most: the best of those three, when it is
     worth that much, is taken without a search, as after most sonar readings.
     """
+    claims = as_claims(claims)
     nearest = [(c, cycles) for side, cycles in ((heading, 1), (heading.left(), 2), (heading.right(), 2))
                if view.get(*(c := step(here, side))) == EMPTY and planner.is_stand(view, c, blocked)]
     if nearest:

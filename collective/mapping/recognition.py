@@ -27,11 +27,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from collective.blackboard import Entry
 from collective.grid import EMPTY, FULL
 from collective.heading import Heading, step
 from collective.mapping.board import MappingBoard
-from collective.mapping.coordination import CLAIM_NEAR, Claim, bound_beyond, choose, read_claim
+from collective.mapping.coordination import CLAIM_NEAR, Claim, Claims, bound_beyond, choose, read_claim
 from collective.mapping.frontier import Planner, frontier_cells, frontier_mask, is_stand
+from collective.task import Pose
 
 Cell = tuple[int, int]
 #: Cycles after which a first sighting of an obstruction is forgotten (Obstructions).
@@ -123,7 +125,10 @@ class ObjectRecognition:
         #: Every reachable stand is a teammate's: hold still until the claims change.
         self.standby = False
         self._seen_claims: set[tuple[str, Cell]] = set()
-        self._claims_read: tuple[int, list[Claim]] = (-1, [])
+        self._claims_read: tuple[int, Claims] = (-1, Claims())
+        self._claim_entries: dict[str, tuple[Entry, Claim | None]] = {}
+        self._mates_seen: dict[str, Pose] | None = None
+        self._mates_cells: set[Cell] = set()
         #: A frontier cell far from the robot, found by the last whole-map look.
         self._far_frontier: Cell | None = None
         self.planner: Planner | None = None
@@ -308,17 +313,29 @@ class ObjectRecognition:
             self.planner = Planner(min(SIGHT, board.config.range_cells))
         return self.planner
 
-    def _claims(self, board: MappingBoard) -> list[Claim]:
+    def _claims(self, board: MappingBoard) -> Claims:
         """The live teammates' claims (a dead or silent robot's lapse with its liveliness),
-        read once a cycle: teammates' entries do not change while a cycle runs."""
+        read once a cycle: teammates' entries do not change while a cycle runs. A claim
+        whose entry is the one read last time is the same claim (entries never change)."""
         if self._claims_read[0] != self.cycles:
-            self._claims_read = (self.cycles, [c for r in board.teammates()
-                                               if (c := read_claim(r, board.blackboard.read("claim", owner=r)))
-                                               is not None])
+            held, kept = self._claim_entries, {}
+            for r in board.teammates():
+                e = board.blackboard.entry("claim", owner=r)
+                if e is not None:
+                    last = held.get(r)
+                    kept[r] = last if last is not None and last[0] is e else (e, read_claim(r, e.value))
+            self._claim_entries = kept
+            self._claims_read = (self.cycles, Claims(c for _, c in kept.values() if c is not None))
         return self._claims_read[1]
 
     def _blocked(self, board: MappingBoard) -> set[Cell]:
-        return {(x, y) for x, y, _ in board.teammates().values()} | self.obstructions.cells(self.cycles)
+        """Teammates' cells and obstructions: no way goes through them (the teammates'
+        cells made again only when a teammate has moved; the set is only read)."""
+        mates = board.teammates()
+        if mates is not self._mates_seen:
+            self._mates_seen, self._mates_cells = mates, {(x, y) for x, y, _ in mates.values()}
+        obstructed = self.obstructions.cells(self.cycles)
+        return self._mates_cells | obstructed if obstructed else self._mates_cells
 
     def _rivals(self, board: MappingBoard) -> np.ndarray:
         """The cells of the live teammates that will move again (one a row): a stand one
