@@ -90,7 +90,7 @@ def test_the_wave_counts_every_state_like_a_plain_search(seed, heading, far):
     rng = np.random.default_rng(seed)
     limit, side = (9, 17) if far else (6, 13)
     cells = np.where(rng.random((side, side)) < rng.uniform(0.05, 0.4), FULL, EMPTY).astype(np.int8)
-    here = (side - 3, 2) if far else (limit, limit)
+    here = (side - 3, 4) if far else (limit, limit)  # far: a 12 x 14 box, cut by the map's edges
     cells[here[1], here[0]] = EMPTY
     truth = {k: d for k, d in state_cycles(cells, here, heading).items() if d <= limit}
     view = grid_of(cells)
@@ -99,13 +99,36 @@ def test_the_wave_counts_every_state_like_a_plain_search(seed, heading, far):
     assert 1 + sum(bin(b).count("1") for planes in found.waves for b in planes) == len(truth)
     for ((x, y), hd), d in truth.items():
         assert found.cycles_to((x, y), int(hd)) == d
-    assert found.limit == limit or found.complete
+    assert found.limit == limit or (found.complete and not far)
     for (x, y), _ in list(truth)[:: max(1, len(truth) // 12)]:
         path = found.path((x, y))
         walk = [here, *path]
         assert (path[-1] if path else here) == (x, y) and len(path) <= found.dist[y - found.y0, x - found.x0]
         assert all(abs(a[0] - b[0]) + abs(a[1] - b[1]) == 1 for a, b in zip(walk, walk[1:]))
         assert all(cells[c[1], c[0]] == EMPTY for c in path)
+
+
+@settings(max_examples=40, deadline=None, derandomize=True, database=None)
+@given(cells=maps, heading=st.sampled_from(list(Heading)))
+def test_the_stands_reached_come_in_row_order_with_their_cycles_and_not_the_start(cells, heading):
+    """What a choice's ties go by: the stands a search reached, in row-major order,
+    each at its cycles, the start left out even when it is a stand itself (a spent
+    stand still beside the unknown: the near search goes on to a stand it can move to)."""
+    cells = cells.copy()
+    cells[5, 6] = EMPTY
+    cells[4, 6] = UNKNOWN  # the start is a stand
+    view = grid_of(cells)
+    planner = Planner(sight=1)
+    for found in (planner.reach(view, (6, 5), heading, 40), planner.near(view, (6, 5), heading, 6)):
+        ok = found.stands & np.isfinite(found.dist)
+        ok[5 - found.y0, 6 - found.x0] = False
+        i, j = np.nonzero(ok)
+        xs, ys, steps = found.reached_stands()
+        assert xs.tolist() == (j + found.x0).tolist() and ys.tolist() == (i + found.y0).tolist()
+        assert steps.tolist() == found.dist[i, j].tolist()
+        assert (6, 5) not in zip(xs.tolist(), ys.tolist())
+    near = planner.near(view, (6, 5), heading, 6)
+    assert len(near.reached_stands()[0]) or near.complete or near.limit == 6
 
 
 def test_a_stand_sees_the_unknown_along_a_row_and_not_through_a_body():

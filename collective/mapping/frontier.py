@@ -5,7 +5,7 @@ cell (a frontier cell, next to the unknown, is one): standing there, the robot l
 something. :class:`Planner` counts cycles (a move forward or a quarter turn each) from
 the robot to every cell of a box of the map just big enough for the distance asked,
 with a wave over bit planes: each heading's states are one Python int with a bit per
-cell, so a cycle of the wave is a dozen operations on ints however big the box is. A
+cell, so a cycle of the wave is a dozen operations on ints, each in C over the box. A
 small box for the nearest stands (:meth:`Planner.near`), a box of the radius asked for
 the farther ones (:meth:`Planner.reach`): a robot looking for a stand a few cells away
 pays for those cells only, and one whose nearest stand is across the map for one
@@ -15,7 +15,7 @@ grid's cells.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from functools import cached_property
 from typing import Collection
 
 import numpy as np
@@ -95,9 +95,10 @@ class Reach:
     heading) states: the robot's real time, turns included. It is a wave over bit
     planes: ``waves[k - 1]`` holds the states first reached at cycle ``k``, an int per
     heading with a bit per cell of the box (rows ``w + 1`` bits apart, the extra bit
-    clear). ``stands`` marks the box's frontier stands; ``limit`` is the last cycle the
-    wave ran. ``complete`` says nothing reachable lies beyond what the wave reached
-    (the box holds every known cell, or the wave died out).
+    clear). ``stands`` marks the box's frontier stands. ``limit``: no state within it
+    was left out (a far search's radius; the near search's last cycle). ``complete``
+    says nothing reachable lies beyond what the wave reached: a far search's box holds
+    every known cell, or the near search's wave died out.
     """
 
     def __init__(self, start: Cell, heading: int, x0: int, y0: int, stands: np.ndarray, limit: int,
@@ -135,7 +136,7 @@ class Reach:
         out[inside] = seen[i[inside], j[inside]]
         return out
 
-    @property
+    @cached_property
     def dist(self) -> np.ndarray:
         """The cycles to stand on each cell of the box, facing any way (``inf``: not
         reached): ``dist[i, j]`` for cell ``(x0 + j, y0 + i)``."""
@@ -165,7 +166,7 @@ class Reach:
             return []
         row = self._row
         bit = 1 << (i * row + j)
-        level = next((k + 1 for k, p in enumerate(self.waves) if (p[0] | p[1] | p[2] | p[3]) & bit), None)
+        level = next((k + 1 for k, planes in enumerate(self.waves) if any(b & bit for b in planes)), None)
         if level is None:
             return []
         # The lowest heading reached first, then back one cycle at a time: to the cell
@@ -279,10 +280,7 @@ def _unpack(planes: list[int], bits: int) -> np.ndarray:
     """Ints of ``bits`` bits each (as :func:`_bits` makes them) as a (len, bits) boolean
     array, with one conversion for all of them: each is placed on a whole byte."""
     plane = -(-bits // 8) * 8
-    packed = 0
-    for k, b in enumerate(planes):
-        packed |= b << (k * plane)
-    raw = np.frombuffer(packed.to_bytes(len(planes) * plane // 8, "little"), dtype=np.uint8)
+    raw = np.frombuffer(b"".join(b.to_bytes(plane // 8, "little") for b in planes), dtype=np.uint8)
     return np.unpackbits(raw, bitorder="little").reshape(len(planes), plane)[:, :bits].astype(bool)
 
 
@@ -295,8 +293,10 @@ def _wave(start: Cell, heading: int, x0: int, y0: int, passable: np.ndarray, sta
 
     Each heading's states are one int, a bit per cell and a clear bit after each row,
     so a move forward is a shift (the clear bit stops a row running into the next) and
-    a quarter turn an or: a cycle is a dozen operations on ints, whatever the box's
-    size, where a graph search in C first has to build the graph.
+    a quarter turn an or: a cycle is a dozen operations on ints (each in C, over the
+    box's bits), where a graph search in C first has to build the graph. A stand is
+    one the wave reaches at a cycle after the start's, so a start that is a stand (one
+    spent, still beside the unknown) does not stop the near search.
     """
     h, w = passable.shape
     row = w + 1
@@ -315,9 +315,10 @@ def _wave(start: Cell, heading: int, x0: int, y0: int, passable: np.ndarray, sta
         new = [b & open_ & ~old for b, old in zip(new, seen)]
         anywhere = new[0] | new[1] | new[2] | new[3]
         if not anywhere:
-            # All the robot can reach is in the box, and found. (A far search's box
-            # counts as complete only when it holds the whole map: beyond its reach, a
-            # teammate in the way may yet move.)
+            # All the robot can reach is in the box, and found. A far search's box counts
+            # as complete only when it holds the whole map, as its graph search had it:
+            # choose() then stands by (beyond a teammate in the way, say) rather than
+            # taking "nothing reachable" for "nothing left".
             complete = complete or first_stand
             break
         waves.append(new)

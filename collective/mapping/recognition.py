@@ -329,8 +329,9 @@ class ObjectRecognition:
         return self._claims_read[1]
 
     def _blocked(self, board: MappingBoard) -> set[Cell]:
-        """Teammates' cells and obstructions: no way goes through them (the teammates'
-        cells made again only when a teammate has moved; the set is only read)."""
+        """Teammates' cells and obstructions: no way goes through them. The teammates'
+        cells are made again only when the board's teammates are (a pose or the
+        liveliness changed), not at every look in a cycle; callers only read the set."""
         mates = board.teammates()
         if mates is not self._mates_seen:
             self._mates_seen, self._mates_cells = mates, {(x, y) for x, y, _ in mates.values()}
