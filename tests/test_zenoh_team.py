@@ -54,11 +54,13 @@ def test_the_world_keeps_the_run_timeline_as_one_process_does():
     # no sooner, and as little travel done twice ...
     assert 0.9 * there["t90"] <= r["t90"], (r, there)
     assert abs(r["travel_overlap"] - there["travel_overlap"]) <= 0.05, (r, there)
-    # ... and the straggler figure follows the robots' own steps, as it does in one process
-    # (less the last cycles a robot may hold still, waiting to hear its teammate).
-    for report in (r, there):
-        spread = (max(report["robot_steps"]) - min(report["robot_steps"])) / report["steps"]
-        assert report["straggler"] >= spread - 0.1, report
+    # ... and in one process, where robots step in turn, the straggler figure follows the
+    # robots' own steps (less the last cycles a robot may hold still, waiting to hear its
+    # teammate). Robot processes cycle at their own paces, so there a robot with fewer
+    # cycles may have moved to the end: moves count on the team's clock (the test of a
+    # slower robot below), and its own steps bound nothing.
+    spread = (max(there["robot_steps"]) - min(there["robot_steps"])) / there["steps"]
+    assert there["straggler"] >= spread - 0.1, there
     # The world puts the bodies' poses on the timeline, where one process puts the boards':
     # they are the same (a body reports its moves), as the final boards show.
     for name in team.names:
