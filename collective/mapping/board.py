@@ -10,12 +10,14 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Callable, Iterable
+from types import MappingProxyType
+from typing import Callable, Iterable, Mapping
 
 from collective.blackboard import Entry
 from collective.body import BodySpec
 from collective.grid import DEFAULT_BOUND, FULL, Tile, TileError
 from collective.heading import Heading, step
+from collective.mapping.coordination import Claim, read_claim
 from collective.mapping.declarations import SCHEMA
 from collective.task import RobotSetup, Schema, is_pose, is_track
 from collective.taskboard import TaskBoard
@@ -44,6 +46,29 @@ class MappingConfig:
         return self.sonar_range_inches // self.cell_inches
 
 
+class MappingCopy(TeamLayers):
+    """The team's layers, plus every robot's claim as last heard: every exploring robot
+    weighs its teammates' claims every cycle, and a team in one process reads each claim
+    once, when it is published, not once per reader and cycle."""
+
+    paths = TeamLayers.paths + ("claim",)
+
+    def __init__(self, team: list[str], rule: MergeRule, bound: int) -> None:
+        super().__init__(team, rule, bound)
+        #: Each robot's claim (none: it goes for nothing), as its latest entry says.
+        self.claims: dict[str, Claim] = {}
+
+    def derive(self, e: Entry) -> None:
+        if e.path == "claim":
+            claim = read_claim(e.owner, e.value)
+            if claim is None:
+                self.claims.pop(e.owner, None)
+            else:
+                self.claims[e.owner] = claim
+        else:
+            super().derive(e)
+
+
 class MappingBoard(TaskBoard):
     """A task board plus the team map derived from the teammates' tiles."""
 
@@ -54,10 +79,12 @@ class MappingBoard(TaskBoard):
         ``body``: the body's spec, when it says more than the config's cell and sonar;
         ``shared``: what the process's boards share (its team's layers among them)."""
         self.config = config
-        team = team_copy(shared, lambda: TeamLayers(config.team, config.rule, config.bound))
-        if not isinstance(team, TeamLayers):
+        team = team_copy(shared, lambda: MappingCopy(config.team, config.rule, config.bound))
+        if not isinstance(team, MappingCopy):
             raise TypeError("a mapping board shares its team copy only with boards of a task built on the map")
         self.map = TeamMap(config.robot, config.team, config.rule, config.bound, team, clock)
+        #: Every robot's claim as last heard (the team copy's, read only).
+        self.claims: Mapping[str, Claim] = MappingProxyType(team.claims)
         setup = RobotSetup(config.robot, list(config.team), config.start,
                            body or BodySpec(config.cell_inches, config.sonar_range_inches),
                            dict(options or {}), clock, list(recovered), shared)

@@ -148,7 +148,7 @@ def _discounts(xs: np.ndarray, ys: np.ndarray, claims: Claims) -> np.ndarray:
     numbers, so that sums are exact): all of it within CLAIM_NEAR, none at CLAIM_FAR."""
     cx, cy, _, _ = claims.arrays()
     d = np.abs(xs[:, None] - cx) + np.abs(ys[:, None] - cy)
-    return np.clip(CLAIM_FAR - d, 0, _SPAN)
+    return np.minimum(np.maximum(CLAIM_FAR - d, 0), _SPAN)  # np.clip, without its wrapper's checks
 
 
 def worth(xs: np.ndarray, ys: np.ndarray, steps: np.ndarray, claims: Claims | Iterable[Claim],

@@ -27,11 +27,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from collective.blackboard import Entry
 from collective.grid import EMPTY, FULL
 from collective.heading import Heading, step
 from collective.mapping.board import MappingBoard
-from collective.mapping.coordination import CLAIM_NEAR, Claim, Claims, bound_beyond, choose, read_claim
+from collective.mapping.coordination import CLAIM_NEAR, Claims, bound_beyond, choose
 from collective.mapping.frontier import Planner, frontier_cells, frontier_mask, is_stand
 from collective.task import Pose
 
@@ -126,7 +125,6 @@ class ObjectRecognition:
         self.standby = False
         self._seen_claims: set[tuple[str, Cell]] = set()
         self._claims_read: tuple[int, Claims] = (-1, Claims())
-        self._claim_entries: dict[str, tuple[Entry, Claim | None]] = {}
         self._mates_seen: dict[str, Pose] | None = None
         self._mates_cells: set[Cell] = set()
         #: A frontier cell far from the robot, found by the last whole-map look.
@@ -315,17 +313,10 @@ class ObjectRecognition:
 
     def _claims(self, board: MappingBoard) -> Claims:
         """The live teammates' claims (a dead or silent robot's lapse with its liveliness),
-        read once a cycle: teammates' entries do not change while a cycle runs. A claim
-        whose entry is the one read last time is the same claim (entries never change)."""
+        read once a cycle: teammates' entries do not change while a cycle runs."""
         if self._claims_read[0] != self.cycles:
-            held, kept = self._claim_entries, {}
-            for r in board.teammates():
-                e = board.blackboard.entry("claim", owner=r)
-                if e is not None:
-                    last = held.get(r)
-                    kept[r] = last if last is not None and last[0] is e else (e, read_claim(r, e.value))
-            self._claim_entries = kept
-            self._claims_read = (self.cycles, Claims(c for _, c in kept.values() if c is not None))
+            heard = board.claims
+            self._claims_read = (self.cycles, Claims(c for r in board.teammates() if (c := heard.get(r)) is not None))
         return self._claims_read[1]
 
     def _blocked(self, board: MappingBoard) -> set[Cell]:
