@@ -5,7 +5,7 @@ cell (a frontier cell, next to the unknown, is one): standing there, the robot l
 something. :class:`Planner` counts cycles (a move forward or a quarter turn each) from
 the robot to every cell of a box of the map just big enough for the distance asked,
 with a wave over bit planes: each heading's states are one Python int with a bit per
-cell, so a cycle of the wave is a dozen operations on ints, each in C over the box. A
+cell, so a cycle of the wave is a few dozen operations on ints, each in C over the box. A
 small box for the nearest stands (:meth:`Planner.near`), a box of the radius asked for
 the farther ones (:meth:`Planner.reach`): a robot looking for a stand a few cells away
 pays for those cells only, and one whose nearest stand is across the map for one
@@ -293,8 +293,8 @@ def _wave(start: Cell, heading: int, x0: int, y0: int, passable: np.ndarray, sta
 
     Each heading's states are one int, a bit per cell and a clear bit after each row,
     so a move forward is a shift (the clear bit stops a row running into the next) and
-    a quarter turn an or: a cycle is a dozen operations on ints (each in C, over the
-    box's bits), where a graph search in C first has to build the graph. A stand is
+    a quarter turn an or: a cycle is a few dozen operations on ints (each in C, over
+    the box's bits), with no graph to build first. A stand is
     one the wave reaches at a cycle after the start's, so a start that is a stand (one
     spent, still beside the unknown) does not stop the near search.
     """
@@ -316,9 +316,9 @@ def _wave(start: Cell, heading: int, x0: int, y0: int, passable: np.ndarray, sta
         anywhere = new[0] | new[1] | new[2] | new[3]
         if not anywhere:
             # All the robot can reach is in the box, and found. A far search's box counts
-            # as complete only when it holds the whole map, as its graph search had it:
-            # choose() then stands by (beyond a teammate in the way, say) rather than
-            # taking "nothing reachable" for "nothing left".
+            # as complete only when it holds the whole map: choose() then stands by
+            # (beyond a teammate in the way, say) rather than taking "nothing reachable"
+            # for "nothing left".
             complete = complete or first_stand
             break
         waves.append(new)

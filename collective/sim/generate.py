@@ -1,7 +1,7 @@
 """Seeded world generators: the larger and random maps the tests and ``bench team`` need.
 
-Only two MovingAI maps ship with the project (``room-32-32-4`` and ``maze-32-32-4``).
-These generators make maps of the same families at other sizes, from a seed, so a run
+The tests use two MovingAI maps (``room-32-32-4`` and ``maze-32-32-4``, kept beside the
+checkout, not in it). These generators make maps of the same families at other sizes, from a seed, so a run
 can be repeated anywhere:
 
 * :func:`rooms`: square rooms of ``room`` free cells behind one-cell walls, joined by
