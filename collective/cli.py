@@ -287,7 +287,8 @@ def _parser(task: Task | None) -> argparse.ArgumentParser:
                        help="a world, map file or generated map (rooms:64:7:1); repeatable "
                             "(default: the bundled worlds, the MovingAI maps in $COLLECTIVE_MOVINGAI, and generated maps)")
     bteam.add_argument("--robots", type=_at_least_one, action="append", help="team sizes (repeatable; default 1 2 4 8 16)")
-    bteam.add_argument("--noise", choices=["none", "realistic"], default="none", help="sensor and motion noise")
+    bteam.add_argument("--noise", choices=["none", "realistic"], default="none",
+                       help="sensor and motion noise (default: none, where sim defaults to realistic)")
     bteam.add_argument("--seed", type=int, action="append",
                        help="seed of the runs (repeatable: every world and size per seed, and the means over them; "
                             "default 1)")

@@ -21,13 +21,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     sub = parser.add_subparsers(dest="brainstem_command", required=True)
     probe = sub.add_parser("probe", help="list the modules and IIC devices that answer on a port")
     probe.add_argument("--port", required=True, help="a serial device, a pty or a pyserial URL")
-    probe.add_argument("--baud", type=int, default=9600)
+    probe.add_argument("--baud", type=int, default=9600, help="the serial link's speed (default 9600)")
     probe.set_defaults(func=_probe)
     emulate = sub.add_parser("emulate", help="serve one emulated robot on a new pty until interrupted")
     emulate.add_argument("--world", default="tabletop", help="a bundled world or a .world/.map file")
     emulate.add_argument("--robot", type=int, default=1, help="which robot of the world (1-based)")
-    emulate.add_argument("--noise", choices=sorted(NOISE), default="realistic")
-    emulate.add_argument("--seed", type=int, default=1)
+    emulate.add_argument("--noise", choices=sorted(NOISE), default="realistic",
+                         help="the emulated sensors' and motors' noise (default: realistic)")
+    emulate.add_argument("--seed", type=int, default=1, help="the noise's seed (default: 1)")
     emulate.add_argument("--time-scale", type=float, default=1.0,
                          help="run the robot this many times faster than life (default 1)")
     emulate.add_argument("--mute-after", type=int, default=None, metavar="N",

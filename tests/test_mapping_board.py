@@ -63,5 +63,5 @@ def test_a_board_that_overrides_on_entry_hears_every_entry_unless_it_says_which(
     tile = OccupancyGrid().tile(0, 0).to_wire()
     b.blackboard.merge([Entry("mode", "explore", "r2", 1, 1.0), Entry("map/0/0", tile, "r2", 2, 1.0)])
     assert b.heard == ["mode", "map/0/0"]
-    plain = board()  # the mapping board's tiles, like the runtime's poses and tracks, go to its team copy
-    assert plain._task_paths == () and plain.team.paths == ("pose", "track/", "map/")
+    plain = board()  # the mapping board's tiles and claims, like the runtime's poses and tracks, go to its team copy
+    assert plain._task_paths == () and plain.team.paths == ("pose", "track/", "map/", "claim")

@@ -74,9 +74,9 @@ def test_claims_are_validated_and_only_better_claims_discount():
                                      Entry("claim", [5, 5, 4], "r2", 2, 0.0)])
     assert len(result.rejected) == 1 and board.blackboard.read("claim", owner="r2") == [5, 5, 4]
     # What the board's behaviors weigh: the latest valid claim, gone when it says none.
-    assert dict(board.claims) == {"r2": Claim("r2", (5, 5), 4)}
+    assert dict(board.stand_claims) == {"r2": Claim("r2", (5, 5), 4)}
     board.blackboard.merge([Entry("claim", None, "r2", 3, 0.0)])
-    assert dict(board.claims) == {}
+    assert dict(board.stand_claims) == {}
     xs, ys = np.array([5, 9, 20]), np.array([5, 5, 5])
     # r2 reaches its claim in 4 steps: a stand we would reach in 10 is its business ...
     near = worth(xs, ys, np.array([10.0, 10.0, 10.0]), [Claim("r2", (5, 5), 4)], "r1")

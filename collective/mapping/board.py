@@ -84,7 +84,7 @@ class MappingBoard(TaskBoard):
             raise TypeError("a mapping board shares its team copy only with boards of a task built on the map")
         self.map = TeamMap(config.robot, config.team, config.rule, config.bound, team, clock)
         #: Every robot's claim as last heard (the team copy's, read only).
-        self.claims: Mapping[str, Claim] = MappingProxyType(team.claims)
+        self.stand_claims: Mapping[str, Claim] = MappingProxyType(team.claims)
         setup = RobotSetup(config.robot, list(config.team), config.start,
                            body or BodySpec(config.cell_inches, config.sonar_range_inches),
                            dict(options or {}), clock, list(recovered), shared)

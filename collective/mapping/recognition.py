@@ -315,7 +315,7 @@ class ObjectRecognition:
         """The live teammates' claims (a dead or silent robot's lapse with its liveliness),
         read once a cycle: teammates' entries do not change while a cycle runs."""
         if self._claims_read[0] != self.cycles:
-            heard = board.claims
+            heard = board.stand_claims
             self._claims_read = (self.cycles, Claims(c for r in board.teammates() if (c := heard.get(r)) is not None))
         return self._claims_read[1]
 
