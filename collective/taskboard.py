@@ -107,10 +107,12 @@ class TaskBoard:
     def _on_entry(self, e: Entry) -> None:
         if e.path == "team/alive":
             self._mates = None
-        if e.owner == self.robot or e.deleted:
+        if e.owner == self.robot:
             return
         if self._feeds:
-            self.team.take(e)
+            self.team.take(e)  # a copy takes in the tombstones it has a use for
+        if e.deleted:
+            return
         if self._task_paths is None or e.path.startswith(self._task_paths):
             self.on_entry(e)
 

@@ -77,6 +77,10 @@ def test_claims_are_validated_and_only_better_claims_discount():
     assert dict(board.stand_claims) == {"r2": Claim("r2", (5, 5), 4)}
     board.blackboard.merge([Entry("claim", None, "r2", 3, 0.0)])
     assert dict(board.stand_claims) == {}
+    board.blackboard.merge([Entry("claim", [6, 6, 2], "r2", 4, 0.0)])
+    assert dict(board.stand_claims) == {"r2": Claim("r2", (6, 6), 2)}
+    board.blackboard.merge([Entry("claim", None, "r2", 5, 0.0, deleted=True)])  # a tombstone
+    assert dict(board.stand_claims) == {} and board.blackboard.read("claim", owner="r2") is None
     xs, ys = np.array([5, 9, 20]), np.array([5, 5, 5])
     # r2 reaches its claim in 4 steps: a stand we would reach in 10 is its business ...
     near = worth(xs, ys, np.array([10.0, 10.0, 10.0]), [Claim("r2", (5, 5), 4)], "r1")

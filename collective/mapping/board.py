@@ -58,6 +58,12 @@ class MappingCopy(TeamLayers):
         #: Each robot's claim (none: it goes for nothing), as its latest entry says.
         self.claims: dict[str, Claim] = {}
 
+    def take(self, e: Entry) -> None:
+        if e.path == "claim" and e.deleted:
+            self.claims.pop(e.owner, None)  # a tombstone: the robot claims nothing now
+        else:
+            super().take(e)
+
     def derive(self, e: Entry) -> None:
         if e.path == "claim":
             claim = read_claim(e.owner, e.value)
