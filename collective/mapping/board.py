@@ -60,7 +60,7 @@ class MappingCopy(TeamLayers):
 
     def take(self, e: Entry) -> None:
         if e.path == "claim" and e.deleted:
-            self.claims.pop(e.owner, None)  # a tombstone: the robot claims nothing now
+            self.derive(e)  # a tombstone says what a claim of none does
         else:
             super().take(e)
 

@@ -154,10 +154,7 @@ class Reach:
         i, j = cell[1] - self.y0, cell[0] - self.x0
         if not (0 <= i < self._h and 0 <= j < self._w):
             return None
-        if cell == self.start and heading == self.heading:
-            return 0
-        bit = 1 << (i * self._row + j)
-        return next((k + 1 for k, planes in enumerate(self.waves) if planes[heading] & bit), None)
+        return next((k for k in range(len(self.waves) + 1) if self._at(i, j, heading, k)), None)
 
     def path(self, target: Cell) -> list[Cell]:
         """The cells of a quickest way to ``target`` (start excluded)."""

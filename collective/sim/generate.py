@@ -1,8 +1,8 @@
 """Seeded world generators: the larger and random maps the tests and ``bench team`` need.
 
 The tests use two MovingAI maps (``room-32-32-4`` and ``maze-32-32-4``, kept beside the
-checkout, not in it). These generators make maps of the same families at other sizes, from a seed, so a run
-can be repeated anywhere:
+checkout, not in it). These generators make maps of the same families at other sizes,
+from a seed, so a run can be repeated anywhere:
 
 * :func:`rooms`: square rooms of ``room`` free cells behind one-cell walls, joined by
   one-cell doors (a random spanning tree of doors, so every room is reachable, plus
