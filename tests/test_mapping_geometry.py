@@ -6,7 +6,7 @@ from collective.grid import EMPTY, FULL, UNKNOWN
 from collective.heading import SIDES, Heading, step
 from collective.mapping import MappingBoard, MappingConfig
 from collective.mapping.mapper import MapBuilder
-from collective.mapping.rays import Ray, sonar_ray
+from collective.mapping.rays import Ray, SonarMargin, sonar_ray
 
 
 def test_reading_to_cells_follows_board_cpp():
@@ -19,6 +19,40 @@ def test_reading_to_cells_follows_board_cpp():
     assert sonar_ray(Heading.EAST, 18, 16, 240, offset=3) == Ray(Heading.EAST, 0, True)
     # No echo: everything the sonar could reach is free, nothing is full.
     assert sonar_ray(Heading.SOUTH, None, 16, 240) == Ray(Heading.SOUTH, 15, False)
+
+
+def test_a_reading_near_a_cell_edge_leaves_both_cells_either_side_unmarked():
+    margin = SonarMargin(inches=3, fraction=0.0)
+    # 40 inches is the middle of the third cell: taken at its word.
+    assert sonar_ray(Heading.NORTH, 40, 16, 240, margin=margin) == Ray(Heading.NORTH, 2, True)
+    # 33 is 1 inch past the edge at 32: the object is in the third cell or the second.
+    assert sonar_ray(Heading.NORTH, 33, 16, 240, margin=margin) == Ray(Heading.NORTH, 1, False)
+    # 46 is 2 inches short of the edge at 48: the third cell or the fourth.
+    assert sonar_ray(Heading.NORTH, 46, 16, 240, margin=margin) == Ray(Heading.NORTH, 2, False)
+    # Nothing is nearer than the next cell, so a reading just past 0 still hits it.
+    assert sonar_ray(Heading.NORTH, 1, 16, 240, margin=margin) == Ray(Heading.NORTH, 0, True)
+    # No echo is no edge.
+    assert sonar_ray(Heading.NORTH, None, 16, 240, margin=margin) == Ray(Heading.NORTH, 15, False)
+
+
+def test_the_margin_grows_with_range_to_a_third_of_a_cell():
+    margin = SonarMargin(inches=3, fraction=0.01)
+    # 4 inches past an edge: clear at 36 inches (margin 3.4), not at 196 (margin 5).
+    assert sonar_ray(Heading.EAST, 36, 16, 240, margin=margin) == Ray(Heading.EAST, 2, True)
+    assert sonar_ray(Heading.EAST, 196, 16, 240, margin=margin) == Ray(Heading.EAST, 11, False)
+    # However wide the margin, the middle third of a cell counts.
+    wide = SonarMargin(inches=50, fraction=0.0)
+    assert sonar_ray(Heading.EAST, 40, 16, 240, margin=wide) == Ray(Heading.EAST, 2, True)
+    assert sonar_ray(Heading.EAST, 37, 16, 240, margin=wide) == Ray(Heading.EAST, 1, False)
+
+
+def test_the_map_builder_leaves_an_ambiguous_echo_s_cells_unknown():
+    # 226 inches north is 2 inches past the edge at 224: the wall is 14 or 15 cells away.
+    board = board_at(Heading.NORTH, {"front": 226, "right": 8, "back": 8, "left": 8})
+    MapBuilder.map_cell(board)
+    view = board.map.view
+    assert all(view.get(10, 10 - k) == EMPTY for k in range(1, 14))
+    assert view.get(10, -4) == UNKNOWN and view.get(10, -5) == UNKNOWN
 
 
 def test_ray_cells_and_clipping():

@@ -19,6 +19,7 @@ from collective.grid import DEFAULT_BOUND, FULL, Tile, TileError
 from collective.heading import Heading, step
 from collective.mapping.coordination import Claim, read_claim
 from collective.mapping.declarations import SCHEMA
+from collective.mapping.rays import SonarMargin
 from collective.task import RobotSetup, Schema, is_pose, is_track
 from collective.taskboard import TaskBoard
 from collective.teamcopy import Shared, team_copy
@@ -38,6 +39,8 @@ class MappingConfig:
     sonar_offsets: dict[str, int] = field(default_factory=dict)
     #: How many times a zero sonar reading is re-read before it counts as "no echo".
     zero_retries: int = 3
+    #: How near a cell edge a reading says nothing about the cells either side of it.
+    sonar_margin: SonarMargin = field(default_factory=SonarMargin)
     rule: MergeRule = MergeRule.MASTER_COPY
     bound: int = DEFAULT_BOUND
 

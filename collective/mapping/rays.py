@@ -4,6 +4,12 @@ A reading of ``r`` inches on a side means the object is ``r // cell + 1`` cells 
 along that side's axis: every cell before it is empty and that cell is full. No echo
 (after the zero retries) means nothing within range: every cell the sonar could have
 seen is empty and nothing is full.
+
+A robot stopped in the middle of its cell reads a wall half a cell past a cell edge, so
+a reading within a margin of a cell edge says less than it seems: the object is in the
+cell on one side of that edge or the other. Such a reading marks only the cells before
+both free, and nothing full (README, "The mapping task"): under realistic noise the
+last cells of long rays were the team map's only wrong cells.
 """
 
 from __future__ import annotations
@@ -39,10 +45,31 @@ class Ray:
         return Ray(self.heading, cells_to_obstacle - 1, False)
 
 
+@dataclass(frozen=True, slots=True)
+class SonarMargin:
+    """How close to a cell edge a reading leaves its last cells unmarked: ``inches`` plus
+    ``fraction`` of the range, as a sonar's error grows with range (never more than a
+    third of a cell, so a reading in a cell's middle third always counts)."""
+
+    inches: float = 3.0
+    fraction: float = 0.01
+
+
 def sonar_ray(heading: Heading, reading: int | None, cell_inches: int, range_inches: int,
-              offset: int = 0) -> Ray:
-    """The ray of one reading taken facing ``heading`` (absolute), ``None`` = no echo."""
+              offset: int = 0, margin: SonarMargin | None = None) -> Ray:
+    """The ray of one reading taken facing ``heading`` (absolute), ``None`` = no echo;
+    ``margin`` (none: every reading is taken at its word) leaves the cells on either
+    side of a nearby cell edge unmarked."""
     if reading is None:
         return Ray(heading, range_inches // cell_inches, False)
-    cells = max(reading - offset, 0) // cell_inches + 1
+    inches = max(reading - offset, 0)
+    cells = inches // cell_inches + 1
+    if margin is not None:
+        into = inches % cell_inches
+        near = min(margin.inches + margin.fraction * inches, cell_inches / 3)
+        if into < near and cells > 1:
+            return Ray(heading, cells - 2, False)  # the object may be a cell nearer
+        if into >= cell_inches - near:
+            return Ray(heading, cells - 1, False)  # or a cell farther
     return Ray(heading, cells - 1, True)
+
