@@ -35,9 +35,28 @@ def test_a_reading_near_a_cell_edge_leaves_both_cells_either_side_unmarked():
     assert sonar_ray(Heading.NORTH, None, 16, 240, margin=margin) == Ray(Heading.NORTH, 15, False)
 
 
+def test_the_margin_is_the_same_either_side_of_an_edge():
+    margin = SonarMargin(inches=3, fraction=0.0)
+    # 3 inches from the edge at 32 or 48 counts; 2 does not, nor the edge itself.
+    assert sonar_ray(Heading.WEST, 35, 16, 240, margin=margin) == Ray(Heading.WEST, 2, True)
+    assert sonar_ray(Heading.WEST, 34, 16, 240, margin=margin) == Ray(Heading.WEST, 1, False)
+    assert sonar_ray(Heading.WEST, 45, 16, 240, margin=margin) == Ray(Heading.WEST, 2, True)
+    assert sonar_ray(Heading.WEST, 32, 16, 240, margin=margin) == Ray(Heading.WEST, 1, False)
+    # Round the first edge: the next cell or the one after, so neither is marked.
+    assert sonar_ray(Heading.WEST, 16, 16, 240, margin=margin) == Ray(Heading.WEST, 0, False)
+    assert sonar_ray(Heading.WEST, 14, 16, 240, margin=margin) == Ray(Heading.WEST, 0, False)
+    # The offset comes off first: 36 inches with a 3-inch offset is 1 past the edge at 32.
+    assert sonar_ray(Heading.WEST, 36, 16, 240, offset=3, margin=margin) == Ray(Heading.WEST, 1, False)
+
+
+def test_a_reading_from_a_cell_s_middle_always_counts_with_the_default_margin():
+    for k in range(1, 16):  # a wall k cells away, read from the middle of the robot's cell
+        assert sonar_ray(Heading.NORTH, 16 * k - 8, 16, 240, margin=SonarMargin()) == Ray(Heading.NORTH, k - 1, True)
+
+
 def test_the_margin_grows_with_range_to_a_third_of_a_cell():
     margin = SonarMargin(inches=3, fraction=0.01)
-    # 4 inches past an edge: clear at 36 inches (margin 3.4), not at 196 (margin 5).
+    # 4 inches past an edge: clear at 36 inches (margin 3.36), not at 196 (margin 4.96).
     assert sonar_ray(Heading.EAST, 36, 16, 240, margin=margin) == Ray(Heading.EAST, 2, True)
     assert sonar_ray(Heading.EAST, 196, 16, 240, margin=margin) == Ray(Heading.EAST, 11, False)
     # However wide the margin, the middle third of a cell counts.
@@ -53,6 +72,20 @@ def test_the_map_builder_leaves_an_ambiguous_echo_s_cells_unknown():
     view = board.map.view
     assert all(view.get(10, 10 - k) == EMPTY for k in range(1, 14))
     assert view.get(10, -4) == UNKNOWN and view.get(10, -5) == UNKNOWN
+    # A later clear reading of the wall 15 cells away marks it; an ambiguous one leaves it.
+    board.blackboard.put("sonar/front", 232)
+    MapBuilder.map_cell(board)
+    assert view.get(10, -4) == EMPTY and view.get(10, -5) == FULL
+    board.blackboard.put("sonar/front", 226)
+    MapBuilder.map_cell(board)
+    assert view.get(10, -5) == FULL
+
+
+def test_an_echo_that_may_be_from_the_next_cell_blocks_it():
+    board = board_at(Heading.NORTH, {"front": 17, "right": 20, "back": 24, "left": 8})
+    assert board.echo_cells("front") == (1, 2) and board.side_state("front") == "blocked"
+    assert board.echo_cells("right") == (2, 2) and board.side_state("right") == "free"
+    assert board.echo_cells("left") == (1, 1) and board.side_state("left") == "blocked"
 
 
 def test_ray_cells_and_clipping():

@@ -19,7 +19,7 @@ from collective.grid import DEFAULT_BOUND, FULL, Tile, TileError
 from collective.heading import Heading, step
 from collective.mapping.coordination import Claim, read_claim
 from collective.mapping.declarations import SCHEMA
-from collective.mapping.rays import SonarMargin
+from collective.mapping.rays import SonarMargin, sonar_ray
 from collective.task import RobotSetup, Schema, is_pose, is_track
 from collective.taskboard import TaskBoard
 from collective.teamcopy import Shared, team_copy
@@ -163,10 +163,22 @@ class MappingBoard(TaskBoard):
         nxt = step(self.cell, self.heading.relative(side))
         if self.teammate_at(nxt) is not None:
             return "teammate"
-        r = self.reading(side)
-        if r is not None and r <= self.config.cell_inches + self.config.sonar_offsets.get(side, 0):
+        if self.echo_cells(side)[0] == 1:
             return "blocked"
         return "blocked" if self.map.view.get(*nxt) == FULL else "free"
+
+    def echo_cells(self, side: str) -> tuple[int, int]:
+        """How many cells away the object the side's sonar echoes from is, at the nearest
+        and the farthest ((0, 0): no echo): a reading near a cell edge may come from
+        either cell beside it, and the map leaves both unmarked
+        (:func:`~collective.mapping.rays.sonar_ray`)."""
+        r = self.reading(side)
+        if r is None:
+            return 0, 0
+        cfg = self.config
+        ray = sonar_ray(self.heading, r, cfg.cell_inches, cfg.sonar_range_inches, cfg.sonar_offsets.get(side, 0),
+                        cfg.sonar_margin)
+        return ray.empty + 1, ray.empty + (1 if ray.hit else 2)
 
     def side_free(self, side: str) -> bool:
         """Whether the neighbouring cell on ``side`` can be driven into now."""

@@ -5,9 +5,10 @@ along that side's axis: every cell before it is empty and that cell is full. No 
 (after the zero retries) means nothing within range: every cell the sonar could have
 seen is empty and nothing is full.
 
-A robot stopped in the middle of its cell reads a wall half a cell past a cell edge, so
-a reading within a margin of a cell edge says less than it seems: the object is in the
-cell on one side of that edge or the other. Such a reading marks only the cells before
+A robot stopped in the middle of its cell reads a wall ``k`` cells away as ``k - 1/2``
+cells of inches, halfway between two edges (whole numbers of cells), so a reading
+within a margin of an edge says less than it seems: the object is in the cell on one
+side of that edge or the other. Such a reading marks only the cells before
 both free, and nothing full (README, "The mapping task"): under realistic noise the
 last cells of long rays were the team map's only wrong cells.
 """
@@ -47,9 +48,12 @@ class Ray:
 
 @dataclass(frozen=True, slots=True)
 class SonarMargin:
-    """How close to a cell edge a reading leaves its last cells unmarked: ``inches`` plus
-    ``fraction`` of the range, as a sonar's error grows with range (never more than a
-    third of a cell, so a reading in a cell's middle third always counts)."""
+    """How close to a cell edge (a whole number of cells of inches) a reading leaves its
+    last cells unmarked: ``inches`` plus ``fraction`` of the reading, as a sonar's error
+    grows with range (never more than a third of a cell, so a reading in the middle
+    third between two edges always counts). Readings must be from the robot's middle,
+    as a simulated body's are and a BrainStem body's are made (its calibration's
+    ``sonar_offset_inches``)."""
 
     inches: float = 3.0
     fraction: float = 0.01
@@ -69,7 +73,7 @@ def sonar_ray(heading: Heading, reading: int | None, cell_inches: int, range_inc
         near = min(margin.inches + margin.fraction * inches, cell_inches / 3)
         if into < near and cells > 1:
             return Ray(heading, cells - 2, False)  # the object may be a cell nearer
-        if into >= cell_inches - near:
+        if cell_inches - into < near:
             return Ray(heading, cells - 1, False)  # or a cell farther
     return Ray(heading, cells - 1, True)
 

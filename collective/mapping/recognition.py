@@ -509,4 +509,4 @@ def _usable(board: MappingBoard, side: str) -> bool:
     # That echo is a teammate, which will not stay put (cells looked up, not teammates
     # looped over: a big team has more teammates than a sonar has cells).
     return all(board.teammate_at((x + heading.dx * k, y + heading.dy * k)) is None
-               for k in range(1, r // cfg.cell_inches + 2))
+               for k in range(1, board.echo_cells(side)[1] + 1))

@@ -80,9 +80,20 @@ class BrainStemBody:
         return r
 
     def sonar(self, side: str) -> int:
-        """One ranging on ``side`` in whole inches; 0 = no echo (or a misread)."""
+        """One ranging on ``side`` in whole inches from the robot's middle, as the mapping
+        counts cells (a sonar face ``sonar_offset_inches`` off the middle is allowed
+        for); 0 = no echo (or a misread)."""
+        return self._from_middle(self._raw(side))
+
+    def _raw(self, side: str) -> int:
+        """One ranging on ``side`` from the sonar's face (the driver's own anchors work on these)."""
         value = self._ranging(side).range
         return value if value <= self.cal.sonar_range_inches else 0
+
+    def _from_middle(self, raw: int) -> int:
+        # A reading near a cell edge marks neither cell beside it (README, "The mapping
+        # task"), so a face off the middle must not shift every reading toward an edge.
+        return max(1, round(raw + self.cal.sonar_offset_inches)) if raw else 0
 
     def light(self, side: str) -> int:
         """The light sensor on ``side``, from its sonar's last ranging at this pose."""
@@ -102,7 +113,8 @@ class BrainStemBody:
         raise AssertionError("unreachable")
 
     def sense(self) -> tuple[dict[str, int], float]:
-        """All four sonars (pinged together, read one by one) and the compass."""
+        """All four sonars (pinged together, read one by one; from the robot's middle, as
+        :meth:`sonar`) and the compass."""
         for sonar in self.sonars.values():
             sonar.ping(Units.INCH)
         self.link.settle(self.cal.ranging_s + 16 * self.cal.byte_s)
@@ -110,7 +122,7 @@ class BrainStemBody:
         for side, sonar in self.sonars.items():
             r = sonar.collect(Units.INCH)
             self._light[side], self._light_at[side] = r.light, self.motions
-            ranges[side] = r.range if r.range <= self.cal.sonar_range_inches else 0
+            ranges[side] = self._from_middle(r.range if r.range <= self.cal.sonar_range_inches else 0)
         return ranges, self.compass()
 
     def _steady_range(self, side: str, previous: int | None = None) -> int:
@@ -132,7 +144,7 @@ class BrainStemBody:
     def _nonzero(self, side: str) -> int:
         """One ranging on ``side``, with zero misreads retried; 0 if they persist."""
         for _ in range(self.cal.zero_retries + 1):
-            value = self.sonar(side)
+            value = self._raw(side)
             if value:
                 return value
             self.misreads += 1

@@ -45,7 +45,8 @@ class Calibration:
     max_pulses: int = 16
     turn_tolerance_degrees: float = 8.0
     anchor_tolerance_inches: float = 1.5
-    #: How far each sonar sits from the robot's middle (the mapping assumes the middle).
+    #: How far each sonar's face sits out from the robot's middle: added to every reading
+    #: the body hands out, since the mapping counts cells from the middle.
     sonar_offset_inches: float = 0.0
     cell_inches: int = 16
     sonar_range_inches: int = 240

@@ -6,6 +6,7 @@ Every test here runs on virtual time, so positions are exact, whatever the machi
 from __future__ import annotations
 
 import random
+from dataclasses import replace
 
 import pytest
 
@@ -144,6 +145,15 @@ def test_sense_reads_four_sonars_light_and_compass(virtual_rig) -> None:
     sent = virtual_rig.link.stats.sent
     assert body.light("front") == body._light["front"]
     assert virtual_rig.link.stats.sent == sent          # light comes with the ranging, no extra bytes
+
+
+def test_readings_are_handed_out_from_the_robot_s_middle(virtual_rig) -> None:
+    """A sonar face 3 inches out from the middle: every reading the mapping gets is 3 more."""
+    plain = BrainStemBody(virtual_rig.link, virtual_rig.calibration)
+    inset = BrainStemBody(virtual_rig.link, replace(virtual_rig.calibration, sonar_offset_inches=3.0))
+    ranges, _ = inset.sense()
+    assert ranges == {"front": 43, "right": 43, "back": 11, "left": 11}
+    assert inset.sonar("back") == plain.sonar("back") + 3 == 11
 
 
 @pytest.mark.parametrize("call", [lambda b: b.sonar("up"), lambda b: b.forward("left"), lambda b: b.turn(2)])
