@@ -20,7 +20,8 @@ class BodyError(RuntimeError):
 
 @dataclass(frozen=True, slots=True)
 class BodySpec:
-    """What a body is, as behaviors need to know it: cell size, sonar reach, light reach.
+    """What a body is, as behaviors need to know it: cell size, sonar reach and margin,
+    light reach.
 
     A simulated body's world says this (``collective world`` tells each robot); a real
     one's comes from its robot TOML.
@@ -30,10 +31,16 @@ class BodySpec:
     sonar_range_inches: int = 240
     #: Farthest a light target is seen, in cells (0: the sensor sees only ambient light).
     light_range_cells: int = 6
+    #: How near a cell edge a reading says nothing of the two cells beside it: these
+    #: inches plus this fraction of the reading (README, "The mapping task"). The
+    #: defaults suit the simulator's noise; a real sonar's error may want others.
+    sonar_margin_inches: float = 3.0
+    sonar_margin_fraction: float = 0.01
 
-    def to_wire(self) -> dict[str, int]:
+    def to_wire(self) -> dict[str, float]:
         return {"cell_inches": self.cell_inches, "sonar_range_inches": self.sonar_range_inches,
-                "light_range_cells": self.light_range_cells}
+                "light_range_cells": self.light_range_cells, "sonar_margin_inches": self.sonar_margin_inches,
+                "sonar_margin_fraction": self.sonar_margin_fraction}
 
     @classmethod
     def from_wire(cls, wire: object) -> BodySpec:
@@ -42,11 +49,14 @@ class BodySpec:
             raise BodyError(f"a body spec must be a map, got {wire!r}")
         try:
             spec = cls(**{k: int(wire[k]) for k in ("cell_inches", "sonar_range_inches", "light_range_cells")
-                          if k in wire})
+                          if k in wire},
+                       **{k: float(wire[k]) for k in ("sonar_margin_inches", "sonar_margin_fraction") if k in wire})
         except (TypeError, ValueError) as err:
             raise BodyError(f"bad body spec {wire!r}: {err}") from None
         if spec.cell_inches <= 0 or spec.sonar_range_inches <= 0 or spec.light_range_cells < 0:
             raise BodyError(f"bad body spec {wire!r}: sizes must be positive")
+        if not (0 <= spec.sonar_margin_inches < spec.cell_inches and 0 <= spec.sonar_margin_fraction < 1):
+            raise BodyError(f"bad body spec {wire!r}: a sonar margin is 0 or more, under a cell and a whole reading")
         return spec
 
 
@@ -63,7 +73,8 @@ class Body(Protocol):
     """A robot's sensors and motors, one call per reading or motion."""
 
     def sonar(self, side: str) -> int:
-        """Range to the nearest object on ``side`` in whole inches; 0 = no echo or a misread."""
+        """Range to the nearest object on ``side`` in whole inches from the robot's middle;
+        0 = no echo or a misread."""
         ...
 
     def light(self, side: str) -> int:

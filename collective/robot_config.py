@@ -83,7 +83,8 @@ def load_robot_config(path: str | Path) -> RobotConfig:
 #: The keys each table may hold (calibration is the body driver's to check).
 _KNOWN = {"": {"robot", "arbiter", "team", "start", "zenoh", "body", "calibration", "task", "ring"},
           "team": {"name", "members", "order"}, "start": {"x", "y", "heading"},
-          "body": {"kind", "port", "cell_inches", "sonar_range_ft", "light_range_cells"},
+          "body": {"kind", "port", "cell_inches", "sonar_range_ft", "light_range_cells", "sonar_margin_inches",
+                   "sonar_margin_fraction"},
           "ring": {"hop_timeout_ms", "loss_timeout_ms", "idle_hold_ms"}}
 
 
@@ -127,10 +128,13 @@ def _from_table(t: dict[str, Any]) -> RobotConfig:
     if heading not in Heading.__members__:
         raise ConfigError(f"[start].heading {start.get('heading')!r} is not north, east, south or west")
     spec = None
-    if {"cell_inches", "sonar_range_ft", "light_range_cells"} & set(body):
+    if (_KNOWN["body"] - {"kind", "port"}) & set(body):
+        d = BodySpec()
         spec = BodySpec(int(_number(body, "[body]", "cell_inches", 16)),
                         int(_number(body, "[body]", "sonar_range_ft", 20) * 12),
-                        int(_number(body, "[body]", "light_range_cells", BodySpec().light_range_cells, strict=False)))
+                        int(_number(body, "[body]", "light_range_cells", d.light_range_cells, strict=False)),
+                        _number(body, "[body]", "sonar_margin_inches", d.sonar_margin_inches, strict=False),
+                        _number(body, "[body]", "sonar_margin_fraction", d.sonar_margin_fraction, strict=False))
     return RobotConfig(
         robot=t["robot"], team=team["name"], members=list(team.get("order", members)),
         start=(int(_number(start, "[start]", "x", 0, -1e9)), int(_number(start, "[start]", "y", 0, -1e9)),
@@ -161,7 +165,8 @@ def robot_toml(c: RobotConfig) -> str:
         body["port"] = c.port
     if c.spec is not None:
         body.update(cell_inches=c.spec.cell_inches, sonar_range_ft=c.spec.sonar_range_inches / 12,
-                    light_range_cells=c.spec.light_range_cells)
+                    light_range_cells=c.spec.light_range_cells, sonar_margin_inches=c.spec.sonar_margin_inches,
+                    sonar_margin_fraction=c.spec.sonar_margin_fraction)
     table: dict[str, Any] = {
         "robot": c.robot, "arbiter": c.arbiter,
         "team": {"name": c.team, "members": c.members},

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from collective.body import BodySpec
 from collective.heading import Heading
 
 
@@ -57,6 +58,11 @@ class SonarMargin:
 
     inches: float = 3.0
     fraction: float = 0.01
+
+    @classmethod
+    def of(cls, body: BodySpec) -> SonarMargin:
+        """The margin a body's spec gives (its robot TOML's ``[body]``, or its world's)."""
+        return cls(body.sonar_margin_inches, body.sonar_margin_fraction)
 
 
 def sonar_ray(heading: Heading, reading: int | None, cell_inches: int, range_inches: int,

@@ -36,10 +36,12 @@ class MappingTask(BaseTask):
     def build(self, setup: RobotSetup, body: Body, arbiter: Arbiter) -> TaskRobot:
         from collective.mapping.board import MappingBoard, MappingConfig
         from collective.mapping.cycle import mapping_cycle
+        from collective.mapping.rays import SonarMargin
         from collective.teammap import MergeRule
 
         config = MappingConfig(setup.robot, setup.members, setup.start, setup.body.cell_inches,
-                               setup.body.sonar_range_inches, rule=MergeRule(setup.options.get("merge", "master-copy")))
+                               setup.body.sonar_range_inches, rule=MergeRule(setup.options.get("merge", "master-copy")),
+                               sonar_margin=SonarMargin.of(setup.body))
         kwargs = {} if setup.clock is None else {"clock": setup.clock}
         board = MappingBoard(config, recovered=setup.recovered, options=setup.options, shared=setup.shared, **kwargs)
         return TaskRobot(board, mapping_cycle(body, arbiter))

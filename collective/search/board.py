@@ -29,6 +29,7 @@ from collective.blackboard import Entry
 from collective.grid import DEFAULT_BOUND, EMPTY, FULL, TILE
 from collective.mapping.board import SCHEMA as MAPPING_SCHEMA
 from collective.mapping.board import MappingBoard, MappingConfig
+from collective.mapping.rays import SonarMargin
 from collective.task import BoardPath, RobotSetup, Schema
 
 Cell = tuple[int, int]
@@ -224,7 +225,7 @@ class SearchBoard(MappingBoard):
         #: Cycles in a row a teammate has stood in this robot's way.
         self.waits = 0
         config = MappingConfig(setup.robot, list(setup.members), setup.start, setup.body.cell_inches,
-                               setup.body.sonar_range_inches)
+                               setup.body.sonar_range_inches, sonar_margin=SonarMargin.of(setup.body))
         kwargs = {} if setup.clock is None else {"clock": setup.clock}
         super().__init__(config, recovered=setup.recovered, options=setup.options, schema=SEARCH_PATHS,
                          body=setup.body, shared=setup.shared, **kwargs)

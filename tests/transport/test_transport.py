@@ -10,6 +10,8 @@ import msgpack
 import pytest
 
 from collective.blackboard import Blackboard
+from collective.body import BodyError, BodySpec
+from collective.mapping.rays import SonarMargin
 from collective.robot_config import load_robot_config, robot_toml
 from collective.transport.bridge import Inbox
 from collective.transport.codec import MAX_PAYLOAD, CodecError, decode, decode_entry, encode_entry
@@ -94,6 +96,7 @@ def test_robot_configs_round_trip_and_errors_name_the_file(tmp_path):
     for extra, message in (("robto = 1\n", r"unknown \[team\] settings: robto"), ("[typo]\n", "unknown settings: typo"),
                            ("[ring]\nhop_timeout_ms = -5\n", r"\[ring\].hop_timeout_ms must be above 0"),
                            ("[body]\ncell_inches = \"abc\"\n", r"\[body\].cell_inches must be a number"),
+                           ("[body]\nsonar_margin_inches = -1\n", r"\[body\].sonar_margin_inches must be at least 0"),
                            ("[start]\nheading = \"up\"\n", "not north, east"),
                            ("[ring]\nhop = 1\n", r"unknown \[ring\] settings: hop")):
         broken.write_text(base + extra)
@@ -112,6 +115,18 @@ def test_robot_toml_writes_every_setting_back_calibration_and_all(tmp_path):
     again = load_robot_config(path)
     assert again == config
     assert again.calibration["sonars"] == {"right": 0xE0, "back": 0xE2, "left": 0xE4, "front": 0xE6}
+    assert (again.spec.sonar_margin_inches, again.spec.sonar_margin_fraction) == (3.0, 0.01)
+
+
+def test_a_body_spec_carries_its_sonar_margin_over_the_wire_and_a_bad_one_is_refused():
+    spec = BodySpec(12, 180, 4, 2.5, 0.02)
+    assert BodySpec.from_wire(spec.to_wire()) == spec
+    assert SonarMargin.of(spec) == SonarMargin(2.5, 0.02)
+    assert BodySpec.from_wire({"cell_inches": 16}) == BodySpec()  # a world that says no margin: the default
+    for bad in ({"sonar_margin_inches": -1}, {"sonar_margin_inches": 16}, {"sonar_margin_fraction": 1.5},
+                {"sonar_margin_fraction": "x"}):
+        with pytest.raises(BodyError, match="bad body spec"):
+            BodySpec.from_wire(bad)
 
 
 def test_a_burst_from_another_thread_wakes_the_loop_once_or_a_few_times():
