@@ -130,8 +130,8 @@ def _from_table(t: dict[str, Any]) -> RobotConfig:
     spec = None
     if (_KNOWN["body"] - {"kind", "port"}) & set(body):
         d = BodySpec()
-        spec = BodySpec(int(_number(body, "[body]", "cell_inches", 16)),
-                        int(_number(body, "[body]", "sonar_range_ft", 20) * 12),
+        spec = BodySpec(int(_number(body, "[body]", "cell_inches", d.cell_inches)),
+                        int(_number(body, "[body]", "sonar_range_ft", d.sonar_range_inches / 12) * 12),
                         int(_number(body, "[body]", "light_range_cells", d.light_range_cells, strict=False)),
                         _number(body, "[body]", "sonar_margin_inches", d.sonar_margin_inches, strict=False),
                         _number(body, "[body]", "sonar_margin_fraction", d.sonar_margin_fraction, strict=False))

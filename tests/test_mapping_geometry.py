@@ -2,6 +2,7 @@
 
 import pytest
 
+from collective.body import BodySpec
 from collective.grid import EMPTY, FULL, UNKNOWN
 from collective.heading import SIDES, Heading, step
 from collective.mapping import MappingBoard, MappingConfig
@@ -21,37 +22,29 @@ def test_reading_to_cells_follows_board_cpp():
     assert sonar_ray(Heading.SOUTH, None, 16, 240) == Ray(Heading.SOUTH, 15, False)
 
 
-def test_a_reading_near_a_cell_edge_leaves_both_cells_either_side_unmarked():
+@pytest.mark.parametrize("reading, offset, empty, hit", [
+    (40, 0, 2, True),    # the middle of the third cell: taken at its word
+    (33, 0, 1, False),   # 1 inch past the edge at 32: the third cell or the second
+    (46, 0, 2, False),   # 2 inches short of the edge at 48: the third cell or the fourth
+    (1, 0, 0, True),     # nothing is nearer than the next cell, so just past 0 still hits it
+    (None, 0, 15, False),  # no echo is no edge
+    (35, 0, 2, True),    # 3 inches from the edge at 32 or 48 counts ...
+    (45, 0, 2, True),
+    (34, 0, 1, False),   # ... 2 does not, nor the edge itself
+    (32, 0, 1, False),
+    (16, 0, 0, False),   # round the first edge: the next cell or the one after, neither marked
+    (14, 0, 0, False),
+    (36, 3, 1, False),   # the offset comes off first: 36 - 3 is 1 past the edge at 32
+])
+def test_a_reading_near_a_cell_edge_leaves_both_cells_either_side_unmarked(reading, offset, empty, hit):
     margin = SonarMargin(inches=3, fraction=0.0)
-    # 40 inches is the middle of the third cell: taken at its word.
-    assert sonar_ray(Heading.NORTH, 40, 16, 240, margin=margin) == Ray(Heading.NORTH, 2, True)
-    # 33 is 1 inch past the edge at 32: the object is in the third cell or the second.
-    assert sonar_ray(Heading.NORTH, 33, 16, 240, margin=margin) == Ray(Heading.NORTH, 1, False)
-    # 46 is 2 inches short of the edge at 48: the third cell or the fourth.
-    assert sonar_ray(Heading.NORTH, 46, 16, 240, margin=margin) == Ray(Heading.NORTH, 2, False)
-    # Nothing is nearer than the next cell, so a reading just past 0 still hits it.
-    assert sonar_ray(Heading.NORTH, 1, 16, 240, margin=margin) == Ray(Heading.NORTH, 0, True)
-    # No echo is no edge.
-    assert sonar_ray(Heading.NORTH, None, 16, 240, margin=margin) == Ray(Heading.NORTH, 15, False)
-
-
-def test_the_margin_is_the_same_either_side_of_an_edge():
-    margin = SonarMargin(inches=3, fraction=0.0)
-    # 3 inches from the edge at 32 or 48 counts; 2 does not, nor the edge itself.
-    assert sonar_ray(Heading.WEST, 35, 16, 240, margin=margin) == Ray(Heading.WEST, 2, True)
-    assert sonar_ray(Heading.WEST, 34, 16, 240, margin=margin) == Ray(Heading.WEST, 1, False)
-    assert sonar_ray(Heading.WEST, 45, 16, 240, margin=margin) == Ray(Heading.WEST, 2, True)
-    assert sonar_ray(Heading.WEST, 32, 16, 240, margin=margin) == Ray(Heading.WEST, 1, False)
-    # Round the first edge: the next cell or the one after, so neither is marked.
-    assert sonar_ray(Heading.WEST, 16, 16, 240, margin=margin) == Ray(Heading.WEST, 0, False)
-    assert sonar_ray(Heading.WEST, 14, 16, 240, margin=margin) == Ray(Heading.WEST, 0, False)
-    # The offset comes off first: 36 inches with a 3-inch offset is 1 past the edge at 32.
-    assert sonar_ray(Heading.WEST, 36, 16, 240, offset=3, margin=margin) == Ray(Heading.WEST, 1, False)
+    assert sonar_ray(Heading.WEST, reading, 16, 240, offset=offset, margin=margin) == Ray(Heading.WEST, empty, hit)
 
 
 def test_a_reading_from_a_cell_s_middle_always_counts_with_the_default_margin():
+    margin = SonarMargin.of(BodySpec())
     for k in range(1, 16):  # a wall k cells away, read from the middle of the robot's cell
-        assert sonar_ray(Heading.NORTH, 16 * k - 8, 16, 240, margin=SonarMargin()) == Ray(Heading.NORTH, k - 1, True)
+        assert sonar_ray(Heading.NORTH, 16 * k - 8, 16, 240, margin=margin) == Ray(Heading.NORTH, k - 1, True)
 
 
 def test_the_margin_grows_with_range_to_a_third_of_a_cell():

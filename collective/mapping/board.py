@@ -40,7 +40,7 @@ class MappingConfig:
     #: How many times a zero sonar reading is re-read before it counts as "no echo".
     zero_retries: int = 3
     #: How near a cell edge a reading says nothing about the cells either side of it.
-    sonar_margin: SonarMargin = field(default_factory=SonarMargin)
+    sonar_margin: SonarMargin = field(default_factory=lambda: SonarMargin.of(BodySpec()))
     rule: MergeRule = MergeRule.MASTER_COPY
     bound: int = DEFAULT_BOUND
 

@@ -56,12 +56,13 @@ class SonarMargin:
     as a simulated body's are and a BrainStem body's are made (its calibration's
     ``sonar_offset_inches``)."""
 
-    inches: float = 3.0
-    fraction: float = 0.01
+    inches: float
+    fraction: float
 
     @classmethod
     def of(cls, body: BodySpec) -> SonarMargin:
-        """The margin a body's spec gives (its robot TOML's ``[body]``, or its world's)."""
+        """The margin a body's spec gives (its robot TOML's ``[body]``, or its world's; the
+        defaults are :class:`~collective.body.BodySpec`'s)."""
         return cls(body.sonar_margin_inches, body.sonar_margin_fraction)
 
 

@@ -87,7 +87,10 @@ class BrainStemBody:
 
     def _raw(self, side: str) -> int:
         """One ranging on ``side`` from the sonar's face (the driver's own anchors work on these)."""
-        value = self._ranging(side).range
+        return self._in_range(self._ranging(side).range)
+
+    def _in_range(self, value: int) -> int:
+        """A ranging, or 0 (no echo) beyond the sonar's calibrated range."""
         return value if value <= self.cal.sonar_range_inches else 0
 
     def _from_middle(self, raw: int) -> int:
@@ -122,7 +125,7 @@ class BrainStemBody:
         for side, sonar in self.sonars.items():
             r = sonar.collect(Units.INCH)
             self._light[side], self._light_at[side] = r.light, self.motions
-            ranges[side] = self._from_middle(r.range if r.range <= self.cal.sonar_range_inches else 0)
+            ranges[side] = self._from_middle(self._in_range(r.range))
         return ranges, self.compass()
 
     def _steady_range(self, side: str, previous: int | None = None) -> int:
