@@ -85,11 +85,16 @@ def test_killing_a_robot_loses_nothing_and_the_survivor_finishes(when):
     assert r["lost_entries"] == 0 and team.audited, team.lost()
     # what r2 published before it died (the world heard it) is still held, by the survivor.
     # (When r2 starts ahead of r1 it may cycle past step 25 before its first turn, and die
-    # having published nothing: then nothing of it may be held either.)
+    # having published no map: then none of it may be held either.)
     published = {(e.path, e.seq) for e in team.watcher.view().own("r2", "map/")}
     held = {(e.path, e.seq) for e in team.final.own("r2", "map/")}
     assert published == held, (published ^ held)
-    assert published or not any(owner == "r2" for owner, _ in team.audited["r1"])
+    # ... and nothing of r2 is held that it never published (deletions included: a robot
+    # deletes its motion when it stops). On a loaded machine r2's first turn can come before
+    # its first map tile, and r1 then holds r2's pose and attention but no map (CI, stop 23).
+    heard = {e.path for e in team.watcher.view().entries.get("r2", ())}
+    kept = {path for owner, path in team.audited["r1"] if owner == "r2"}
+    assert kept <= heard, kept - heard
 
 
 def test_a_hung_robot_is_skipped_and_the_others_finish():
