@@ -324,3 +324,15 @@ def test_a_teammate_that_is_done_is_no_rival_and_a_working_one_is():
     mate.board.publish()
     team._share(mate)
     assert cells() == {r.board.cell for r in team.robots[2:]}
+
+
+def test_a_robot_that_stood_by_says_mapping_again_when_it_goes_for_a_stand():
+    """The board's status follows the robot: "standing by" while it waits, "mapping" once
+    it drives for a stand again (a monitor read "standing by" for the rest of the run)."""
+    team, robot, rec = _standing_by()
+    assert robot.board.blackboard.read("status") == "standing by"
+    for _ in range(400):
+        if rec.target is not None or not team.step():
+            break
+    assert rec.target is not None, "the robot never went for a stand again"
+    assert robot.board.blackboard.read("status") == "mapping"

@@ -294,6 +294,7 @@ class ObjectRecognition:
             return self._no_target(board)
         self.waits = 0
         board.blackboard.update("make_room", None, self.name)
+        board.blackboard.update("status", "mapping", self.name)  # no longer standing by, if it was
         action = turn_toward(board.heading, here, self.path[0])
         if action == "forward" and board.side_state("front") == "blocked":
             # The map says free, the sonar says not: something stands there that is not
