@@ -26,7 +26,10 @@ def zenoh_cli(endpoint: str, *command: str) -> list[str]:
 def test_zenoh_cli_shows_a_live_team_readably():
     endpoint = free_endpoint()
     team = ZenohTeam(SimOptions(load_world(str(MOVINGAI / "room-32-32-4.map")), 2, 1, "realistic"), endpoint)
-    runner = threading.Thread(target=team.run)
+    # Held up until the liveliness has been asked: a mission that ends first (a loaded
+    # machine, a quick map) would leave nobody alive to answer.
+    hold = threading.Event()
+    runner = threading.Thread(target=team.run, kwargs={"hold": hold})
     runner.start()
     proc = subprocess.Popen(zenoh_cli(endpoint, "subscribe", "-k", "collective/sim/**", "--decoder", "msgpack",
                                       "--line", "{key} {value}"),
@@ -49,6 +52,7 @@ def test_zenoh_cli_shows_a_live_team_readably():
                                  capture_output=True, text=True, timeout=30)
             alive = sorted(json.loads(line)["key"] for line in got.stdout.splitlines())
     finally:
+        hold.set()
         proc.send_signal(signal.SIGINT)
         try:
             _, err = proc.communicate(timeout=5)

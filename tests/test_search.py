@@ -5,6 +5,7 @@ import json
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -210,8 +211,13 @@ def test_over_zenoh_a_lost_robot_loses_nothing_and_the_survivors_find_every_targ
     assert 30 <= steps[1] < min(steps[0], steps[2]), steps  # killed midway: the others went on
     assert r["done"] == "found" and r["targets_found"] == 3 and r["false_targets"] == 0, r
     assert r["lost_entries"] == 0, team.lost()
-    # what r2 had searched before it was lost is still held by the survivors at the end
-    assert team.final is not None and team.final.own("r2", "searched/")
+    # what r2 had searched and published before it was lost (the world heard it) is still
+    # held by the survivors at the end. (On a loaded machine r2 may be lost having had no
+    # turn after its first searched cell: then there is nothing of it to keep.)
+    heard = {e.path: e.seq for e in team.heard("r2", "searched/")}
+    assert team.final is not None
+    held = {e.path: e.seq for e in team.final.own("r2", "searched/")}
+    assert all(held.get(p, 0) >= s for p, s in heard.items()), (heard, held)
 
 
 def test_watch_task_search_shows_sightings_and_confirmed_targets(tmp_path):
@@ -222,14 +228,22 @@ def test_watch_task_search_shows_sightings_and_confirmed_targets(tmp_path):
 
     endpoint = free_endpoint()
     team = ZenohTeam(options(with_targets("office"), 2), endpoint)
-    runner = threading.Thread(target=team.run)
+    # Held up, and watched once a robot has confirmed a target: a quick search on a loaded
+    # machine could otherwise end before the watch has joined, or before it has a target.
+    hold = threading.Event()
+    runner = threading.Thread(target=team.run, kwargs={"hold": hold})
     runner.start()
     png = tmp_path / "live.png"
     try:
+        deadline = time.monotonic() + 60
+        while not any(team.heard(r, "found/") for r in team.names) and runner.is_alive() \
+                and time.monotonic() < deadline:
+            time.sleep(0.1)
         watch = subprocess.run([sys.executable, "-m", "collective", "watch", "--task", "search", "--connect", endpoint,
                                 "--rate", "2", "--seconds", "8", "--png", str(png)],
                                capture_output=True, text=True, timeout=60)
     finally:
+        hold.set()
         runner.join(timeout=120)
     assert watch.returncode == 0, watch.stderr
     frame = watch.stdout.split("map written to")[0]  # into a pipe: the state once, at the end

@@ -19,6 +19,22 @@ from collective.sim.zenoh_team import ZenohTeam, free_endpoint
 MOVINGAI = Path(os.environ["COLLECTIVE_MOVINGAI"])  # found by conftest.py
 
 
+def _map_rows(pane: str) -> list[str]:
+    return [line for line in pane.splitlines() if line.count("#") >= 5]
+
+
+def _robot_lines(pane: str) -> dict[str, str]:
+    return {line.split()[0]: line for line in pane.splitlines() if line[:2] in ("r1", "r2")}
+
+
+def _drawn(pane: str) -> bool:
+    """Whether the view shows what the test asks of it: the map, the token, both robots alive
+    (a frame drawn before r2 was heard from shows r1 alone)."""
+    lines = _robot_lines(pane)
+    return len(_map_rows(pane)) >= 5 and "token: r" in pane and set(lines) == {"r1", "r2"} \
+        and all(" yes " in line for line in lines.values())
+
+
 @pytest.mark.skipif(shutil.which("tmux") is None, reason="tmux is not installed")
 def test_watch_draws_the_team_in_a_terminal():
     endpoint = free_endpoint()
@@ -36,8 +52,7 @@ def test_watch_draws_the_team_in_a_terminal():
             time.sleep(0.5)
             pane = subprocess.run(["tmux", "capture-pane", "-p", "-t", name], capture_output=True,
                                   text=True).stdout
-            rows = [line for line in pane.splitlines() if line.count("#") >= 5]
-            if len(rows) >= 5 and "token: r" in pane and "yes" in pane:
+            if _drawn(pane):
                 break
         # Ctrl-C, as a person would: the view stops and leaves its picture behind.
         subprocess.run(["tmux", "send-keys", "-t", name, "C-c"], check=True)
@@ -48,11 +63,11 @@ def test_watch_draws_the_team_in_a_terminal():
         subprocess.run(["tmux", "kill-session", "-t", name], capture_output=True)
         runner.join(timeout=120)
     assert png.exists() and png.stat().st_size > 500
-    rows = [line for line in pane.splitlines() if line.count("#") >= 5]
+    rows = _map_rows(pane)
     assert len(rows) >= 5, pane          # the map, drawn
     assert any(c in pane for c in "^>v<"), pane   # robots on it
     assert "token: r" in pane, pane      # who holds the token
-    lines = {line.split()[0]: line for line in pane.splitlines() if line[:2] in ("r1", "r2")}
+    lines = _robot_lines(pane)
     assert set(lines) == {"r1", "r2"}, pane
     assert all(" yes " in line for line in lines.values()), pane
     assert any("recognition" in line or "mapping" in line for line in lines.values()), pane
@@ -61,9 +76,16 @@ def test_watch_draws_the_team_in_a_terminal():
 def test_watch_into_a_file_writes_the_state_once_as_plain_text():
     endpoint = free_endpoint()
     team = ZenohTeam(SimOptions(load_world(str(MOVINGAI / "room-32-32-4.map")), 2, 1, "realistic"), endpoint)
-    runner = threading.Thread(target=team.run)
+    # The team is held up, and the watch starts once every robot has had a few turns (so has
+    # put map tiles out): its one frame then has a map to draw, however loaded the machine.
+    hold = threading.Event()
+    runner = threading.Thread(target=team.run, kwargs={"hold": hold})
     runner.start()
     try:
+        deadline = time.monotonic() + 60
+        while min(team.ring.taken.get(n, 0) for n in team.names) < 3 and runner.is_alive() \
+                and time.monotonic() < deadline:
+            time.sleep(0.1)
         watch = subprocess.Popen([sys.executable, "-m", "collective", "watch", "--connect", endpoint,
                                   "--seconds", "4"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                  start_new_session=True)
@@ -74,6 +96,7 @@ def test_watch_into_a_file_writes_the_state_once_as_plain_text():
                 os.killpg(watch.pid, 9)
                 watch.wait()
     finally:
+        hold.set()
         runner.join(timeout=120)
     assert watch.returncode == 0, err
     assert "\x1b" not in out  # no terminal codes in a file

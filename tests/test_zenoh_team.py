@@ -83,18 +83,16 @@ def test_killing_a_robot_loses_nothing_and_the_survivor_finishes(when):
     # 12 on a loaded machine), so what the survivor can still reach is what must be mapped.
     assert r["coverage_live"] >= 0.99 and r["accuracy"] >= 0.99, r
     assert r["lost_entries"] == 0 and team.audited, team.lost()
-    # what r2 published before it died (the world heard it) is still held, by the survivor.
-    # (When r2 starts ahead of r1 it may cycle past step 25 before its first turn, and die
-    # having published no map: then none of it may be held either.)
-    published = {(e.path, e.seq) for e in team.watcher.view().own("r2", "map/")}
-    held = {(e.path, e.seq) for e in team.final.own("r2", "map/")}
-    assert published == held, (published ^ held)
-    # ... and nothing of r2 is held that it never published (deletions included: a robot
-    # deletes its motion when it stops). On a loaded machine r2's first turn can come before
-    # its first map tile, and r1 then holds r2's pose and attention but no map (CI, stop 23).
-    heard = {e.path for e in team.watcher.view().entries.get("r2", ())}
-    kept = {path for owner, path in team.audited["r1"] if owner == "r2"}
-    assert kept <= heard, kept - heard
+    # What r2 published before it died (the world heard it) is still held by the survivor,
+    # and nothing of its map appears after its death: each version held was heard, or was
+    # held by r1 just after the kill (r1 may have had it from r2's board, by a query, before
+    # r2 published it). (When r2 starts ahead of r1 it may cycle past step 25 before its
+    # first turn, and die having published nothing: then nothing of it may be held either.)
+    heard = {e.path: e.seq for e in team.heard("r2", "map/")}
+    held = {e.path: e.seq for e in team.final.own("r2", "map/")}
+    at_kill = {p: s for (o, p), s in team.audited["r1"].items() if o == "r2" and p.startswith("map/")}
+    assert all(held.get(p, 0) >= s for p, s in heard.items()), (heard, held)
+    assert all(s <= max(heard.get(p, 0), at_kill.get(p, 0)) for p, s in held.items()), (heard, held, at_kill)
 
 
 def test_a_hung_robot_is_skipped_and_the_others_finish():

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
-from collective.blackboard import Blackboard
+from collective.blackboard import Blackboard, Entry
 from collective.heading import Heading
 from collective.member import HeardEntry, HeardRing, Intake
 from collective.observer import TeamObserver
@@ -290,6 +290,12 @@ class ZenohTeam:
                 for key, seq in entries.items():
                     mine[key] = max(seq, mine.get(key, 0))
 
+    def heard(self, robot: str, prefix: str = "") -> list[Entry]:
+        """``robot``'s live entries under ``prefix`` as the world has heard them so far (safe
+        to ask while the team runs: the watcher takes samples on Zenoh's threads)."""
+        with self._lock:
+            return self.watcher.view().own(robot, prefix)
+
     def lost(self) -> list[str]:
         """Entries a robot that survived to the end held after a fault, and the survivors
         no longer hold (or hold only an older version of)."""
@@ -541,10 +547,33 @@ class ZenohTeam:
         return result
 
 
+#: The start of the ephemeral port range, when the system's cannot be read (Linux's default).
+_EPHEMERAL_LOW = 32768
+
+
 def free_endpoint() -> str:
-    """A loopback TCP endpoint nobody is listening on (for tests and parallel runs)."""
+    """A loopback TCP endpoint nobody is listening on (for tests and parallel runs).
+
+    Its port lies below the system's ephemeral range: a port the kernel hands out (to
+    a connection, or to a robot listening on port 0) could be taken between this probe
+    and the router's bind, and a port below the range is only taken by asking for it.
+    """
+    import random
     import socket
 
-    with socket.socket() as s:
+    try:
+        low = int(Path("/proc/sys/net/ipv4/ip_local_port_range").read_text().split()[0])
+    except (OSError, ValueError, IndexError):
+        low = _EPHEMERAL_LOW
+    pick = random.SystemRandom()  # not the runs' seeded streams: a port is no part of a run
+    for _ in range(64):
+        port = pick.randrange(max(1024, low - 16384), max(1025, low))
+        with socket.socket() as s:
+            try:
+                s.bind(("127.0.0.1", port))
+            except OSError:
+                continue
+            return f"tcp/127.0.0.1:{port}"
+    with socket.socket() as s:  # every pick taken: what the kernel gives
         s.bind(("127.0.0.1", 0))
         return f"tcp/127.0.0.1:{s.getsockname()[1]}"
