@@ -25,11 +25,31 @@ def test_world_format_rows_markers_and_settings():
     ("###\n#x#\n###\n", 2, "unexpected character 'x' in column 2"),
     ("; sonar_range_ft: far\n###\n", 1, "needs a number"),
     ("; cell_inches: -4\n###\n", 1, "must be positive"),
+    ("; sonar_margin_inches: -1\n###\n", 1, "must be 0 or more"),
 ])
 def test_malformed_world_names_file_and_line(text, line, message):
     with pytest.raises(WorldError, match=message) as err:
         parse_world(text, "bad", "bad.world")
     assert str(err.value).startswith(f"bad.world:{line}: ")
+
+
+def test_a_world_sets_its_simulated_bodies_sonar_margin():
+    """Defaults are a body spec's; 0 turns the margin off; the bodies' spec carries it."""
+    from collective.body import BodySpec
+    from collective.sim.models import NOISE
+    from collective.sim.service import team_bodies
+
+    default = parse_world("#####\n#^.v#\n#####\n", "t", "t.world")
+    assert (default.sonar_margin_inches, default.sonar_margin_fraction) == \
+        (BodySpec().sonar_margin_inches, BodySpec().sonar_margin_fraction)
+    w = parse_world("; sonar_margin_inches: 0\n; sonar_margin_fraction: 0.02\n#####\n#^.v#\n#####\n", "t", "t.world")
+    _, bodies = team_bodies(w, w.starts, ["r1", "r2"], NOISE["none"], 1)
+    spec = bodies[0].spec()
+    assert (spec.sonar_margin_inches, spec.sonar_margin_fraction) == (0.0, 0.02)
+    assert BodySpec.from_wire(spec.to_wire()) == spec  # what `collective world` tells its robots
+    for bad in ("; sonar_margin_inches: 16", "; sonar_margin_fraction: 1"):
+        with pytest.raises(WorldError, match="a sonar margin must be under a cell"):
+            parse_world(bad + "\n#####\n#^.v#\n#####\n", "bad", "bad.world")
 
 
 def test_empty_and_missing_world_files(tmp_path):

@@ -97,8 +97,9 @@ class SimBody:
                             if noise.light_bias_sd else 0.0 for side in SIDES}
 
     def spec(self) -> BodySpec:
-        """What this body is: its world's cell size, sonar reach and light reach."""
-        return BodySpec(self.cell_in, self.range_in, self.world.light_range_cells)
+        """What this body is: its world's cell size, sonar reach and margin, and light reach."""
+        w = self.world
+        return BodySpec(self.cell_in, self.range_in, w.light_range_cells, w.sonar_margin_inches, w.sonar_margin_fraction)
 
     def _heading_of(self, side: str) -> Heading:
         return self.physics.headings[self.index].relative(side)

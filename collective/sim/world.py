@@ -21,15 +21,22 @@ from pathlib import Path
 
 import numpy as np
 
+from collective.body import BodySpec
 from collective.heading import Heading, step
 from collective.sim import BUNDLED
 
 Cell = tuple[int, int]
 #: ``; key: value`` settings a world file may carry, with their defaults. A light target
-#: farther than ``light_range_cells`` (centre to centre) adds nothing to a light reading.
-SETTINGS: dict[str, float] = {"cell_inches": 16, "sonar_range_ft": 20, "light_range_cells": 6}
+#: farther than ``light_range_cells`` (centre to centre) adds nothing to a light reading;
+#: the sonar margin (README, "The mapping task") is the simulated bodies'.
+_BODY = BodySpec()
+SETTINGS: dict[str, float] = {"cell_inches": 16, "sonar_range_ft": 20, "light_range_cells": 6,
+                              "sonar_margin_inches": _BODY.sonar_margin_inches,
+                              "sonar_margin_fraction": _BODY.sonar_margin_fraction}
 #: Settings that count something, so must be whole numbers.
 _WHOLE = {"cell_inches", "light_range_cells"}
+#: Settings that may be 0 (no margin); every other one must be positive.
+_MAY_BE_ZERO = {"sonar_margin_inches", "sonar_margin_fraction"}
 _MOVINGAI_BLOCKED, _MOVINGAI_FREE = set("@OTW"), set(".GS")
 
 
@@ -55,6 +62,9 @@ class World:
     #: Light targets (free cells), in reading order then placement order.
     targets: list[Cell] = field(default_factory=list)
     light_range_cells: int = 6
+    #: The simulated bodies' sonar margin: these inches plus this fraction of a reading.
+    sonar_margin_inches: float = _BODY.sonar_margin_inches
+    sonar_margin_fraction: float = _BODY.sonar_margin_fraction
     #: Cells-to-the-first-blocked-cell tables, one per heading, built on demand; nested
     #: lists, because every simulated sonar ping reads one cell of them.
     _reach: dict[Heading, list[list[int]]] = field(default_factory=dict, repr=False)
@@ -313,8 +323,9 @@ def parse_world(text: str, name: str, source: str) -> World:
                     settings[key] = float(value)
                 except ValueError:
                     raise WorldError(source, lineno, f"setting {key} needs a number, got {value.strip()!r}") from None
-                if settings[key] <= 0:
-                    raise WorldError(source, lineno, f"setting {key} must be positive")
+                if settings[key] < 0 or (settings[key] == 0 and key not in _MAY_BE_ZERO):
+                    raise WorldError(source, lineno, f"setting {key} must be "
+                                                     f"{'0 or more' if key in _MAY_BE_ZERO else 'positive'}")
                 if key in _WHOLE and not settings[key].is_integer():
                     raise WorldError(source, lineno, f"setting {key} must be a whole number")
             continue
@@ -338,8 +349,12 @@ def parse_world(text: str, name: str, source: str) -> World:
                 starts.append((x, y, Heading.from_char(c)))
             elif c == "*":
                 targets.append((lineno, (x, y)))
+    if settings["sonar_margin_inches"] >= settings["cell_inches"] or settings["sonar_margin_fraction"] >= 1:
+        raise WorldError(source, None, "a sonar margin must be under a cell (sonar_margin_inches) and under a "
+                                       "whole reading (sonar_margin_fraction)")
     world = World(name, blocked, starts, int(settings["cell_inches"]), settings["sonar_range_ft"], source,
-                  [cell for _, cell in targets], int(settings["light_range_cells"]))
+                  [cell for _, cell in targets], int(settings["light_range_cells"]),
+                  settings["sonar_margin_inches"], settings["sonar_margin_fraction"])
     if targets:
         region = world.target_region()
         for lineno, (x, y) in targets:
