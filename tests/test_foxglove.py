@@ -206,13 +206,17 @@ def run(tmp_path_factory):
 
         def kill_mid_run() -> None:
             # SIGKILL one recorder once it has written a good part of the run (about a
-            # fifth of it), wherever it is in writing.
+            # fifth of it), wherever it is in writing, and a map tile is among what a reader
+            # gets of it (on a loaded machine the first 30 kB once held only poses).
             deadline = time.monotonic() + 60
+            looked = 0
             while not killed and procs["cut"].poll() is None and time.monotonic() < deadline:
                 size = (folder / "cut.mcap").stat().st_size
-                if size > 30000:
-                    os.killpg(procs["cut"].pid, signal.SIGKILL)
-                    killed["size"] = size
+                if size > 30000 and size != looked:
+                    looked = size
+                    if any("/bb/map" in topic for topic in _readable_topics(folder / "cut.mcap")):
+                        os.killpg(procs["cut"].pid, signal.SIGKILL)
+                        killed["size"] = size
                 time.sleep(0.01)
 
         killer = threading.Thread(target=kill_mid_run, daemon=True)
@@ -281,6 +285,19 @@ def test_a_recording_read_with_mcap_has_grid_scene_and_plot_channels_and_the_fin
     # `collective map` draws from the MCAP file what the team ended with.
     drawn, dx, dy = map_of(path, None).grid()
     assert np.array_equal(drawn, final_map(run["team"], dx, dy, drawn.shape))
+
+
+def _readable_topics(path: Path) -> set[str]:
+    """The topics of the messages a reader gets from an MCAP file being written, up to
+    where the writing has got."""
+    topics: set[str] = set()
+    try:
+        with open(path, "rb") as f:
+            for _, channel, _ in NonSeekingReader(f).iter_messages(log_time_order=False):
+                topics.add(channel.topic)
+    except (McapError, struct.error, EOFError, ValueError):
+        pass  # the part not written yet
+    return topics
 
 
 def test_a_recorder_killed_mid_run_leaves_a_file_read_up_to_the_cut(run, tmp_path):
