@@ -208,12 +208,14 @@ def run(tmp_path_factory):
             # SIGKILL one recorder once it has written a good part of the run (about a
             # fifth of it), wherever it is in writing, and a map tile is among what a reader
             # gets of it (on a loaded machine the first 30 kB once held only poses).
+            # (Read again only every fifth of a second: reading takes the processor the
+            # recorders and the team need.)
             deadline = time.monotonic() + 60
-            looked = 0
+            looked, read_at = 0, 0.0
             while not killed and procs["cut"].poll() is None and time.monotonic() < deadline:
                 size = (folder / "cut.mcap").stat().st_size
-                if size > 30000 and size != looked:
-                    looked = size
+                if size > 30000 and size != looked and time.monotonic() - read_at > 0.2:
+                    looked, read_at = size, time.monotonic()
                     if any("/bb/map" in topic for topic in _readable_topics(folder / "cut.mcap")):
                         os.killpg(procs["cut"].pid, signal.SIGKILL)
                         killed["size"] = size
