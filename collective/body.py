@@ -55,9 +55,13 @@ class BodySpec:
             raise BodyError(f"bad body spec {wire!r}: {err}") from None
         if spec.cell_inches <= 0 or spec.sonar_range_inches <= 0 or spec.light_range_cells < 0:
             raise BodyError(f"bad body spec {wire!r}: sizes must be positive")
-        if not (0 <= spec.sonar_margin_inches < spec.cell_inches and 0 <= spec.sonar_margin_fraction < 1):
+        if not spec.margin_ok():
             raise BodyError(f"bad body spec {wire!r}: a sonar margin is 0 or more, under a cell and a whole reading")
         return spec
+
+    def margin_ok(self) -> bool:
+        """Whether the sonar margin is usable: 0 or more, under a cell and a whole reading."""
+        return 0 <= self.sonar_margin_inches < self.cell_inches and 0 <= self.sonar_margin_fraction < 1
 
 
 @dataclass(frozen=True, slots=True)

@@ -30,7 +30,8 @@ Cell = tuple[int, int]
 #: farther than ``light_range_cells`` (centre to centre) adds nothing to a light reading;
 #: the sonar margin (README, "The mapping task") is the simulated bodies'.
 _BODY = BodySpec()
-SETTINGS: dict[str, float] = {"cell_inches": 16, "sonar_range_ft": 20, "light_range_cells": 6,
+SETTINGS: dict[str, float] = {"cell_inches": _BODY.cell_inches, "sonar_range_ft": _BODY.sonar_range_inches / 12,
+                              "light_range_cells": _BODY.light_range_cells,
                               "sonar_margin_inches": _BODY.sonar_margin_inches,
                               "sonar_margin_fraction": _BODY.sonar_margin_fraction}
 #: Settings that count something, so must be whole numbers.
@@ -56,12 +57,12 @@ class World:
     name: str
     blocked: np.ndarray
     starts: list[tuple[int, int, Heading]]
-    cell_inches: int = 16
-    sonar_range_ft: float = 20.0
+    cell_inches: int = _BODY.cell_inches
+    sonar_range_ft: float = _BODY.sonar_range_inches / 12
     source: str = ""
     #: Light targets (free cells), in reading order then placement order.
     targets: list[Cell] = field(default_factory=list)
-    light_range_cells: int = 6
+    light_range_cells: int = _BODY.light_range_cells
     #: The simulated bodies' sonar margin: these inches plus this fraction of a reading.
     sonar_margin_inches: float = _BODY.sonar_margin_inches
     sonar_margin_fraction: float = _BODY.sonar_margin_fraction
@@ -349,7 +350,8 @@ def parse_world(text: str, name: str, source: str) -> World:
                 starts.append((x, y, Heading.from_char(c)))
             elif c == "*":
                 targets.append((lineno, (x, y)))
-    if settings["sonar_margin_inches"] >= settings["cell_inches"] or settings["sonar_margin_fraction"] >= 1:
+    if not BodySpec(int(settings["cell_inches"]), sonar_margin_inches=settings["sonar_margin_inches"],
+                    sonar_margin_fraction=settings["sonar_margin_fraction"]).margin_ok():
         raise WorldError(source, None, "a sonar margin must be under a cell (sonar_margin_inches) and under a "
                                        "whole reading (sonar_margin_fraction)")
     world = World(name, blocked, starts, int(settings["cell_inches"]), settings["sonar_range_ft"], source,
