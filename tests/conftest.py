@@ -3,14 +3,17 @@
 They live outside the repository (``../shared/worlds/movingai`` beside the checkout, as
 CI lays it out); ``COLLECTIVE_MOVINGAI`` points elsewhere. The suite stops with a clear
 message rather than skipping the maps the issues' acceptance bars are measured on.
+It also puts this folder on the path, for the tests' shared harness (``team_harness``).
 """
 
 import os
+import sys
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # for team_harness
 
 
 def _movingai() -> Path | None:

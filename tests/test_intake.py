@@ -7,7 +7,6 @@ robot's name with a huge seq so that teammates would keep them over the owner's.
 
 from __future__ import annotations
 
-import threading
 import time
 from pathlib import Path
 
@@ -20,6 +19,7 @@ from collective.transport.codec import decode
 from collective.transport.config import ZenohSettings
 from collective.transport.keys import TeamKeys
 from collective.transport.link import TeamLink, open_session
+from team_harness import held
 
 KEYS = TeamKeys("sim")
 #: The flood test's bound on a robot's resident memory growth.
@@ -33,21 +33,15 @@ class IdleTeam:
     def __init__(self, robots: int) -> None:
         self.endpoint = free_endpoint()
         self.team = ZenohTeam(SimOptions(pockets_world(robots), robots, 1, "none", max_steps=10 ** 6), self.endpoint)
-        self.hold = threading.Event()
-        self.runner = threading.Thread(target=self.team.run, kwargs={"hold": self.hold}, daemon=True)
+        self._held = held(self.team, lambda: len(self.team.ring.taken_at) == len(self.team.names))
 
     def __enter__(self) -> ZenohTeam:
-        self.runner.start()
-        assert self.team.started.wait(60)
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and len(self.team.ring.taken_at) < len(self.team.names):
-            time.sleep(0.05)
+        self._held.__enter__()
         assert len(self.team.ring.taken_at) == len(self.team.names), "the ring never went round"
         return self.team
 
     def __exit__(self, *exc: object) -> None:
-        self.hold.set()
-        self.runner.join(timeout=60)
+        self._held.__exit__(*exc)
 
 
 def _turns_since(team: ZenohTeam, robot: str, t: float) -> int:

@@ -5,7 +5,6 @@ import json
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -21,6 +20,7 @@ from collective.sim.models import NOISE
 from collective.sim.team import LocalTeam, SimOptions
 from collective.sim.world import BUNDLED, load_world, parse_world
 from collective.task import RobotSetup, TeamView
+from team_harness import held
 
 MOVINGAI = Path(os.environ["COLLECTIVE_MOVINGAI"])  # found by conftest.py
 WORLDS = [*BUNDLED, str(MOVINGAI / "room-32-32-4.map"), str(MOVINGAI / "maze-32-32-4.map")]
@@ -216,13 +216,11 @@ def test_over_zenoh_a_lost_robot_loses_nothing_and_the_survivors_find_every_targ
     # turn after its first searched cell: then there is nothing of it to keep.)
     heard = {e.path: e.seq for e in team.heard("r2", "searched/")}
     assert team.final is not None
-    held = {e.path: e.seq for e in team.final.own("r2", "searched/")}
-    assert all(held.get(p, 0) >= s for p, s in heard.items()), (heard, held)
+    kept = {e.path: e.seq for e in team.final.own("r2", "searched/")}
+    assert all(kept.get(p, 0) >= s for p, s in heard.items()), (heard, kept)
 
 
 def test_watch_task_search_shows_sightings_and_confirmed_targets(tmp_path):
-    import threading
-
     from collective.render import MARK_TEXT
     from collective.sim.zenoh_team import ZenohTeam, free_endpoint
 
@@ -230,21 +228,11 @@ def test_watch_task_search_shows_sightings_and_confirmed_targets(tmp_path):
     team = ZenohTeam(options(with_targets("office"), 2), endpoint)
     # Held up, and watched once a robot has confirmed a target: a quick search on a loaded
     # machine could otherwise end before the watch has joined, or before it has a target.
-    hold = threading.Event()
-    runner = threading.Thread(target=team.run, kwargs={"hold": hold})
-    runner.start()
     png = tmp_path / "live.png"
-    try:
-        deadline = time.monotonic() + 60
-        while not any(team.heard(r, "found/") for r in team.names) and runner.is_alive() \
-                and time.monotonic() < deadline:
-            time.sleep(0.1)
+    with held(team, lambda: any(team.heard(r, "found/") for r in team.names)):
         watch = subprocess.run([sys.executable, "-m", "collective", "watch", "--task", "search", "--connect", endpoint,
                                 "--rate", "2", "--seconds", "8", "--png", str(png)],
                                capture_output=True, text=True, timeout=60)
-    finally:
-        hold.set()
-        runner.join(timeout=120)
     assert watch.returncode == 0, watch.stderr
     frame = watch.stdout.split("map written to")[0]  # into a pipe: the state once, at the end
     drawn, _, status = frame.partition("\n\n")

@@ -15,6 +15,7 @@ import pytest
 from collective.sim.team import SimOptions
 from collective.sim.world import load_world
 from collective.sim.zenoh_team import ZenohTeam, free_endpoint
+from team_harness import held
 
 MOVINGAI = Path(os.environ["COLLECTIVE_MOVINGAI"])  # found by conftest.py
 
@@ -78,14 +79,7 @@ def test_watch_into_a_file_writes_the_state_once_as_plain_text():
     team = ZenohTeam(SimOptions(load_world(str(MOVINGAI / "room-32-32-4.map")), 2, 1, "realistic"), endpoint)
     # The team is held up, and the watch starts once every robot has had a few turns (so has
     # put map tiles out): its one frame then has a map to draw, however loaded the machine.
-    hold = threading.Event()
-    runner = threading.Thread(target=team.run, kwargs={"hold": hold})
-    runner.start()
-    try:
-        deadline = time.monotonic() + 60
-        while min(team.ring.taken.get(n, 0) for n in team.names) < 3 and runner.is_alive() \
-                and time.monotonic() < deadline:
-            time.sleep(0.1)
+    with held(team, lambda: min(team.ring.taken.get(n, 0) for n in team.names) >= 3):
         watch = subprocess.Popen([sys.executable, "-m", "collective", "watch", "--connect", endpoint,
                                   "--seconds", "4"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                  start_new_session=True)
@@ -95,9 +89,6 @@ def test_watch_into_a_file_writes_the_state_once_as_plain_text():
             if watch.poll() is None:
                 os.killpg(watch.pid, 9)
                 watch.wait()
-    finally:
-        hold.set()
-        runner.join(timeout=120)
     assert watch.returncode == 0, err
     assert "\x1b" not in out  # no terminal codes in a file
     assert out.count("token: ") == 1 and sum(line.count("#") >= 5 for line in out.splitlines()) >= 5, out
