@@ -15,7 +15,8 @@ grid's cells.
 
 from __future__ import annotations
 
-from functools import cached_property
+from functools import cached_property, reduce
+from operator import or_
 from typing import Collection
 
 import numpy as np
@@ -119,11 +120,14 @@ class Reach:
         if not self._hits:
             empty = np.zeros(0, dtype=np.intp)
             return empty, empty, np.zeros(0)
-        planes = _unpack([b for _, b in self._hits], self._h * self._row)
-        k, flat = np.nonzero(planes)
-        order = np.argsort(flat, kind="stable")
-        flat = flat[order]
-        levels = np.array([level for level, _ in self._hits], dtype=float)[k[order]]
+        # Each stand is hit once: unpack the hits' union, then read each stand's bit in
+        # every cycle's hits (bytes, not bits: a far search hits at many cycles, and its
+        # box is big).
+        bits = self._h * self._row
+        flat = np.flatnonzero(_unpack([reduce(or_, (b for _, b in self._hits))], bits)[0])
+        raw = _raw([b for _, b in self._hits], bits)
+        k = np.argmax((raw[:, flat >> 3] >> (flat & 7).astype(np.uint8)) & 1, axis=0)
+        levels = np.array([level for level, _ in self._hits], dtype=float)[k]
         return flat % self._row + self.x0, flat // self._row + self.y0, levels
 
     def reached(self, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
@@ -273,12 +277,17 @@ def _bits(mask: np.ndarray, row: int) -> int:
     return int.from_bytes(np.packbits(padded.reshape(-1), bitorder="little").tobytes(), "little")
 
 
+def _raw(planes: list[int], bits: int) -> np.ndarray:
+    """Ints of ``bits`` bits each (as :func:`_bits` makes them) as a (len, bytes) array
+    of their little-endian bytes, with one conversion for all of them."""
+    size = -(-bits // 8)
+    return np.frombuffer(b"".join(b.to_bytes(size, "little") for b in planes), dtype=np.uint8).reshape(len(planes), size)
+
+
 def _unpack(planes: list[int], bits: int) -> np.ndarray:
-    """Ints of ``bits`` bits each (as :func:`_bits` makes them) as a (len, bits) boolean
-    array, with one conversion for all of them: each is placed on a whole byte."""
-    plane = -(-bits // 8) * 8
-    raw = np.frombuffer(b"".join(b.to_bytes(plane // 8, "little") for b in planes), dtype=np.uint8)
-    return np.unpackbits(raw, bitorder="little").reshape(len(planes), plane)[:, :bits].astype(bool)
+    """Ints of ``bits`` bits each (as :func:`_bits` makes them) as a (len, bits) boolean array."""
+    return np.unpackbits(_raw(planes, bits), axis=1, bitorder="little")[:, :bits].astype(bool)
+
 
 
 def _wave(start: Cell, heading: int, x0: int, y0: int, passable: np.ndarray, stands: np.ndarray, limit: int,
@@ -301,15 +310,20 @@ def _wave(start: Cell, heading: int, x0: int, y0: int, passable: np.ndarray, sta
     here = 1 << ((start[1] - y0) * row + start[0] - x0)
     front = [0, 0, 0, 0]
     front[heading] = here
-    seen, reached = list(front), here
+    # Per heading, the passable states not reached yet: a new state is a candidate that
+    # is still free, and leaves the free ones; the stands not reached yet, likewise
+    # (fewer operations a cycle than masking with what was seen).
+    free = [open_, open_, open_, open_]
+    free[heading] ^= here
+    unreached = stand & ~here
     waves: list[list[int]] = []
     hits: list[tuple[int, int]] = []
     level = 0
     while level < limit:
         level += 1
         n, e, s, w_ = front  # forward, per heading (N, E, S, W), then a quarter turn either way
-        new = [(n >> row) | w_ | e, (e << 1) | n | s, (s << row) | e | w_, (w_ >> 1) | s | n]
-        new = [b & open_ & ~old for b, old in zip(new, seen)]
+        new = [((n >> row) | w_ | e) & free[0], ((e << 1) | n | s) & free[1],
+               ((s << row) | e | w_) & free[2], ((w_ >> 1) | s | n) & free[3]]
         anywhere = new[0] | new[1] | new[2] | new[3]
         if not anywhere:
             # All the robot can reach is in the box, and found. A far search's box counts
@@ -319,14 +333,15 @@ def _wave(start: Cell, heading: int, x0: int, y0: int, passable: np.ndarray, sta
             complete = complete or first_stand
             break
         waves.append(new)
-        seen = [a | b for a, b in zip(seen, new)]
+        free = [f ^ b for f, b in zip(free, new)]
         front = new
-        hit = stand & anywhere & ~reached
-        reached |= anywhere
+        hit = unreached & anywhere
         if hit:
+            unreached ^= hit
             hits.append((level, hit))
             if first_stand:
                 break
     if not first_stand:
         level = limit  # as far as asked: a wave that died out reached all it could
+    reached = open_ & ~(free[0] & free[1] & free[2] & free[3])  # a cell is reached in any heading
     return Reach(start, heading, x0, y0, stands, level, complete, waves, hits, reached)
