@@ -115,11 +115,12 @@ class Claims:
     weighed against stands, then kept for every search of the cycle; README,
     "Coordinated exploration")."""
 
-    __slots__ = ("items", "_arrays")
+    __slots__ = ("items", "_arrays", "_order")
 
     def __init__(self, claims: Iterable[Claim] = ()) -> None:
         self.items = tuple(claims)
         self._arrays: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._order: tuple[str, np.ndarray] | None = None
 
     def __len__(self) -> int:
         return len(self.items)
@@ -136,6 +137,16 @@ class Claims:
                             np.array([c.steps for c in items], dtype=int),
                             np.array([c.robot for c in items], dtype=str))
         return self._arrays
+
+    def order(self, robot: str) -> np.ndarray:
+        """Per claim, twice its steps, plus one unless its robot's name comes before
+        ``robot``'s: the claim comes first against ``robot`` arriving in ``steps`` exactly
+        where this is less than ``2 * steps + 1`` (fewer steps wins, then the lower name;
+        one comparison where :meth:`Claim.beats` makes three)."""
+        if self._order is None or self._order[0] != robot:
+            _, _, ahead, robots = self.arrays()
+            self._order = (robot, 2 * ahead + (robots >= robot))
+        return self._order[1]
 
 
 def as_claims(claims: Claims | Iterable[Claim]) -> Claims:
@@ -157,8 +168,7 @@ def worth(xs: np.ndarray, ys: np.ndarray, steps: np.ndarray, claims: Claims | It
     claims = as_claims(claims)
     if not len(claims):
         return np.ones(len(xs))
-    _, _, ahead, robots = claims.arrays()
-    beats = (ahead < steps[:, None]) | ((ahead == steps[:, None]) & (robots < robot))
+    beats = claims.order(robot) < (2 * steps + 1)[:, None]
     return np.maximum(_SPAN - (_discounts(xs, ys, claims) * beats).sum(axis=1), 0) / _SPAN
 
 
@@ -182,7 +192,8 @@ def value(xs: np.ndarray, ys: np.ndarray, steps: np.ndarray, claims: Claims | It
 
 
 def bound_beyond(xs: np.ndarray, ys: np.ndarray, here: Cell, farther: int,
-                 claims: Claims | Iterable[Claim], rivals: np.ndarray = NO_RIVALS) -> tuple[np.ndarray, np.ndarray]:
+                 claims: Claims | Iterable[Claim], rivals: np.ndarray = NO_RIVALS,
+                 above: float = -np.inf) -> tuple[np.ndarray, np.ndarray]:
     """The most (utility minus cost, as :func:`choose` counts it) each of the stands
     ``xs``, ``ys`` could be worth to a robot at ``here``, if each is more than ``farther``
     cycles away (``-inf``: nothing), and the fewest cycles each can take.
@@ -194,8 +205,18 @@ def bound_beyond(xs: np.ndarray, ys: np.ndarray, here: Cell, farther: int,
     reach no stand that could, and lets a robot whose every stand is surely a teammate's
     stand by without searching at all. So is a teammate nearer than that fewest: it is
     nearer than the robot's real way.
+
+    A stand that could not be worth more than ``above`` even undiscounted (``GAIN``
+    less its fewest cycles) is given ``-inf`` without weighing the claims: a search
+    that has found a stand worth ``above`` asks only which stands could beat it, and
+    on a big map those are a few of many.
     """
     low = np.maximum(np.abs(xs - here[0]) + np.abs(ys - here[1]), farther + 1)
+    if above > -np.inf:
+        hopeful = GAIN - low > above
+        bound = np.full(len(xs), -np.inf)
+        bound[hopeful] = bound_beyond(xs[hopeful], ys[hopeful], here, farther, claims, rivals)[0]
+        return bound, low
     utility = np.full(len(xs), float(_SPAN))
     claims = as_claims(claims)
     if len(claims):
@@ -262,7 +283,7 @@ def choose(planner: Planner, view: OccupancyGrid, here: Cell, heading: Heading, 
         if stands is None:
             stands = planner.stands(view)
         far = ~found.reached(*stands)
-        bound, low = bound_beyond(stands[0][far], stands[1][far], here, found.limit, claims, rivals)
+        bound, low = bound_beyond(stands[0][far], stands[1][far], here, found.limit, claims, rivals, best)
         better = bound > best
         if not better.any():
             if target is not None:

@@ -167,7 +167,10 @@ class Reach:
             return []
         row = self._row
         bit = 1 << (i * row + j)
-        level = next((k + 1 for k, planes in enumerate(self.waves) if any(b & bit for b in planes)), None)
+        # A stand's first cycle is that of the hits holding it (far fewer than the cycles).
+        level = next((k for k, b in self._hits if b & bit), None)
+        if level is None:
+            level = next((k + 1 for k, planes in enumerate(self.waves) if any(b & bit for b in planes)), None)
         if level is None:
             return []
         # The lowest heading reached first, then back one cycle at a time: to the cell
