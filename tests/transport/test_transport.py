@@ -97,6 +97,8 @@ def test_robot_configs_round_trip_and_errors_name_the_file(tmp_path):
                            ("[ring]\nhop_timeout_ms = -5\n", r"\[ring\].hop_timeout_ms must be above 0"),
                            ("[body]\ncell_inches = \"abc\"\n", r"\[body\].cell_inches must be a number"),
                            ("[body]\nsonar_margin_inches = -1\n", r"\[body\].sonar_margin_inches must be at least 0"),
+                           ("[body]\ncell_inches = 12\nsonar_margin_inches = 12\n", r"\[body\] sonar margin .* under a cell"),
+                           ("[body]\nsonar_margin_fraction = 1\n", r"\[body\] sonar margin .* under a whole reading"),
                            ("[start]\nheading = \"up\"\n", "not north, east"),
                            ("[ring]\nhop = 1\n", r"unknown \[ring\] settings: hop")):
         broken.write_text(base + extra)
