@@ -16,29 +16,26 @@ def test_reading_to_cells_follows_board_cpp():
     assert sonar_ray(Heading.NORTH, 15, 16, 240) == Ray(Heading.NORTH, 0, True)
     assert sonar_ray(Heading.NORTH, 16, 16, 240) == Ray(Heading.NORTH, 1, True)
     assert sonar_ray(Heading.EAST, 40, 16, 240) == Ray(Heading.EAST, 2, True)
-    # board.cpp took 3 inches off the side sonars' readings.
-    assert sonar_ray(Heading.EAST, 18, 16, 240, offset=3) == Ray(Heading.EAST, 0, True)
     # No echo: everything the sonar could reach is free, nothing is full.
     assert sonar_ray(Heading.SOUTH, None, 16, 240) == Ray(Heading.SOUTH, 15, False)
 
 
-@pytest.mark.parametrize("reading, offset, empty, hit", [
-    (40, 0, 2, True),    # the middle of the third cell: taken at its word
-    (33, 0, 1, False),   # 1 inch past the edge at 32: the third cell or the second
-    (46, 0, 2, False),   # 2 inches short of the edge at 48: the third cell or the fourth
-    (1, 0, 0, True),     # nothing is nearer than the next cell, so just past 0 still hits it
-    (None, 0, 15, False),  # no echo is no edge
-    (35, 0, 2, True),    # 3 inches from the edge at 32 or 48 counts ...
-    (45, 0, 2, True),
-    (34, 0, 1, False),   # ... 2 does not, nor the edge itself
-    (32, 0, 1, False),
-    (16, 0, 0, False),   # round the first edge: the next cell or the one after, neither marked
-    (14, 0, 0, False),
-    (36, 3, 1, False),   # the offset comes off first: 36 - 3 is 1 past the edge at 32
+@pytest.mark.parametrize("reading, empty, hit", [
+    (40, 2, True),    # the middle of the third cell: taken at its word
+    (33, 1, False),   # 1 inch past the edge at 32: the third cell or the second
+    (46, 2, False),   # 2 inches short of the edge at 48: the third cell or the fourth
+    (1, 0, True),     # nothing is nearer than the next cell, so just past 0 still hits it
+    (None, 15, False),  # no echo is no edge
+    (35, 2, True),    # 3 inches from the edge at 32 or 48 counts ...
+    (45, 2, True),
+    (34, 1, False),   # ... 2 does not, nor the edge itself
+    (32, 1, False),
+    (16, 0, False),   # round the first edge: the next cell or the one after, neither marked
+    (14, 0, False),
 ])
-def test_a_reading_near_a_cell_edge_leaves_both_cells_either_side_unmarked(reading, offset, empty, hit):
+def test_a_reading_near_a_cell_edge_leaves_both_cells_either_side_unmarked(reading, empty, hit):
     margin = SonarMargin(inches=3, fraction=0.0)
-    assert sonar_ray(Heading.WEST, reading, 16, 240, offset=offset, margin=margin) == Ray(Heading.WEST, empty, hit)
+    assert sonar_ray(Heading.WEST, reading, 16, 240, margin=margin) == Ray(Heading.WEST, empty, hit)
 
 
 def test_a_reading_from_a_cell_s_middle_always_counts_with_the_default_margin():

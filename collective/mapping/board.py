@@ -35,8 +35,6 @@ class MappingConfig:
     start: tuple[int, int, Heading]
     cell_inches: int = 16
     sonar_range_inches: int = 240
-    #: Per-side distance from the sonar face to where the thesis measured from (board.cpp's -3).
-    sonar_offsets: dict[str, int] = field(default_factory=dict)
     #: How many times a zero sonar reading is re-read before it counts as "no echo".
     zero_retries: int = 3
     #: How near a cell edge a reading says nothing about the cells either side of it.
@@ -176,8 +174,7 @@ class MappingBoard(TaskBoard):
         if r is None:
             return 0, 0
         cfg = self.config
-        ray = sonar_ray(self.heading, r, cfg.cell_inches, cfg.sonar_range_inches, cfg.sonar_offsets.get(side, 0),
-                        cfg.sonar_margin)
+        ray = sonar_ray(self.heading, r, cfg.cell_inches, cfg.sonar_range_inches, cfg.sonar_margin)
         return ray.empty + 1, ray.empty + (1 if ray.hit else 2)
 
     def side_free(self, side: str) -> bool:

@@ -64,7 +64,7 @@ class MapBuilder:
         for side in SIDES:
             heading = board.heading.relative(side)
             ray = sonar_ray(heading, board.reading(side), cfg.cell_inches,
-                            cfg.sonar_range_inches, cfg.sonar_offsets.get(side, 0), cfg.sonar_margin)
+                            cfg.sonar_range_inches, cfg.sonar_margin)
             if in_line:
                 ray = _clip_at_teammates(in_line, ray)
             x, y = step(origin, heading)

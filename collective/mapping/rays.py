@@ -67,13 +67,13 @@ class SonarMargin:
 
 
 def sonar_ray(heading: Heading, reading: int | None, cell_inches: int, range_inches: int,
-              offset: int = 0, margin: SonarMargin | None = None) -> Ray:
+              margin: SonarMargin | None = None) -> Ray:
     """The ray of one reading taken facing ``heading`` (absolute), ``None`` = no echo;
     ``margin`` (none: every reading is taken at its word) leaves the cells on either
     side of a nearby cell edge unmarked."""
     if reading is None:
         return Ray(heading, range_inches // cell_inches, False)
-    inches = max(reading - offset, 0)
+    inches = max(reading, 0)
     cells = inches // cell_inches + 1
     if margin is not None:
         into = inches % cell_inches
