@@ -34,6 +34,23 @@ def wait_for_peer(session, n=1, timeout=10.0):
     return len(list(session.info.peers_zid())) >= n
 
 
+def until(look, timeout=10.0):
+    """``look()`` once it gives something true, asking again (bounded) while it does not:
+    declarations travel asynchronously, and slower on a loaded machine."""
+    deadline = time.monotonic() + timeout
+    got = look()
+    while not got and time.monotonic() < deadline:
+        time.sleep(0.1)
+        got = look()
+    return got
+
+
+def subscribed(sender, key, heard):
+    """Whether a put of ``sender`` on ``key`` (its own) reaches the list ``heard`` fills,
+    putting again (bounded) until it does."""
+    return until(lambda: sender.put(key, b"probe") or key in heard)
+
+
 def settle(heard, expected, timeout=5.0):
     """Wait (bounded) until ``expected`` has been heard; then a little more for stragglers."""
     deadline = time.monotonic() + timeout
@@ -51,7 +68,8 @@ def test_a_robot_may_write_only_its_own_keys(certs, tmp_path):
         at_r1, at_r2 = [], []
         r1.declare_subscriber(f"{T}/**", lambda s: at_r1.append(str(s.key_expr)))
         r2.declare_subscriber(f"{T}/**", lambda s: at_r2.append(str(s.key_expr)))
-        time.sleep(0.5)  # declarations travel asynchronously
+        # Declarations travel asynchronously: probe on keys of their own until both hear.
+        assert subscribed(r2, f"{T}/r2/probe", at_r1) and subscribed(r1, f"{T}/r1/probe", at_r2)
         r2.put(f"{T}/r1/bb/pose", b"forged by r2")       # r1's board: refused
         r2.delete(f"{T}/r1/bb/map/0/0")                    # so is deleting it
         r2.put(f"{T}/r1/log", b"forged log")               # and r1's log
@@ -72,7 +90,8 @@ def test_a_robot_may_write_only_its_own_keys(certs, tmp_path):
         keep = [tokens, r2.declare_queryable(f"{T}/*/bb/**", lambda q: (q.reply(f"{T}/r1/bb/pose", b"r2's copy of r1's pose"),
                                                        q.reply(f"{T}/r2/bb/pose", b"r2's own"))),
                 r2.declare_queryable(f"{T}/r1/body/**", lambda q: q.reply(f"{T}/r1/body/sense", b"fake sonar"))]
-        time.sleep(0.5)
+        assert until(lambda: [r for r in r1.liveliness().get(f"{T}/r2/alive", timeout=1) if r.ok])
+        assert until(lambda: [r for r in r1.get(f"{T}/*/bb/**", timeout=1) if r.ok and "r2/bb" in str(r.ok.key_expr)])
         alive = [str(r.ok.key_expr) for r in r1.liveliness().get(f"{T}/*/alive", timeout=2) if r.ok]
         boards = sorted(str(r.ok.key_expr) for r in r1.get(f"{T}/*/bb/**", timeout=2) if r.ok)
         body = [r for r in r1.get(f"{T}/r1/body/sense", timeout=1)]
@@ -93,10 +112,9 @@ def test_the_world_serves_each_robot_its_own_body_only(certs, tmp_path):
         asked = []
         served = world.declare_queryable(f"{T}/*/body/**", lambda q: (asked.append(str(q.selector.key_expr)),
                                                             q.reply(str(q.selector.key_expr), b"readings")))
-        time.sleep(0.5)
-        own = [r.ok.payload.to_bytes() for r in r2.get(f"{T}/r2/body/sense", timeout=2) if r.ok]
+        own = until(lambda: [r.ok.payload.to_bytes() for r in r2.get(f"{T}/r2/body/sense", timeout=1) if r.ok])
         other = list(r2.get(f"{T}/r1/body/forward", timeout=1))  # driving r1's body: refused
-        assert own == [b"readings"] and other == [] and asked == [f"{T}/r2/body/sense"] and served
+        assert own == [b"readings"] and other == [] and set(asked) == {f"{T}/r2/body/sense"} and served
     finally:
         r2.close()
         world.close()
