@@ -18,13 +18,12 @@ import time
 import msgpack
 
 from collective.sim.zenoh_team import free_endpoint
-from collective.transport.config import ZenohSettings
+from collective.transport.config import DEFAULT_LEASE_MS, ZenohSettings
 from collective.transport.keys import TeamKeys
 from collective.transport.link import TeamLink, open_session
 from collective.transport.monitoring import hear_team
 
 KEYS = TeamKeys("stems")
-HOP_TIMEOUT_S = 0.25
 
 
 def _toml(name: str, port: str, listen: str, connect: str) -> str:
@@ -90,8 +89,10 @@ def test_a_stem_that_stops_answering_leaves_the_ring_at_once_and_says_why(tmp_pa
     log = (tmp_path / "r1.log").read_text()
     assert "body failure 1 in a row" in log and "body failure 3 in a row" in log, log[-2000:]
     assert fault and fault[-1]["v"].split(":")[0] in ("ReplyTimeoutError", "LinkDownError"), fault
-    # Visible to the team within the ring's hop timeout of the robot giving its body up.
+    # The robot leaves at once: its token goes as it says why (the two may be heard in either
+    # order), sooner than a lease would let a hung robot linger (it usually takes
+    # milliseconds; the bound allows for a loaded machine).
     print(f"r1's fault said to its liveliness gone: {1000 * (gone - t_fault):.1f} ms")
-    assert gone - t_fault < HOP_TIMEOUT_S, (gone - t_fault)
+    assert abs(gone - t_fault) < DEFAULT_LEASE_MS / 1000, (gone - t_fault)
     assert held and not r2_gone, (held, r2_gone)
     assert procs[0].returncode == 0  # it kept serving its board until told to stop, then stopped cleanly
