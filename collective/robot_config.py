@@ -136,8 +136,9 @@ def _from_table(t: dict[str, Any]) -> RobotConfig:
                         _number(body, "[body]", "sonar_margin_inches", d.sonar_margin_inches, strict=False),
                         _number(body, "[body]", "sonar_margin_fraction", d.sonar_margin_fraction, strict=False))
         if not spec.margin_ok():
-            raise ConfigError(f"[body] sonar margin ({spec.sonar_margin_inches:g} in, {spec.sonar_margin_fraction:g} of "
-                              f"a reading) must be under a cell ({spec.cell_inches} in) and under a whole reading")
+            raise ConfigError(f"[body] sonar margin must be under a cell ({spec.cell_inches} in) and under a whole "
+                              f"reading (1): got sonar_margin_inches = {spec.sonar_margin_inches:g}, "
+                              f"sonar_margin_fraction = {spec.sonar_margin_fraction:g}")
     return RobotConfig(
         robot=t["robot"], team=team["name"], members=list(team.get("order", members)),
         start=(int(_number(start, "[start]", "x", 0, -1e9)), int(_number(start, "[start]", "y", 0, -1e9)),

@@ -68,6 +68,21 @@ def test_a_stem_that_stops_answering_leaves_the_ring_at_once_and_says_why(tmp_pa
                 time.sleep(0.05)
             t_fault = fault_said()
             assert t_fault is not None, (tmp_path / "r1.log").read_text()[-2000:]
+
+            def r1_gone() -> float | None:
+                with lock:
+                    return next((t for t, k, key, _ in events if k == "gone" and key == KEYS.alive("r1")), None)
+
+            # The robot leaves the ring itself, while its process lives on: its token goes
+            # as it says why (the two may be heard in either order), sooner than a lease
+            # would let a hung robot linger (it usually takes milliseconds; the bound
+            # allows for a loaded machine).
+            while time.monotonic() < t_fault + DEFAULT_LEASE_MS / 1000 and r1_gone() is None:
+                time.sleep(0.02)
+            gone = r1_gone()
+            assert gone is not None, "r1 stayed in the ring after its body faulted"
+            print(f"r1's fault said to its liveliness gone: {1000 * (gone - t_fault):.1f} ms")
+            assert abs(gone - t_fault) < DEFAULT_LEASE_MS / 1000, (gone - t_fault)
             # r2 goes on alone, and its board holds r1's fault (from r1's last put or a fetch).
             link = TeamLink(watcher, KEYS, lambda s: None, watch=())
             held = []
@@ -83,16 +98,10 @@ def test_a_stem_that_stops_answering_leaves_the_ring_at_once_and_says_why(tmp_pa
             for p in procs:
                 p.wait(timeout=15)
     with lock:
-        gone = next(t for t, k, key, _ in events if k == "gone" and key == KEYS.alive("r1"))
         fault = [msgpack.unpackb(p) for t, k, key, p in events if key == KEYS.entry("r1", "fault")]
         r2_gone = any(k == "gone" and key == KEYS.alive("r2") for t, k, key, _ in events if t < t_stop)
     log = (tmp_path / "r1.log").read_text()
     assert "body failure 1 in a row" in log and "body failure 3 in a row" in log, log[-2000:]
     assert fault and fault[-1]["v"].split(":")[0] in ("ReplyTimeoutError", "LinkDownError"), fault
-    # The robot leaves at once: its token goes as it says why (the two may be heard in either
-    # order), sooner than a lease would let a hung robot linger (it usually takes
-    # milliseconds; the bound allows for a loaded machine).
-    print(f"r1's fault said to its liveliness gone: {1000 * (gone - t_fault):.1f} ms")
-    assert abs(gone - t_fault) < DEFAULT_LEASE_MS / 1000, (gone - t_fault)
     assert held and not r2_gone, (held, r2_gone)
     assert procs[0].returncode == 0  # it kept serving its board until told to stop, then stopped cleanly

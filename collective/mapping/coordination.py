@@ -140,9 +140,10 @@ class Claims:
 
     def order(self, robot: str) -> np.ndarray:
         """Per claim, twice its steps, plus one unless its robot's name comes before
-        ``robot``'s: the claim comes first against ``robot`` arriving in ``steps`` exactly
-        where this is less than ``2 * steps + 1`` (fewer steps wins, then the lower name;
-        one comparison where :meth:`Claim.beats` makes three)."""
+        ``robot``'s: the claim comes first against ``robot`` arriving in ``steps`` (a whole
+        number of cycles, as every search counts them) exactly where this is less than
+        ``2 * steps + 1`` (fewer steps wins, then the lower name; one comparison where
+        :meth:`Claim.beats` makes three)."""
         if self._order is None or self._order[0] != robot:
             _, _, ahead, robots = self.arrays()
             self._order = (robot, 2 * ahead + (robots >= robot))

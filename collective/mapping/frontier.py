@@ -292,7 +292,6 @@ def _unpack(planes: list[int], bits: int) -> np.ndarray:
     return np.unpackbits(_raw(planes, bits), axis=1, bitorder="little")[:, :bits].astype(bool)
 
 
-
 def _wave(start: Cell, heading: int, x0: int, y0: int, passable: np.ndarray, stands: np.ndarray, limit: int,
           first_stand: bool, complete: bool) -> Reach:
     """The wave from ``start`` facing ``heading`` over the box at (``x0``, ``y0``) of
@@ -317,7 +316,7 @@ def _wave(start: Cell, heading: int, x0: int, y0: int, passable: np.ndarray, sta
     # is still free, and leaves the free ones; the stands not reached yet, likewise
     # (fewer operations a cycle than masking with what was seen).
     free = [open_, open_, open_, open_]
-    free[heading] ^= here
+    free[heading] &= ~here
     unreached = stand & ~here
     waves: list[list[int]] = []
     hits: list[tuple[int, int]] = []
@@ -346,5 +345,5 @@ def _wave(start: Cell, heading: int, x0: int, y0: int, passable: np.ndarray, sta
                 break
     if not first_stand:
         level = limit  # as far as asked: a wave that died out reached all it could
-    reached = open_ & ~(free[0] & free[1] & free[2] & free[3])  # a cell is reached in any heading
+    reached = here | open_ & ~(free[0] & free[1] & free[2] & free[3])  # a cell is reached in any heading
     return Reach(start, heading, x0, y0, stands, level, complete, waves, hits, reached)

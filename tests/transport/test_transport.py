@@ -97,8 +97,8 @@ def test_robot_configs_round_trip_and_errors_name_the_file(tmp_path):
                            ("[ring]\nhop_timeout_ms = -5\n", r"\[ring\].hop_timeout_ms must be above 0"),
                            ("[body]\ncell_inches = \"abc\"\n", r"\[body\].cell_inches must be a number"),
                            ("[body]\nsonar_margin_inches = -1\n", r"\[body\].sonar_margin_inches must be at least 0"),
-                           ("[body]\ncell_inches = 12\nsonar_margin_inches = 12\n", r"\[body\] sonar margin .* under a cell"),
-                           ("[body]\nsonar_margin_fraction = 1\n", r"\[body\] sonar margin .* under a whole reading"),
+                           ("[body]\ncell_inches = 12\nsonar_margin_inches = 12\n", r"\[body\] sonar margin must be under a cell \(12 in\).*inches = 12, .*fraction = 0.01$"),
+                           ("[body]\nsonar_margin_fraction = 1\n", r"\[body\] sonar margin .* under a whole reading \(1\).*inches = 3, .*fraction = 1$"),
                            ("[start]\nheading = \"up\"\n", "not north, east"),
                            ("[ring]\nhop = 1\n", r"unknown \[ring\] settings: hop")):
         broken.write_text(base + extra)
