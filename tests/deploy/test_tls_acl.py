@@ -27,22 +27,19 @@ def open_as(certs, tmp_path, name, listen=(), connect=()):
     return zenoh.open(zenoh.Config.from_file(str(path)))
 
 
-def wait_for_peer(session, n=1, timeout=10.0):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline and len(list(session.info.peers_zid())) < n:
-        time.sleep(0.05)
-    return len(list(session.info.peers_zid())) >= n
-
-
-def until(look, timeout=10.0):
+def until(look, timeout=10.0, every=0.1):
     """``look()`` once it gives something true, asking again (bounded) while it does not:
     declarations travel asynchronously, and slower on a loaded machine."""
     deadline = time.monotonic() + timeout
     got = look()
     while not got and time.monotonic() < deadline:
-        time.sleep(0.1)
+        time.sleep(every)
         got = look()
     return got
+
+
+def wait_for_peer(session, n=1, timeout=10.0):
+    return until(lambda: len(list(session.info.peers_zid())) >= n, timeout, every=0.05)
 
 
 def subscribed(sender, key, heard):
@@ -53,9 +50,7 @@ def subscribed(sender, key, heard):
 
 def settle(heard, expected, timeout=5.0):
     """Wait (bounded) until ``expected`` has been heard; then a little more for stragglers."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline and not expected <= set(heard):
-        time.sleep(0.02)
+    until(lambda: expected <= set(heard), timeout, every=0.02)
     time.sleep(0.3)
 
 
