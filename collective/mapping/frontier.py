@@ -124,8 +124,9 @@ class Reach:
         # every cycle's hits (bytes, not bits: a far search hits at many cycles, and its
         # box is big).
         bits = self._h * self._row
-        flat = np.flatnonzero(_unpack([reduce(or_, (b for _, b in self._hits))], bits)[0])
-        raw = _raw([b for _, b in self._hits], bits)
+        planes = [b for _, b in self._hits]
+        flat = np.flatnonzero(_unpack([reduce(or_, planes)], bits)[0])
+        raw = _raw(planes, bits)
         k = np.argmax((raw[:, flat >> 3] >> (flat & 7).astype(np.uint8)) & 1, axis=0)
         levels = np.array([level for level, _ in self._hits], dtype=float)[k]
         return flat % self._row + self.x0, flat // self._row + self.y0, levels
