@@ -49,6 +49,15 @@ class Tile:
     @classmethod
     def from_wire(cls, value: object, bound: int = DEFAULT_BOUND) -> Tile:
         """Validate and decode a tile; raises :class:`TileError` naming what is wrong."""
+        tx, ty = cls.check_wire(value, bound)
+        raw = value["cells"]  # type: ignore[index]
+        return cls(tx, ty, np.frombuffer(bytes(raw), dtype=np.int8).reshape(TILE, TILE).copy())
+
+    @staticmethod
+    def check_wire(value: object, bound: int = DEFAULT_BOUND) -> tuple[int, int]:
+        """Validate a tile without decoding its cells (a board checks every teammate's
+        tile, and its team copy decodes it once); returns its (tx, ty), or raises
+        :class:`TileError` naming what is wrong."""
         if not isinstance(value, dict):
             raise TileError(f"tile must be a map, got {type(value).__name__}")
         try:
@@ -67,7 +76,7 @@ class Tile:
             raise TileError(f"tile cells must be {TILE * TILE} bytes")
         if bytes(raw).translate(None, _CELL_BYTES):
             raise TileError("tile cells must be -1, 0 or 1")
-        return cls(x // TILE, y // TILE, np.frombuffer(bytes(raw), dtype=np.int8).reshape(TILE, TILE).copy())
+        return x // TILE, y // TILE
 
 
     @classmethod

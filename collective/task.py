@@ -54,7 +54,7 @@ if TYPE_CHECKING:  # numpy loads where a drawing is made: declaring a task stays
     import numpy as np
 
 __all__ = ["Behavior", "Manager", "Cycle", "Arbiter", "Body", "BodyError", "BodySpec", "Option", "OptionError",
-           "BoardPath", "Schema", "CORE_SCHEMA", "RobotSetup", "TaskRobot", "TeamView", "Drawing", "Task",
+           "BoardPath", "Schema", "CORE_SCHEMA", "core_schema", "RobotSetup", "TaskRobot", "TeamView", "Drawing", "Task",
            "BaseTask", "Board", "Pose", "Cell", "TRACK_CHUNK", "resolve_options", "Heading", "SIDES", "step"]
 
 Pose = tuple[int, int, Heading]
@@ -214,17 +214,24 @@ def is_track(v: Any, bound: int = 1 << 20) -> str | None:
     return f"not a flat list of at most {TRACK_CHUNK} cells within ±{bound}"
 
 
-#: The paths the runtime itself writes on every robot's board, whatever the task.
-CORE_SCHEMA = Schema((
-    BoardPath("pose", "where the robot believes it is: [x, y, heading]", is_pose),
-    BoardPath("track/*", "the cells it has stood on, first visits in order, in chunks", is_track),
-    BoardPath("winner", "the behavior the arbiter chose this cycle (or none)",
-              lambda v: None if v is None or isinstance(v, str) else f"{v!r} is not a name"),
-    BoardPath("attention/*", "each rated behavior's attention this cycle", _is_number),
-    BoardPath("done", "why the robot has finished its task (absent while it works)", _is_str),
-    BoardPath("fault", "a body failure the robot could not recover from", _is_str),
-    BoardPath("team/alive", "the teammates this robot's process sees alive", _is_names),
-))
+def core_schema(bound: int = 1 << 20) -> Schema:
+    """The paths the runtime itself writes on every robot's board, whatever the task; a
+    pose's and a track's cells must lie within ``±bound`` (a board's map bound)."""
+    return Schema((
+        BoardPath("pose", "where the robot believes it is: [x, y, heading]", lambda v: is_pose(v, bound)),
+        BoardPath("track/*", "the cells it has stood on, first visits in order, in chunks",
+                  lambda v: is_track(v, bound)),
+        BoardPath("winner", "the behavior the arbiter chose this cycle (or none)",
+                  lambda v: None if v is None or isinstance(v, str) else f"{v!r} is not a name"),
+        BoardPath("attention/*", "each rated behavior's attention this cycle", _is_number),
+        BoardPath("done", "why the robot has finished its task (absent while it works)", _is_str),
+        BoardPath("fault", "a body failure the robot could not recover from", _is_str),
+        BoardPath("team/alive", "the teammates this robot's process sees alive", _is_names),
+    ))
+
+
+#: The runtime's own paths, within the widest bound (a board narrows it to its map's).
+CORE_SCHEMA = core_schema()
 
 
 # -- building a robot ------------------------------------------------------------------------

@@ -18,7 +18,7 @@ from typing import Any, Mapping
 
 from collective.blackboard import Blackboard, Entry
 from collective.heading import Heading
-from collective.task import CORE_SCHEMA, TRACK_CHUNK, Cell, Pose, RobotSetup, Schema
+from collective.task import TRACK_CHUNK, Cell, Pose, RobotSetup, Schema, core_schema
 from collective.teamcopy import TeamCopy, team_copy, track_cells
 
 log = logging.getLogger(__name__)
@@ -35,14 +35,17 @@ class TaskBoard:
     #: ``on_entry`` without setting it again gets every entry.
     watched: tuple[str, ...] | None = None
 
-    def __init__(self, setup: RobotSetup, schema: Schema = Schema(), team: TeamCopy | None = None) -> None:
+    def __init__(self, setup: RobotSetup, schema: Schema = Schema(), team: TeamCopy | None = None,
+                 bound: int = 1 << 20) -> None:
         """``team``: the team copy a task's board made (one that derives more, such as the
-        map); by default the process's (``setup.shared``) or one of the board's own."""
+        map); by default the process's (``setup.shared``) or one of the board's own.
+        ``bound``: how far from the origin a teammate's pose and track may lie (a map's
+        bound, for a task that keeps one)."""
         self.setup = setup
         self.robot = setup.robot
         self.members = list(setup.members)
         self.clock = setup.clock or time.time
-        self.schema = CORE_SCHEMA + schema
+        self.schema = core_schema(bound) + schema
         self.blackboard = Blackboard(setup.robot, self.clock, self.check)
         #: What this robot knows of its team's poses and walks (shared by the process's
         #: boards when it hosts the team, which then feeds it: this board does not).

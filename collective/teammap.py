@@ -281,9 +281,7 @@ class TeamMap:
     def view(self) -> OccupancyGrid:
         """The composed map this robot plans on, brought up to date with what the team has
         published since it was last looked at."""
-        team = self.team_layers
-        if self._changes.at != team.changes.end or self._walks.at != team.walks.end:
-            self._take_in()
+        self._catch_up()
         return self._view
 
     @property
@@ -295,6 +293,12 @@ class TeamMap:
     def order(self) -> list[str]:
         """The master-copy order: this robot first, then the team's."""
         return [self.owner] + [r for r in self.team_layers.order if r != self.owner]
+
+    def _catch_up(self) -> None:
+        """Take in what the team has published since this map last looked, if anything."""
+        team = self.team_layers
+        if self._changes.at != team.changes.end or self._walks.at != team.walks.end:
+            self._take_in()
 
     def _take_in(self) -> None:
         team = self.team_layers
@@ -350,7 +354,7 @@ class TeamMap:
         into the view under both rules: the robot's own copy is the master, and an
         observation made now is the latest.
         """
-        self._take_in()
+        self._catch_up()
         return self._observe(x, y, dx, dy, empty, hit, now)
 
     def _observe(self, x: int, y: int, dx: int, dy: int, empty: int, hit: bool, now: float) -> int:

@@ -16,7 +16,8 @@ from collective.grid import EMPTY
 from collective.heading import Heading, step
 from collective.mapping import MappingBoard, MappingConfig
 import collective.mapping.recognition as recognition
-from collective.mapping.coordination import Choice, Claim, is_claim, read_claim, worth
+from collective.mapping.coordination import Choice, Claim, read_claim, worth
+from collective.mapping.declarations import is_claim
 from collective.mapping.frontier import frontier_mask
 from collective.sim.generate import pillar_room
 from collective.sim.report import Timeline, coverage_live

@@ -20,7 +20,7 @@ from collective.heading import Heading, step
 from collective.mapping.coordination import Claim, read_claim
 from collective.mapping.declarations import SCHEMA
 from collective.mapping.rays import SonarMargin, sonar_ray
-from collective.task import RobotSetup, Schema, is_pose, is_track
+from collective.task import RobotSetup, Schema
 from collective.taskboard import TaskBoard
 from collective.teamcopy import Shared, team_copy
 from collective.teammap import MAP_PREFIX, MergeRule, TeamLayers, TeamMap, parse_tile_path
@@ -95,7 +95,8 @@ class MappingBoard(TaskBoard):
         setup = RobotSetup(config.robot, list(config.team), config.start,
                            body or BodySpec(config.cell_inches, config.sonar_range_inches),
                            dict(options or {}), clock, list(recovered), shared)
-        super().__init__(setup, schema + SCHEMA, team)  # the task's own declarations win a shared path
+        # The task's own declarations win a shared path; poses and tracks lie within the map.
+        super().__init__(setup, schema + SCHEMA, team, config.bound)
 
     def recover(self, e: Entry) -> None:
         """Take back this robot's own map layer and track after a restart."""
@@ -120,25 +121,17 @@ class MappingBoard(TaskBoard):
         why = super().check(e)
         if why is not None or e.deleted:
             return why
-        bound = self.config.bound
         if e.path.startswith(MAP_PREFIX):
             where = parse_tile_path(e.path)
             if where is None:
                 return f"{e.owner}/{e.path}: not a tile's path (map/<tx>/<ty>)"
             try:
-                tile = Tile.from_wire(e.value, bound)
+                origin = Tile.check_wire(e.value, self.config.bound)
             except TileError as err:
                 return f"{e.owner}/{e.path}: {err}"
-            if (tile.tx, tile.ty) != where:
+            if origin != where:
                 return f"{e.owner}/{e.path}: tile origin does not match its path"
-            return None
-        if e.path == "pose":
-            why = is_pose(e.value, bound)
-        elif e.path.startswith("track/"):
-            why = is_track(e.value, bound)
-        else:
-            return None
-        return None if why is None else f"{e.owner}/{e.path}: {why}"
+        return None
 
     # -- own state ------------------------------------------------------------------------
     def set_pose(self, x: int, y: int, heading: Heading, writer: str = "actuators") -> None:

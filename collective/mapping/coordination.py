@@ -84,25 +84,17 @@ class Claim(NamedTuple):
     cell: Cell
     steps: int
 
-    def beats(self, steps: np.ndarray, robot: str) -> np.ndarray:
-        """Where this claim comes first against ``robot`` arriving in ``steps``."""
-        return (self.steps < steps) | ((self.steps == steps) & (self.robot < robot))
-
-
-def is_claim(value: Any, bound: int = 1 << 20) -> str | None:
-    """Why ``value`` is not a claim (``[x, y, steps]`` within ``±bound``, or ``None``)."""
-    if value is None:
-        return None
-    if isinstance(value, list) and len(value) == 3 and all(type(v) is int for v in value) \
-            and max(abs(value[0]), abs(value[1])) <= bound and 0 <= value[2] <= 16 * bound * bound:
-        return None
-    return f"{value!r} is not [x, y, steps] within ±{bound}"
+    def beats(self, steps: int, robot: str) -> bool:
+        """Whether this claim comes first against ``robot`` arriving in ``steps`` (fewer
+        steps wins, then the lower name; :meth:`Claims.order` weighs many stands at once)."""
+        return self.steps < steps or (self.steps == steps and self.robot < robot)
 
 
 def read_claim(robot: str, value: Any) -> Claim | None:
     """A teammate's ``claim`` entry as a :class:`Claim` (``None``: no claim or not one).
 
-    The board checked the entry against :func:`is_claim` before storing it (the mapping
+    The board checked the entry against
+    :func:`~collective.mapping.declarations.is_claim` before storing it (the mapping
     schema), so only its shape is looked at here, as every robot does every cycle.
     """
     if not isinstance(value, list) or len(value) != 3:

@@ -29,7 +29,7 @@ SCHEMA = Schema((
     BoardPath("motion", "the motion behaviors ask actuator management for"),
     BoardPath("last_motion", "how the last motion went"),
     BoardPath("claim", "the frontier stand exploration goes for and the steps still to go: [x, y, steps], "
-                       "or none (see collective.mapping.coordination)", lambda v: _is_claim(v)),
+                       "or none (see collective.mapping.coordination)", lambda v: is_claim(v)),
     BoardPath("make_room", "the teammate asked to step out of the way (or none)",
               lambda v: None if v is None or isinstance(v, str) else f"{v!r} is not a robot name"),
     BoardPath("status", "a few words on what the robot is doing"),
@@ -37,8 +37,11 @@ SCHEMA = Schema((
 ))
 
 
-def _is_claim(value: Any) -> str | None:
-    # The planner's module (numpy): by the time a board checks a claim, it is loaded.
-    from collective.mapping.coordination import is_claim
-
-    return is_claim(value)
+def is_claim(value: Any, bound: int = 1 << 20) -> str | None:
+    """Why ``value`` is not a claim (``[x, y, steps]`` within ``±bound``, or ``None``)."""
+    if value is None:
+        return None
+    if isinstance(value, list) and len(value) == 3 and all(type(v) is int for v in value) \
+            and max(abs(value[0]), abs(value[1])) <= bound and 0 <= value[2] <= 16 * bound * bound:
+        return None
+    return f"{value!r} is not [x, y, steps] within ±{bound}"

@@ -355,9 +355,9 @@ class ObjectRecognition:
         """Whether a teammate's claim near our target comes first: the target is theirs."""
         if self.target is None:
             return False
-        steps = np.array([len(self.path)])
+        steps = len(self.path)
         tx, ty = self.target
-        return any(abs(c.cell[0] - tx) + abs(c.cell[1] - ty) <= CLAIM_NEAR and c.beats(steps, board.robot)[0]
+        return any(abs(c.cell[0] - tx) + abs(c.cell[1] - ty) <= CLAIM_NEAR and c.beats(steps, board.robot)
                    for c in self._claims(board))
 
     def _may_pay(self, board: MappingBoard) -> bool:
