@@ -251,7 +251,8 @@ class RobotNode:
         if self.member is None:
             return []  # still recovering: nothing of ours is worth handing out yet
         with self.lock:
-            self._take_in(self._link, whole=True)  # what the team said is part of the answer
+            self._take_in(self._link, whole=True)  # what the team said is part of the answer,
+            self.board.publish()  # and what the board derives from it (a map's corrections)
             return self.member.answer(selector)
 
     def _on_sample(self, sample: Sample) -> None:
@@ -348,11 +349,16 @@ class RobotNode:
         while not self._stop.is_set():
             if self.board.finished:
                 # A task may take its word back (a teammate died, the goal moved): then
-                # the robot works again.
+                # the robot works again. Until then it still publishes what its board
+                # derives from what the team says (the map's corrections, say).
                 with self.lock:
                     resumed = self.task.done(self.board) is None and self.board.blackboard.take("done", "runtime")
+                    news = not resumed and self.board.publish() > 0
+                    holding = self.member is not None and self.member.holding
                 if not resumed:
                     self._cycling = False
+                    if news and holding:
+                        self._inbox.push(_WAKE)
                     self._stop.wait(0.05)
                     continue
             if not self._unready.is_set():

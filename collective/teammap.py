@@ -380,7 +380,13 @@ class TeamMap:
         return count
 
     def publish(self, board: Blackboard, writer: str = "mapping") -> int:
-        """Put every own tile changed since the last call on the board; returns how many."""
+        """Put every own tile changed since the last call on the board; returns how many.
+
+        What the team published since the view was last looked at is taken in first: a
+        teammate's walk may free a cell this robot's own layer took for a wall (the
+        teammate's pose had not arrived when its sonar echoed off it), and that
+        correction is published too, even by a robot that no longer looks."""
+        self._catch_up()
         dirty = self.own.take_dirty()
         for tx, ty in dirty:
             board.put(tile_path(tx, ty), self.own.tile(tx, ty).to_wire(), writer)

@@ -33,6 +33,18 @@ def test_a_teammates_track_clears_cells_we_wrongly_thought_full():
     assert b.map.view.get(2, 0) == 0 and (2, 0) in b.team_walked
 
 
+def test_publishing_carries_the_correction_a_teammates_track_makes_without_a_look_at_the_view():
+    # Over Zenoh a teammate's pose can arrive after our sonar echoed off it, and a robot
+    # that has finished no longer looks at its view: its publication must still free the cell.
+    b = board()
+    b.map.observe(2, 0, 1, 0, 0, True, now=1.0)  # "a wall" at (2, 0): it was r2
+    b.publish()
+    b.blackboard.merge([Entry("track/0", [2, 0, 3, 0], "r2", 1, 2.0)])
+    assert b.publish() == 1
+    tile = b.blackboard.read("map/0/0")
+    assert tile["cells"][2] == 0  # (2, 0): row 0, column 2, free now
+
+
 def test_a_growing_track_chunk_adds_only_its_new_cells_and_a_rewritten_one_counts_whole():
     b = board()
     b.blackboard.merge([Entry("track/0", [2, 0, 3, 0], "r2", 1, 2.0)])

@@ -27,13 +27,16 @@ def mission(world: str, robots: int, noise: str = "none", faults: tuple[Fault, .
     return team, team.report(done, 0.0)
 
 
-@pytest.mark.parametrize("world, noise", [("office", "none"), ("office", "realistic"),
+@pytest.mark.parametrize("world, noise", [("office", "none"), ("tabletop", "none"), ("office", "realistic"),
                                           (str(MOVINGAI / "room-32-32-4.map"), "realistic")],
-                         ids=["office-exact", "office-realistic", "room-realistic"])
+                         ids=["office-exact", "tabletop-exact", "office-realistic", "room-realistic"])
 def test_two_robot_processes_map_as_well_as_one_process(world, noise):
+    # Without noise the map is exact, as in one process: on the small tabletop the robots
+    # often echo off each other before the other's pose arrives, and the walk that
+    # corrects it must reach the final boards even from a robot that has finished.
     team, r = mission(world, 2, noise)
     assert r["done"] in ("met", "explored"), r
-    floor = (0.99, 0.99) if noise == "none" else (0.97, 0.95)
+    floor = (1.0, 1.0) if noise == "none" else (0.97, 0.95)
     assert r["coverage"] >= floor[0] and r["accuracy"] >= floor[1], r
     assert r["transport"] == "zenoh" and r["ring"]["rotations"] > 5 and r["ring"]["hop_ms_p50"] > 0
     assert team.rejected == 0
