@@ -35,7 +35,7 @@ def test_star_cells_are_targets_on_free_cells_and_the_range_is_a_header_setting(
 @pytest.mark.parametrize("text, line, message", [
     ("#####\n#>#*#\n#####\n", 2, "target in column 4 is walled in"),
     ("; light_range_cells: 2.5\n###\n#>#\n###\n", 1, "whole number"),
-    ("; light_range_cells: 0\n###\n#>#\n###\n", 1, "must be positive"),
+    ("; light_range_cells: 0\n###\n#>#\n###\n", 1, "must be more than 0"),
 ])
 def test_a_bad_target_or_range_names_file_and_line(text, line, message):
     with pytest.raises(WorldError, match=message) as err:

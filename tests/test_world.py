@@ -24,8 +24,12 @@ def test_world_format_rows_markers_and_settings():
 @pytest.mark.parametrize("text, line, message", [
     ("###\n#x#\n###\n", 2, "unexpected character 'x' in column 2"),
     ("; sonar_range_ft: far\n###\n", 1, "needs a number"),
-    ("; cell_inches: -4\n###\n", 1, "must be positive"),
-    ("; sonar_margin_inches: -1\n###\n", 1, "must be 0 or more"),
+    ("; cell_inches: -4\n###\n", 1, "must be more than 0 and at most 1200, not -4"),
+    ("; sonar_margin_inches: -1\n###\n", 1, "must be 0 and at most"),
+    ("; sonar_range_ft: nan\n###\n", 1, "sonar_range_ft must be more than 0 and at most 1000, not nan"),
+    ("; sonar_range_ft: inf\n###\n", 1, "at most 1000, not inf"),
+    ("; sonar_range_ft: 1e300\n###\n", 1, "at most 1000"),
+    ("; cell_inches: 1e9\n###\n", 1, "at most 1200"),
 ])
 def test_malformed_world_names_file_and_line(text, line, message):
     with pytest.raises(WorldError, match=message) as err:
@@ -50,6 +54,17 @@ def test_a_world_sets_its_simulated_bodies_sonar_margin():
     for bad in ("; sonar_margin_inches: 16", "; sonar_margin_fraction: 1"):
         with pytest.raises(WorldError, match="a sonar margin must be under a cell"):
             parse_world(bad + "\n#####\n#^.v#\n#####\n", "bad", "bad.world")
+
+
+def test_worlds_too_big_for_a_robots_map_or_that_no_sonar_can_map_are_refused_before_they_are_built():
+    with pytest.raises(WorldError, match="bad.world: the sonar's range .* does not reach past the robot's own cell"):
+        parse_world("; cell_inches: 300\n#####\n#>.<#\n#####\n", "bad", "bad.world")
+    with pytest.raises(WorldError, match="wide.world: is 5000x1 cells: a world must be 1 to 4095 cells each way"):
+        parse_world("." * 5000 + "\n", "wide", "wide.world")
+    with pytest.raises(WorldError, match="is 3x100000 cells"):  # the header alone: no rows are read
+        parse_movingai("type octile\nheight 100000\nwidth 3\nmap\n...\n", "m", "m.map")
+    with pytest.raises(WorldError, match="rooms:100000:7:1: is 100000x100000 cells"):
+        load_world("rooms:100000:7:1")  # refused at once (built, it would take 10 GB)
 
 
 def test_empty_and_missing_world_files(tmp_path):
@@ -131,8 +146,12 @@ def test_generated_maps_load_by_their_spec_wherever_a_world_is_asked_for():
     assert rooms.blocked.shape == (64, 64) and (rooms.blocked == load_world("rooms:64:7:1").blocked).all()
     assert not (rooms.blocked == load_world("rooms:64:7:2").blocked).all()
     assert load_world("maze:40:3:1").blocked.shape == (40, 40)
-    with pytest.raises(WorldError, match="rooms:SIDE:SIZE:SEED"):
-        load_world("rooms:64:x:1")
+    for spec, message in [("rooms:64:x:1", "a generated map is rooms:SIDE:ROOM:SEED: three integers"),
+                          ("rooms:64:7", "three integers"), ("rooms:64:0:1", "ROOM must be 1 to 4095, not 0"),
+                          ("scatter:32:150:1", "PERCENT must be 0 to 100, not 150"),
+                          ("maze:5:7:1", "a 5-cell map has no room for 7-cell corridors")]:
+        with pytest.raises(WorldError, match=message):
+            load_world(spec)
     with pytest.raises(WorldError, match="no such world file"):
         load_world("hallways:64:7:1")
 

@@ -28,7 +28,7 @@ from typing import Callable
 import numpy as np
 
 from collective.heading import Heading
-from collective.sim.world import World, WorldError
+from collective.sim.world import MAX_SIDE, World, WorldError, check_size
 
 
 def _framed(height: int, width: int, fill: bool) -> np.ndarray:
@@ -157,21 +157,34 @@ def to_text(world: World) -> str:
     return "\n".join("".join(r) for r in rows) + "\n"
 
 
-#: The generators a spec names, by kind.
-GENERATORS: dict[str, Callable[[int, int, int], World]] = {}
+#: The generators a spec names, by kind, with what SIZE is and the most it may be (at least 1;
+#: scatter's 0 to 100).
+GENERATORS: dict[str, tuple[Callable[[int, int, int], World], str, int]] = {}
 
 
 def from_spec(spec: str) -> World | None:
     """The map a ``KIND:SIDE:SIZE:SEED`` spec (``rooms:64:7:1``) names, or ``None`` if
-    ``spec`` is not one; raises :class:`WorldError` for a malformed one."""
+    ``spec`` is not one; raises :class:`WorldError` for a malformed one, before making
+    anything (a map too big for a robot's map is refused, not built)."""
     kind, _, rest = spec.partition(":")
     if kind not in GENERATORS or not rest:
         return None
+    make, what, most = GENERATORS[kind]
+    form = f"{kind}:SIDE:{what.upper()}:SEED"
+    parts = rest.split(":")
     try:
-        side, size, seed = (int(p) for p in rest.split(":"))
-        return GENERATORS[kind](side, size, seed)
-    except ValueError as err:
-        raise WorldError(spec, None, f"generated maps are {kind}:SIDE:SIZE:SEED with integers ({err})") from None
+        side, size, seed = (int(p) for p in parts)
+    except ValueError:
+        raise WorldError(spec, None, f"a generated map is {form}: three integers after the kind") from None
+    check_size(spec, side, side)
+    least = 0 if kind == "scatter" else 1
+    if not least <= size <= most:
+        raise WorldError(spec, None, f"in {form}, {what.upper()} must be {least} to {most}, not {size}")
+    try:
+        return make(side, size, seed)
+    except ValueError as err:  # a side too small for the size
+        raise WorldError(spec, None, str(err)) from None
 
 
-GENERATORS.update(rooms=rooms, maze=maze, scatter=scatter)
+GENERATORS.update(rooms=(rooms, "room", MAX_SIDE), maze=(maze, "corridor", MAX_SIDE),
+                  scatter=(scatter, "percent", 100))

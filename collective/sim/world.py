@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from collective.body import BodySpec
+from collective.grid import DEFAULT_BOUND
 from collective.heading import Heading, step
 from collective.sim import BUNDLED
 
@@ -38,6 +39,14 @@ SETTINGS: dict[str, float] = {"cell_inches": _BODY.cell_inches, "sonar_range_ft"
 _WHOLE = {"cell_inches", "light_range_cells"}
 #: Settings that may be 0 (no margin); every other one must be positive.
 _MAY_BE_ZERO = {"sonar_margin_inches", "sonar_margin_fraction"}
+#: The most each setting may be: a cell of 100 feet, a sonar reaching 1000 feet, a light
+#: seen across the largest map (a margin's own bound is checked with the cell it is in).
+_MOST = {"cell_inches": 1200, "sonar_range_ft": 1000, "light_range_cells": 4096,
+         "sonar_margin_inches": 1200, "sonar_margin_fraction": 1}
+#: The widest and tallest world: a robot's map holds cells within ±DEFAULT_BOUND of the
+#: origin in whole tiles, and the world's cells, and the blocked cells just beyond its
+#: edge that a sonar may echo off, must all fit.
+MAX_SIDE = DEFAULT_BOUND - 1
 _MOVINGAI_BLOCKED, _MOVINGAI_FREE = set("@OTW"), set(".GS")
 
 
@@ -310,6 +319,13 @@ def load_world(name_or_path: str) -> World:
     return parse_world(text, path.stem, name_or_path)
 
 
+def check_size(source: str, width: int, height: int) -> None:
+    """Raise :class:`WorldError` unless a world of ``width`` x ``height`` cells fits a robot's map."""
+    if not (1 <= width <= MAX_SIDE and 1 <= height <= MAX_SIDE):
+        raise WorldError(source, None, f"is {width}x{height} cells: a world must be 1 to {MAX_SIDE} cells each way "
+                                       "(a robot's map holds no more)")
+
+
 def parse_world(text: str, name: str, source: str) -> World:
     """Parse the `.world` format; raises :class:`WorldError` naming the bad line."""
     settings = dict(SETTINGS)
@@ -324,9 +340,10 @@ def parse_world(text: str, name: str, source: str) -> World:
                     settings[key] = float(value)
                 except ValueError:
                     raise WorldError(source, lineno, f"setting {key} needs a number, got {value.strip()!r}") from None
-                if settings[key] < 0 or (settings[key] == 0 and key not in _MAY_BE_ZERO):
-                    raise WorldError(source, lineno, f"setting {key} must be "
-                                                     f"{'0 or more' if key in _MAY_BE_ZERO else 'positive'}")
+                v = settings[key]
+                if not 0 <= v <= _MOST[key] or (v == 0 and key not in _MAY_BE_ZERO):  # nan fails 0 <= v
+                    raise WorldError(source, lineno, f"setting {key} must be {'0' if key in _MAY_BE_ZERO else 'more than 0'}"
+                                                     f" and at most {_MOST[key]}, not {value.strip()}")
                 if key in _WHOLE and not settings[key].is_integer():
                     raise WorldError(source, lineno, f"setting {key} must be a whole number")
             continue
@@ -340,6 +357,10 @@ def parse_world(text: str, name: str, source: str) -> World:
     if not rows:
         raise WorldError(source, None, "has no rows of cells")
     width = max(len(r) for _, r in rows)
+    check_size(source, width, len(rows))
+    if settings["sonar_range_ft"] * 12 < settings["cell_inches"]:
+        raise WorldError(source, None, f"the sonar's range ({settings['sonar_range_ft']:g} ft) does not reach past "
+                                       f"the robot's own cell ({settings['cell_inches']:g} inches): nothing could be mapped")
     blocked = np.ones((len(rows), width), dtype=bool)
     starts = []
     targets: list[tuple[int, Cell]] = []
@@ -386,6 +407,7 @@ def parse_movingai(text: str, name: str, source: str) -> World:
         height, width = int(header["height"]), int(header["width"])
     except (KeyError, ValueError):
         raise WorldError(source, None, "header needs integer 'height' and 'width'") from None
+    check_size(source, width, height)
     body = lines[lineno:lineno + height]
     if len(body) < height:
         raise WorldError(source, lineno + len(body), f"has {len(body)} rows, header says {height}")
