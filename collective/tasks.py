@@ -54,12 +54,26 @@ def load_task(name: str) -> Task:
         if not eps:
             raise _unknown(name, f"no task {name!r}")
         found = eps[0].load()
-    task = found() if isinstance(found, type) else found
-    missing = [a for a in ("name", "options", "schema", "build", "done", "team_done", "figures", "progress", "draw")
-               if not hasattr(task, a)]
+    # A class must have a task's methods before it is made (making just any class could
+    # fail, or do anything); what it is given when made (its name, say) is asked after.
+    _require(name, found, _METHODS)
+    task = found
+    if isinstance(found, type):
+        try:
+            task = found()
+        except Exception as err:  # the task's own constructor: one line, not a traceback
+            raise TaskError(f"task {name!r} could not be made: {type(err).__name__}: {err}") from None
+    _require(name, task, ("name", "options", "schema"))
+    return task
+
+
+_METHODS = ("build", "done", "team_done", "figures", "progress", "draw")
+
+
+def _require(name: str, found: object, attributes: tuple[str, ...]) -> None:
+    missing = [a for a in attributes if not hasattr(found, a)]
     if missing:
         raise TaskError(f"{name!r} is not a task: it lacks {', '.join(missing)} (subclass collective.task.BaseTask)")
-    return task
 
 
 def briefed(task: Task, world: object, given: dict[str, object]) -> dict[str, object]:

@@ -48,6 +48,9 @@ def test_the_bundled_task_is_found_by_its_entry_point_and_unknown_ones_are_one_l
         load_task("patrol")
     with pytest.raises(TaskError, match="cannot import"):
         load_task("no_such_module:TASK")
+    # a class that is no task is refused before it is made (an enum cannot even be made bare)
+    with pytest.raises(TaskError, match="'collective.heading:Heading' is not a task: it lacks build"):
+        load_task("collective.heading:Heading")
     run = collective("sim", "--task", "patrol", "--transport", "local")
     assert run.returncode == 2 and run.stderr.count("\n") == 1 and "known tasks" in run.stderr, run.stderr
     run = collective("sim", "--transport", "local", "--noise", "none", "--merge", "sideways")
