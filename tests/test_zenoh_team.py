@@ -134,6 +134,12 @@ def test_the_lowest_robot_killed_just_as_the_token_is_lost():
     assert r["coverage_live"] >= 0.99 and r["lost_entries"] == 0
 
 
+def test_a_team_with_every_robot_killed_ends_with_no_survivors_not_max_steps():
+    team, r = mission("tabletop", 2, faults=(Fault("kill", "r1", 1), Fault("kill", "r2", 1)))  # nothing mapped
+    assert r["done"] == "no_survivors" and r["survivors"] == [] and r["steps"] < 3000, r
+    assert 0.0 <= r["overlap"] <= 1.0 and r["coverage"] < 1.0, r
+
+
 def test_fault_specs_are_checked():
     assert Fault.parse("kill", "r2@40:holding", ["r1", "r2"]) == Fault("kill", "r2", 40, "holding")
     assert Fault.parse("stop", "r1@3", ["r1"]).when == "step"

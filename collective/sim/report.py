@@ -83,8 +83,9 @@ def map_figures(world: World, starts: list[Pose], layers: Sequence[OccupancyGrid
     composed = compose(own)
     coverage, accuracy = score(world, reachable, composed)
     _, reach = _padded(world, reachable)
-    team_known = max(int(((composed != UNKNOWN) & reach).sum()), 1)
-    overlap = sum(int(((g != UNKNOWN) & reach).sum()) for g in own) / team_known - 1.0
+    team_known = int(((composed != UNKNOWN) & reach).sum())
+    # Nothing known (every robot lost at once) is no overlap, not -1.
+    overlap = sum(int(((g != UNKNOWN) & reach).sum()) for g in own) / team_known - 1.0 if team_known else 0.0
     return {"coverage": round(coverage, 4), "accuracy": round(accuracy, 4), "overlap": round(overlap, 4)}
 
 

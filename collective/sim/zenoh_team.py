@@ -381,7 +381,7 @@ class ZenohTeam:
                         if self._stop.is_set():
                             return "interrupted"
                         self.final = self._collect_unless_stopped()
-                        if done in ("max_steps", "held") or self._confirmed():
+                        if done in ("max_steps", "held", "no_survivors") or self._confirmed():
                             return "interrupted" if self._stop.is_set() else done
             finally:
                 self._shutdown()
@@ -407,7 +407,9 @@ class ZenohTeam:
                 # A robot's done entry comes after its last cycle: the queryables now hold
                 # the final boards, and _collect asks them.
                 return self.task.team_done([reasons[n] for n in running])
-            if max(world.cycles.values()) >= self.options.max_steps or not running:
+            if not running:
+                return "no_survivors"  # every robot died or hung: nobody is left to finish
+            if max(world.cycles.values()) >= self.options.max_steps:
                 return "max_steps"
             for name, proc in list(self.procs.items()):
                 if name not in self.dead and proc.poll() is not None and \
