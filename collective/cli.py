@@ -323,10 +323,13 @@ def _dispatch(args: argparse.Namespace) -> int:
         try:
             return run_robot(config, args.signals)
         except BodyError as err:
-            where = ", ".join(config.zenoh.connect) or config.zenoh.config_file or "its endpoints"
-            print(f"collective: error: {config.robot}'s body does not answer ({err}); for a simulated body, "
-                  f"is `collective world --team {config.team}` running and reachable at {where}?",
-                  file=sys.stderr)
+            if config.body == "brainstem":
+                hint = f"is the BrainStem on {config.port} powered and cabled, at the [calibration] baud rate?"
+            else:
+                where = ", ".join(config.zenoh.connect) or config.zenoh.config_file or "its endpoints"
+                hint = f"for a simulated body, is `collective world --team {config.team}` running and reachable " \
+                       f"at {where}?"
+            print(f"collective: error: {config.robot}'s body does not answer ({err}); {hint}", file=sys.stderr)
             return 2
     return _bench(args)
 

@@ -105,3 +105,13 @@ def test_a_stem_that_stops_answering_leaves_the_ring_at_once_and_says_why(tmp_pa
     assert fault and fault[-1]["v"].split(":")[0] in ("ReplyTimeoutError", "LinkDownError"), fault
     assert held and not r2_gone, (held, r2_gone)
     assert procs[0].returncode == 0  # it kept serving its board until told to stop, then stopped cleanly
+
+
+def test_a_stem_that_never_answers_is_a_one_line_error_about_the_stem(tmp_path):
+    # pyserial's loop:// hands the robot its own packets back: no stem ever replies.
+    (tmp_path / "r1.toml").write_text(_toml("r1", "loop://", free_endpoint(), ""))
+    run = subprocess.run([sys.executable, "-m", "collective", "run", "--config", str(tmp_path / "r1.toml")],
+                         capture_output=True, text=True, timeout=60, start_new_session=True)
+    assert run.returncode == 2 and run.stderr.strip().count("\n") == 0, run.stderr
+    assert "r1's body does not answer" in run.stderr and "is the BrainStem on loop:// powered" in run.stderr
+    assert "collective world" not in run.stderr  # the hint for a simulated body is not this one's
