@@ -318,10 +318,13 @@ def _dispatch(args: argparse.Namespace) -> int:
         if args.task:
             config.task = args.task
         from collective.body import BodyError
+        from collective.task import OptionError
 
         args.signals.graceful = True
         try:
             return run_robot(config, args.signals)
+        except OptionError as err:  # the task's options come from the file's [task] table
+            raise OptionError(f"{args.config}: [task] {err}") from None
         except BodyError as err:
             if config.body == "brainstem":
                 hint = f"is the BrainStem on {config.port} powered and cabled, at the [calibration] baud rate?"

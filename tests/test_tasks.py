@@ -166,7 +166,7 @@ def test_a_robot_toml_names_its_task_and_options_and_a_bad_one_is_a_one_line_err
     assert (config.task, config.task_options, config.arbiter) == ("mapping", {"merge": "latest"}, "proportional")
     for extra, message in (('\n[task]\nname = "mapping"\nreach = true\n', "no option reach"),
                            ('\n[task]\nname = "patrol"\n', "no task 'patrol'; known tasks"),
-                           ('\n[task]\nmerge = "sideways"\n', "sideways")):
+                           ('\n[task]\nmerge = "sideways"\n', "bad.toml: [task] option merge: 'sideways' is not one")):
         bad = tmp_path / "bad.toml"
         bad.write_text(base + extra)
         run = collective("run", "--config", str(bad), timeout=60)

@@ -38,9 +38,15 @@ class ZenohSettings:
     def __post_init__(self) -> None:
         if self.mode not in MODES:
             raise ConfigError(f"zenoh mode {self.mode!r} is not one of {', '.join(MODES)}")
-        if self.lease_ms <= 0:
-            raise ConfigError("zenoh lease_ms must be positive")
+        if type(self.lease_ms) is not int or self.lease_ms <= 0:
+            raise ConfigError(f"zenoh lease_ms must be a positive whole number of milliseconds, got {self.lease_ms!r}")
+        if not isinstance(self.multicast_scouting, bool):
+            raise ConfigError(f"zenoh multicast_scouting must be true or false, got {self.multicast_scouting!r}")
+        if self.config_file is not None and not isinstance(self.config_file, str):
+            raise ConfigError(f"zenoh config_file must be a path, got {self.config_file!r}")
         for kind, endpoints in (("listen", self.listen), ("connect", self.connect)):
+            if not isinstance(endpoints, list):
+                raise ConfigError(f"zenoh {kind} must be a list of endpoints, got {endpoints!r}")
             for e in endpoints:
                 if not isinstance(e, str) or not ENDPOINT.fullmatch(e):
                     raise ConfigError(f"{kind} endpoint {e!r} is not <protocol>/<address>, e.g. tcp/127.0.0.1:7447")

@@ -100,7 +100,10 @@ def test_robot_configs_round_trip_and_errors_name_the_file(tmp_path):
                            ("[body]\ncell_inches = 12\nsonar_margin_inches = 12\n", r"\[body\] sonar margin must be under a cell \(12 in\).*inches = 12, .*fraction = 0.01$"),
                            ("[body]\nsonar_margin_fraction = 1\n", r"\[body\] sonar margin .* under a whole reading \(1\).*inches = 3, .*fraction = 1$"),
                            ("[start]\nheading = \"up\"\n", "not north, east"),
-                           ("[ring]\nhop = 1\n", r"unknown \[ring\] settings: hop")):
+                           ("[ring]\nhop = 1\n", r"unknown \[ring\] settings: hop"),
+                           ("[zenoh]\nlease_ms = \"x\"\n", "broken.toml: zenoh lease_ms must be a positive whole number .* got 'x'"),
+                           ("[zenoh]\nmulticast_scouting = \"no\"\n", "multicast_scouting must be true or false"),
+                           ("[zenoh]\nconnect = \"tcp/127.0.0.1:7447\"\n", "connect must be a list of endpoints")):
         broken.write_text(base + extra)
         with pytest.raises(ConfigError, match=message):
             load_robot_config(broken)
