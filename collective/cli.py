@@ -125,11 +125,11 @@ def _parser(task: Task | None) -> argparse.ArgumentParser:
     sim.add_argument("--world", default="office",
                      help=f"a bundled world ({', '.join(BUNDLED)}), a .world/.map file (any MovingAI map) or a "
                           "generated map, KIND:SIDE:SIZE:SEED (rooms:64:7:1; see the README) (default: office)")
-    sim.add_argument("--robots", type=int, default=2, help="team size (default: 2)")
+    sim.add_argument("--robots", type=_at_least_one, default=2, help="team size (default: 2)")
     sim.add_argument("--seed", type=int, default=1, help="random seed: same seed, same run (default: 1)")
     sim.add_argument("--noise", choices=sorted(NOISE), default="realistic",
                      help="sensor and motion noise (default: realistic)")
-    sim.add_argument("--max-steps", type=int, default=20000,
+    sim.add_argument("--max-steps", type=_at_least_one, default=20000,
                      help="give up once any robot has run this many cycles (over Zenoh, checked every 20 ms; "
                           "default: 20000)")
     sim.add_argument("--arbiter", choices=sorted(ARBITERS), default="winner-take-all",
@@ -179,7 +179,7 @@ def _parser(task: Task | None) -> argparse.ArgumentParser:
                            description="Serve the simulated bodies of a world to `collective run` robots "
                                        "(body kind \"sim\") over Zenoh, until interrupted.")
     world.add_argument("--world", default="office", help="bundled world name or file (default: office)")
-    world.add_argument("--robots", type=int, default=2, help="how many bodies to serve, r1..rN (default: 2)")
+    world.add_argument("--robots", type=_at_least_one, default=2, help="how many bodies to serve, r1..rN (default: 2)")
     world.add_argument("--seed", type=int, default=1, help="random seed of placement and noise (default: 1)")
     world.add_argument("--noise", choices=sorted(NOISE), default="realistic",
                        help="sensor and motion noise (default: realistic)")
@@ -424,9 +424,6 @@ def _sim(args: argparse.Namespace) -> int:
     from collective.sim.team import LocalTeam, SimOptions, solo_steps
     from collective.sim.world import load_world
 
-    if args.robots < 1 or args.max_steps < 1:
-        print("collective: error: --robots and --max-steps must be at least 1", file=sys.stderr)
-        return 2
     if args.png:
         _writable_file(args.png, "--png")
     world = load_world(args.world).with_targets(args.targets, args.seed)

@@ -70,6 +70,10 @@ def test_a_one_robot_run_of_no_steps_is_refused_in_one_line():
         assert "--solo-steps" in run.stderr and not run.stdout
     both = collective("sim", "--transport", "local", "--solo", "--solo-steps", "9")
     assert both.returncode == 2 and "not allowed with" in both.stderr
+    for flag, bad in (("--robots", "0"), ("--robots", "-1"), ("--max-steps", "0")):
+        run = collective("sim", "--transport", "local", flag, bad)
+        assert run.returncode == 2 and run.stderr.strip().count("\n") == 0, run.stderr
+        assert f"argument {flag}: must be at least 1, got {bad}" in run.stderr and not run.stdout
 
 
 def test_missing_and_malformed_worlds_exit_2_with_one_line(tmp_path):
