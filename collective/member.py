@@ -148,10 +148,12 @@ class Ask:
 
 @dataclass(frozen=True)
 class Say:
-    """Tell a person: on this robot's log key and in the process log."""
+    """Tell a person: on this robot's log key and in the process log (a warning, unless
+    ``routine``)."""
 
     message: str
     kind: str
+    routine: bool = False
 
 
 Output = Union[Put, Ask, Say]
@@ -217,7 +219,7 @@ class Member:
             elif isinstance(e, Fetch):
                 out += [Ask(self.keys.board(owner)) for owner in e.missing]
             elif isinstance(e, Log):
-                out.append(Say(e.message, "ring"))
+                out.append(Say(e.message, "ring", e.routine))
         return out
 
     def _rejected(self, now: float) -> list[Output]:

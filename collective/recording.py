@@ -114,7 +114,7 @@ def read(path: str | Path) -> tuple[Header, Iterator[Record]]:
                     item = unpacker.unpack()
                 except msgpack.OutOfData:
                     if unpacker.tell() < path.stat().st_size:
-                        log.warning("%s: cut short in the middle of a record; replaying the %d before it",
+                        log.warning("%s: cut short in the middle of a record; reading the %d before it",
                                     path, n)
                     return
                 except (ValueError, msgpack.UnpackException):

@@ -158,9 +158,11 @@ class PublishOwn:
 
 @dataclass(frozen=True)
 class Log:
-    """Something a person should know (a skipped robot, a dropped token...)."""
+    """Something a person should know (a skipped robot, a dropped token...); ``routine``
+    when it is what a team does as it starts, not a fault got round."""
 
     message: str
+    routine: bool = False
 
 
 Effect = Union[SendToken, Announce, Fetch, PublishOwn, Log]
@@ -402,8 +404,9 @@ class Ring:
         epoch = max(self.newest[0] + 1, int(now * 1000))
         token = Token(self.team, epoch, 1, self.me, self.order, dict(have))
         # Before any token was heard (a team starting), none was lost: the first is issued.
-        said = f"{why}: issuing a new one" if self.newest[0] else "no token yet: issuing the first"
-        return [Log(f"{said}, epoch {token.epoch}"), *self.receive(token, now, have, own_seq)]
+        first = not self.newest[0]
+        said = "no token yet: issuing the first" if first else f"{why}: issuing a new one"
+        return [Log(f"{said}, epoch {token.epoch}", routine=first), *self.receive(token, now, have, own_seq)]
 
     def _note(self, rank: tuple[int, int, str]) -> None:
         if rank > self.newest:

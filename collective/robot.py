@@ -488,7 +488,7 @@ class RobotNode:
             if isinstance(o, Put):
                 link.put(o.key, o.payload)
             elif isinstance(o, Say):
-                link.log(o.message, kind=o.kind)
+                link.log(o.message, logging.INFO if o.routine else logging.WARNING, kind=o.kind)
             else:
                 asks.append(o)
         return asks

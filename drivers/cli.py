@@ -43,10 +43,15 @@ def _probe(args: argparse.Namespace) -> int:
     from collective.drivers.brainstem.link import Link, LinkConfig
 
     try:
-        with Link.open(args.port, LinkConfig(baud=args.baud)) as link:
+        link = Link.open(args.port, LinkConfig(baud=args.baud))
+    except (BrainStemError, OSError) as err:  # no such port: bad input, as a missing file is
+        print(f"collective: error: {args.port}: {err}", file=sys.stderr)
+        return 2
+    try:
+        with link:
             link.resync()
             found = probe(link)
-    except (BrainStemError, OSError) as err:
+    except (BrainStemError, OSError) as err:  # a port that opens but no stem that answers
         print(f"collective: error: {args.port}: {err}", file=sys.stderr)
         return 1
     for item in found:

@@ -55,7 +55,7 @@ class Net:
             elif isinstance(e, Fetch):
                 self.apply(name, self.rings[name].fetched(self.now, self.have(name), self.own_seq[name]))
             elif isinstance(e, Log):
-                self.logs.append(f"{name}: {e.message}")
+                self.logs.append(f"{name}: {e.message}{' (routine)' if e.routine else ''}")
 
     def deliver(self) -> None:
         due = [m for m in self.queue if m[0] <= self.now + 1e-9]
@@ -111,6 +111,8 @@ def test_the_token_goes_round_and_everyone_publishes_in_turn():
     # A team starting has lost no token: the first one is issued, and said so as such.
     issued = [line for line in net.logs if "issuing" in line]
     assert len(issued) == 1 and issued[0].startswith("r1: no token yet: issuing the first, epoch "), net.logs
+    assert issued[0].endswith("(routine)")  # logged as news, not as a warning
+    assert not any(line.endswith("(routine)") for line in net.logs if line not in issued)
     assert min(net.turns().values()) > 20
     assert {n for n, _ in net.published} == {"r1", "r2", "r3"}
     assert len(net.holders()) == 1

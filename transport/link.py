@@ -171,9 +171,9 @@ class TeamLink:
             self.put(self.keys.entry(e.owner, e.path), payload)
         return sent
 
-    def log(self, message: str, **detail: object) -> None:
-        """Report an event on this robot's ``log`` key (and the process log)."""
-        log.warning("%s: %s", self.robot or "observer", message)
+    def log(self, message: str, level: int = logging.WARNING, **detail: object) -> None:
+        """Report an event on this robot's ``log`` key (and the process log, at ``level``)."""
+        log.log(level, "%s: %s", self.robot or "observer", message)
         if self.robot is not None:
             self.put(self.keys.log(self.robot), encode({"msg": message, **detail}))
 

@@ -41,7 +41,7 @@ def _export(args: argparse.Namespace) -> int:
     from collective.cli import _existing, _writable_file
     from collective.foxglove.mcap_file import export
 
-    count = export(_existing(args.source), Path(_writable_file(args.out, "RUN.mcap")))
+    count = export(_existing(args.source), Path(_writable_file(args.out, "output")))
     print(f"{count} samples of {args.source} written to {args.out}")
     return 0
 

@@ -65,6 +65,14 @@ def test_brainstem_probe_lists_what_answers(capsys: pytest.CaptureFixture[str]) 
     assert sum(line.startswith("srf08") for line in out) == 4 and out[-1].startswith("cmps03")
 
 
+def test_brainstem_probe_tells_a_port_that_cannot_open_from_a_stem_that_does_not_answer(
+        tmp_path, capsys: pytest.CaptureFixture[str]) -> None:
+    args = _parser().parse_args(["brainstem", "probe", "--port", str(tmp_path / "no-such-port")])
+    assert args.func(args) == 2 and "could not open port" in capsys.readouterr().err
+    args = _parser().parse_args(["brainstem", "probe", "--port", "loop://"])  # our own packets back
+    assert args.func(args) == 1 and "did not answer" in capsys.readouterr().err
+
+
 def test_brainstem_emulate_prints_its_pty_and_serves_until_interrupted() -> None:
     script = ("import argparse, sys\n"
               "from collective.drivers.cli import register\n"
