@@ -302,12 +302,15 @@ class TeamMap:
 
     def _take_in(self) -> None:
         team = self.team_layers
-        get = self.own.get
+        # A teammate's every new cell, read from the layer's bytes (FULL is 1 unsigned too):
+        # a big team's walks are several a cycle, and each lookup through get() costs more.
+        own, ox, oy, ow, oh = self.own.storage_bytes()
         for robot, (x, y) in team.walks.read(self._walks):
             # Somebody drove through it, so it is free, whatever an echo said (a
             # teammate seen before its pose arrived looks like a wall).
-            if robot != self.owner and get(x, y) == FULL:
-                self._observe(x, y, 1, 0, 1, False, self._clock())
+            i, j = y - oy, x - ox
+            if robot != self.owner and 0 <= i < oh and 0 <= j < ow and own[i * ow + j] == FULL:
+                self._observe(x, y, 1, 0, 1, False, self._clock())  # a known cell: the storage stays
         # This robot's own published tiles (in a copy its whole team shares) change the
         # composition only where its own layer knows the cell: nothing to bring in.
         news = [n for n in team.changes.read(self._changes) if n[0] != self.owner]
