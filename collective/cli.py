@@ -548,9 +548,8 @@ def _world(args: argparse.Namespace) -> int:
     settings = ZenohSettings(config_file=args.zenoh_config) if args.zenoh_config else ZenohSettings(listen=[args.listen])
     reserve_rx_workers(len(names))  # a robot's body link dropping must not silence the others'
     with open_session(settings) as session, BodyServer(session, TeamKeys(args.team), service.handle):
-        where = args.zenoh_config or args.listen
         return _serve_until_interrupted(
-            f"world {world.name} serving {', '.join(names)} of team {args.team} on {where}", args.signals)
+            f"world {world.name} serving {', '.join(names)} of team {args.team} on {settings.where()}", args.signals)
 
 
 def _router(args: argparse.Namespace) -> int:
@@ -560,8 +559,7 @@ def _router(args: argparse.Namespace) -> int:
     listen = args.listen or ["tcp/0.0.0.0:7447"]
     settings = ZenohSettings(mode="router", listen=listen, config_file=args.config)
     with open_session(settings) as session:
-        where = args.config or ", ".join(listen)
-        return _serve_until_interrupted(f"zenoh router {session.zid()} on {where}", args.signals)
+        return _serve_until_interrupted(f"zenoh router {session.zid()} on {settings.where()}", args.signals)
 
 
 def _bench(args: argparse.Namespace) -> int:

@@ -14,6 +14,7 @@ import signal
 import sys
 import threading
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -113,24 +114,45 @@ def replay(path: Path, settings: ZenohSettings, speed: float, step: bool,
 
 
 # -- map -----------------------------------------------------------------------------------
-def map_of(path: Path, at: float | None, task: Any = None) -> TeamObserver:
+@dataclass
+class Moment:
+    """What a recording's team knew at a moment, and when its samples began and ended."""
+
+    observer: TeamObserver
+    first: float | None
+    last: float | None
+
+
+def map_of(path: Path, at: float | None, task: Any = None) -> Moment:
     """The team as a recording knew it at ``at`` seconds (default: its end)."""
     from collective.foxglove.mcap_file import read_recording
 
     header, records = read_recording(path)
     observer = TeamObserver(header.team, task=task)
+    first = last = None
     for r in records:
-        if at is not None and r.t > at:
-            break
-        observer.take(r.key, r.payload, r.kind)
-    return observer
+        first = r.t if first is None else first
+        last = r.t
+        if at is None or r.t <= at:
+            observer.take(r.key, r.payload, r.kind)
+    return Moment(observer, first, last)
 
 
 def render_map(path: Path, png: Path | None, at: float | None, out: TextIO = sys.stdout, task: Any = None) -> int:
-    observer = map_of(path, at, task)
+    moment = map_of(path, at, task)
+    observer = moment.observer
     when = "its end" if at is None else f"{at:g} s"
     picture = observer.picture(f"{path.name} at {when}: {len(observer.robots)} robots")
     out.write(to_text(picture) + "\n")
+    # A moment outside the samples draws an empty or a final map: say which, lest it
+    # be taken for what the team knew.
+    span = f"its samples run from {moment.first:.1f} to {moment.last:.1f} s" if moment.first is not None else ""
+    if not span:
+        out.write("the recording holds no samples\n")
+    elif at is not None and not observer.robots:
+        out.write(f"no robot had been heard by {at:g} s: {span}\n")
+    elif at is not None and moment.last is not None and at > moment.last:
+        out.write(f"drawn as the recording ended: {span}\n")
     if png is not None:
         out.write(f"map written to {to_png(picture, png)}\n")
     return 0

@@ -285,7 +285,7 @@ def test_a_recording_read_with_mcap_has_grid_scene_and_plot_channels_and_the_fin
         ratings = [json.loads(m.data) for _, _, m in make_reader(f).iter_messages(topics=["/r1/attention"])]
     assert set(ratings[-1]) == {"mapping", "recognition"}
     # `collective map` draws from the MCAP file what the team ended with.
-    drawn, dx, dy = map_of(path, None).grid()
+    drawn, dx, dy = map_of(path, None).observer.grid()
     assert np.array_equal(drawn, final_map(run["team"], dx, dy, drawn.shape))
 
 

@@ -78,7 +78,7 @@ def test_replay_delivers_every_sample_in_order_with_the_same_payload(recorded):
 
 def test_the_map_of_a_recording_is_the_teams_final_board_pixel_for_pixel(recorded, tmp_path):
     path, team = recorded
-    observer = map_of(path, None)
+    observer = map_of(path, None).observer
     cells, x0, y0 = observer.grid()
     final = team.task.draw(team.view()).window(x0, y0, cells.shape[1], cells.shape[0])
     assert np.array_equal(cells, final)
@@ -96,8 +96,18 @@ def test_a_map_at_an_earlier_moment_knows_less(recorded):
     path, _ = recorded
     _, records = read(path)
     last = [r.t for r in records][-1]
-    early, late = map_of(path, last / 4), map_of(path, None)
+    early, late = map_of(path, last / 4).observer, map_of(path, None).observer
     assert (early.grid()[0] != -1).sum() < (late.grid()[0] != -1).sum()
+
+
+def test_a_map_outside_the_recordings_samples_says_so(recorded, tmp_path):
+    path, _ = recorded
+    late = collective("map", str(path), "--at", "100000")
+    assert late.returncode == 0 and "drawn as the recording ended: its samples run from" in late.stdout, late
+    empty = tmp_path / "empty.rec"
+    Recorder(empty, "sim").close()
+    run = collective("map", str(empty), "--at", "1")
+    assert run.returncode == 0 and "the recording holds no samples" in run.stdout, run
 
 
 def test_a_recording_cut_mid_record_replays_up_to_the_cut_with_a_warning(recorded, tmp_path):

@@ -68,6 +68,16 @@ def test_zenoh_settings_make_a_config_or_pass_a_file_through(tmp_path):
         ZenohSettings.from_dict({"modes": "peer"})
 
 
+def test_a_process_says_where_it_listens_even_when_a_config_file_says_it(tmp_path):
+    assert ZenohSettings(listen=["tcp/127.0.0.1:7447"]).where() == "tcp/127.0.0.1:7447"
+    listed = tmp_path / "router.json5"
+    listed.write_text('{ mode: "router", listen: { endpoints: ["tcp/127.0.0.1:7448"] } }')
+    assert ZenohSettings(config_file=str(listed)).where() == f"tcp/127.0.0.1:7448 (from {listed})"
+    per_mode = tmp_path / "peer.json5"
+    per_mode.write_text('{ mode: "peer", listen: { endpoints: { router: ["tcp/0.0.0.0:1"], peer: ["tcp/127.0.0.1:9"] } } }')
+    assert ZenohSettings(config_file=str(per_mode)).where().startswith("tcp/127.0.0.1:9 ")
+
+
 def test_a_robot_keeps_a_receiving_worker_for_each_link_that_can_fail_and_an_operators_choice(monkeypatch):
     monkeypatch.delenv(RUNTIME_ENV, raising=False)
     # three robots: two links to each of two teammates, and two more
