@@ -101,9 +101,13 @@ def test_killing_a_robot_loses_nothing_and_the_survivor_finishes(when):
 
 
 def test_a_hung_robot_is_skipped_and_the_others_finish():
-    team, r = mission("office", 3, faults=(Fault("stop", "r2", 20, "holding"),))
+    team, r = mission("office", 3, faults=(Fault("stop", "r2", 20, "holding"), Fault("stop", "r2", 21),
+                                           Fault("kill", "r1", 100000)))
     assert r["done"] in ("met", "explored") and "r2" not in r["survivors"], r
     assert r["coverage_live"] >= 0.99 and r["lost_entries"] == 0
+    # what was asked for and could not be done is reported, with why
+    assert sorted(r["faults_not_done"]) == ["kill r1@100000 (the mission ended first)",
+                                            f"stop r2@21 (r2 was stopped at its step {r['faults'][0]['step']} first)"]
 
 
 def test_a_restarted_robot_recovers_its_state_and_rejoins_the_ring():
@@ -145,6 +149,8 @@ def test_a_team_with_every_robot_killed_ends_with_no_survivors_not_max_steps():
 def test_fault_specs_are_checked():
     assert Fault.parse("kill", "r2@40:holding", ["r1", "r2"]) == Fault("kill", "r2", 40, "holding")
     assert Fault.parse("stop", "r1@3", ["r1"]).when == "step"
+    assert [str(Fault.parse("kill", spec, ["r1", "r2"])) for spec in ("r1@3", "r2@4:holds=r1")] == \
+        ["kill r1@3", "kill r2@4:holds=r1"]
     passed = Fault.parse("restart", "r2@30:passed", ["r1", "r2"])
     # due once r2, at step 30 or later, hands the token on; not when it takes it, nor when r1 passes it
     assert passed.due(30, None, "r2") and not passed.due(29, None, "r2")

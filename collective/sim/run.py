@@ -74,7 +74,7 @@ def run_sim(team: SimTeam, world_name: str, seed: int, max_steps: int, as_json: 
     for fault in result.get("faults", []):  # type: ignore[union-attr]
         out.write(f"fault: {fault['fault']} {fault['robot']} at its step {fault['step']}\n")
     for fault in result.get("faults_not_done", []):  # type: ignore[union-attr]
-        err.write(f"warning: fault {fault} never happened (the mission ended first)\n")
+        err.write(f"warning: a fault never happened: {fault}\n")
     if png:
         try:
             out.write(f"map written to {to_png(drawing, Path(png))}\n")

@@ -87,6 +87,10 @@ class Fault:
             raise FaultError(f"--{action} {spec!r}: {when!r} is not holding, idle, passed or holds=<robot>")
         return cls(action, robot, int(step), when)
 
+    def __str__(self) -> str:
+        """As it is given on the command line: ``r2@40`` or ``r2@40:holding``."""
+        return f"{self.action} {self.robot}@{self.step}" + ("" if self.when == "step" else f":{self.when}")
+
     @property
     def counted(self) -> str:
         """Whose steps ``step`` counts."""
@@ -529,6 +533,13 @@ class ZenohTeam:
                     self.timeline.learn(entry)
             self.timeline.step_done(self.team_steps())
 
+    def _why_not(self, fault: Fault) -> str:
+        """Why a fault asked for never happened."""
+        last = next((e for e in reversed(self.fault_log) if e["robot"] == fault.robot), None)
+        if last is not None and last["fault"] != "restart":
+            return f"{fault.robot} was {'killed' if last['fault'] == 'kill' else 'stopped'} at its step {last['step']} first"
+        return "the mission ended first"
+
     def report(self, done: str, wall_s: float) -> dict[str, object]:
         steps = [self.world.cycles[n] for n in self.names]
         self._close_timeline()
@@ -539,7 +550,7 @@ class ZenohTeam:
         result["faults"] = list(self.fault_log)
         result["survivors"] = self._running()
         if self._pending:
-            result["faults_not_done"] = [f"{f.action} {f.robot}@{f.step}:{f.when}" for f in self._pending]
+            result["faults_not_done"] = [f"{f} ({self._why_not(f)})" for f in self._pending]
         if self.fault_log:
             result["lost_entries"] = len(self.lost())
             live = self._live_view()
