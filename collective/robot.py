@@ -389,15 +389,16 @@ class RobotNode:
             except Exception as err:  # a body failure, or a bug in the task: never a silent end
                 if self._stop.is_set():
                     return  # interrupted on the way out: not a fault
-                if not isinstance(err, BodyError):
+                kind = "body" if isinstance(err, BodyError) else "task"
+                if kind == "task" and failures == 0:  # the traceback once, not every retry
                     log.exception("%s: the task's cycle failed", self.config.robot)
                 self.counters.failures += 1
                 self._cycling = False
                 failures += 1
                 if failures <= BODY_RETRIES + 1:
-                    log.warning("%s: body failure %d in a row: %s", self.config.robot, failures, err)
+                    log.warning("%s: %s failure %d in a row: %s", self.config.robot, kind, failures, err)
                 if failures == BODY_RETRIES + 1:
-                    loop.call_soon_threadsafe(self._fault, link, f"{type(err).__name__}: {err}")
+                    loop.call_soon_threadsafe(self._fault, link, kind, f"{type(err).__name__}: {err}")
                 # Keep trying, slowly once faulted: a body behind a network (a simulated one,
                 # across a PAN dropout) or a stem power-cycled may come back.
                 self._stop.wait(0.1 if failures <= BODY_RETRIES else 0.5)
@@ -405,8 +406,9 @@ class RobotNode:
             if holding:  # something new to publish: the token may be passed on now
                 self._inbox.push(_WAKE)
 
-    def _fault(self, link: TeamLink, why: str) -> None:
-        """The body is gone: say so on the board and the log, publish it, leave the ring.
+    def _fault(self, link: TeamLink, kind: str, why: str) -> None:
+        """The body is gone (or the task keeps failing): say so on the board and the log,
+        publish it, leave the ring.
 
         The process stays up and keeps answering queries, so nothing it knew is lost; its
         liveliness goes, so teammates skip it at once instead of after a hop timeout.
@@ -416,14 +418,14 @@ class RobotNode:
             self.member.ring.leave()  # type: ignore[union-attr]
             e = self.board.blackboard.put("fault", why, "runtime")
             link.put(self.keys.entry(self.config.robot, e.path), encode_entry(e))
-        link.log(f"body faulted, leaving the ring: {why}", kind="fault")
+        link.log(f"{kind} faulted, leaving the ring: {why}", kind="fault")
         link.leave()
 
     def _rejoin(self, link: TeamLink) -> None:
         """The body answers again: clear the fault and take our place in the ring back."""
         if not self.faulted:
             return
-        link.log(f"body answers again after: {self.faulted}; rejoining the ring", kind="fault")
+        link.log(f"the cycle runs again after: {self.faulted}; rejoining the ring", kind="fault")
         self.faulted = None
         with self.lock:
             self.board.blackboard.take("fault", "runtime")

@@ -225,7 +225,7 @@ def core_schema(bound: int = 1 << 20) -> Schema:
                   lambda v: None if v is None or isinstance(v, str) else f"{v!r} is not a name"),
         BoardPath("attention/*", "each rated behavior's attention this cycle", _is_number),
         BoardPath("done", "why the robot has finished its task (absent while it works)", _is_str),
-        BoardPath("fault", "a body failure the robot could not recover from", _is_str),
+        BoardPath("fault", "a body or task failure the robot could not recover from", _is_str),
         BoardPath("team/alive", "the teammates this robot's process sees alive", _is_names),
     ))
 

@@ -119,6 +119,69 @@ def test_rendezvous_over_zenoh_survivors_meet_after_a_robot_is_killed(example_on
     assert abs(poses["r3"][0] - mx) + abs(poses["r3"][1] - my) <= 1, poses
 
 
+#: Rendezvous with a bug: on r3, from its 4th cycle, a sensor manager raises.
+BUGGY_TASK = """
+import rendezvous_task as rt
+from collective.arbiter import Cycle
+from collective.task import TaskRobot
+
+
+class Trip:
+    name = "trip"
+
+    def __init__(self, robot):
+        self.robot, self.cycles = robot, 0
+
+    def run(self, board):
+        self.cycles += 1
+        if self.robot == "r3" and self.cycles >= 4:
+            raise ValueError("trip wire")
+
+
+class Buggy(rt.Rendezvous):
+    name = "buggy"
+
+    def build(self, setup, body, arbiter):
+        robot = super().build(setup, body, arbiter)
+        c = robot.cycle
+        return TaskRobot(robot.board, Cycle([*c.sensors, Trip(setup.robot)], c.behaviors, c.actuators, c.arbiter))
+
+
+TASK = Buggy()
+"""
+
+
+@pytest.fixture
+def buggy_on_path(tmp_path, monkeypatch, example_on_path):
+    """The buggy task importable here and in every robot process this test starts."""
+    (tmp_path / "buggy_task.py").write_text(BUGGY_TASK)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(tmp_path), os.environ["PYTHONPATH"]]))
+
+
+def test_a_task_that_raises_takes_its_robot_out_and_the_rest_finish_locally(buggy_on_path):
+    r = collective("sim", "--task", "buggy_task:TASK", "--transport", "local", "--world", "hall", "--robots", "3",
+                   "--noise", "none", "--json")
+    assert r.returncode == 0, r.stderr[-2000:]
+    report = json.loads(r.stdout.splitlines()[-1])
+    assert report["done"] == "met" and report["survivors"] == ["r1", "r2"], report
+    assert report["faulted"] == {"r3": "ValueError: trip wire"} and report["robot_steps"][2] == 3, report
+    assert "warning: r3 faulted and left the mission: ValueError: trip wire" in r.stderr
+    assert r.stderr.count("Traceback") == 1, r.stderr[-2000:]  # said once, with where it came from
+
+
+def test_a_task_that_raises_over_zenoh_faults_its_robot_and_the_rest_finish(buggy_on_path, tmp_path):
+    team = ZenohTeam(SimOptions(load_world("hall"), 3, 1, "none", max_steps=800, task="buggy_task:TASK"),
+                     free_endpoint(), workdir=str(tmp_path))
+    done = team.run()
+    r = team.report(done, 0.0)
+    assert done == "met" and r["survivors"] == ["r1", "r2"], r
+    assert r["faulted"] == {"r3": "ValueError: trip wire"}, r
+    log = (tmp_path / "r3.log").read_text()
+    assert log.count("Traceback") == 1, log[-3000:]  # once, not at every retry
+    assert "task failure 3 in a row" in log and "task faulted, leaving the ring" in log, log[-3000:]
+
+
 def test_the_arbiter_and_task_options_reach_every_robot_process(tmp_path):
     team = ZenohTeam(SimOptions(load_world("tabletop"), 2, 1, "none", max_steps=400, arbiter="proportional",
                                 task_options={"merge": "latest"}), free_endpoint(), workdir=str(tmp_path))

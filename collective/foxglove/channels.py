@@ -79,7 +79,7 @@ SCHEMAS: dict[str, dict[str, Any] | None] = {
                   "properties": {"alive": _B,
                                  "winner": {**_S, "description": "the behavior that won the last arbitration"},
                                  "done": {**_S, "description": "why it finished its task (empty while it works)"},
-                                 "fault": {**_S, "description": "a body failure it could not recover from"},
+                                 "fault": {**_S, "description": "a body or task failure it could not recover from"},
                                  "cells": {**_I, "description": "cells its own entries draw (its map layer)"},
                                  "rejections": {**_I, "description": "what the robot reported rejecting"},
                                  "x": _I, "y": _I, "heading": _S}},

@@ -7,6 +7,7 @@ The team knows no task: it builds each robot through the task it is given.
 
 from __future__ import annotations
 
+import logging
 import threading
 import time
 from dataclasses import dataclass, field, replace
@@ -24,6 +25,8 @@ from collective.teamcopy import Shared
 from collective.task import RobotSetup, Task, TeamView
 from collective.tasks import DEFAULT_TASK, load_task
 
+log = logging.getLogger(__name__)
+
 
 @dataclass
 class SimRobot:
@@ -34,6 +37,8 @@ class SimRobot:
     cycle: Cycle[Any]
     body: Body
     steps: int = 0
+    #: Why its cycle failed (the task raised): it is out of the mission from then on.
+    fault: str | None = None
 
     @property
     def done(self) -> bool:
@@ -157,13 +162,17 @@ class LocalTeam:
         """One rotation: every unfinished robot runs a cycle. Returns whether any did."""
         active = False
         for robot in self.robots:
-            if robot.done and not self._resumed(robot):
+            if robot.fault is not None or (robot.done and not self._resumed(robot)):
                 continue
             active = True
             t0 = time.perf_counter()
-            robot.cycle.run(robot.board)
-            robot.board.publish()
-            reason = self.task.done(robot.board)
+            try:
+                robot.cycle.run(robot.board)
+                robot.board.publish()
+                reason = self.task.done(robot.board)
+            except Exception as err:  # a bug in the task: that robot is out, the rest go on
+                self._fault(robot, err)
+                continue
             if reason is not None:
                 robot.board.blackboard.put("done", reason, "runtime")
             if self.cycle_seconds is not None:
@@ -180,6 +189,23 @@ class LocalTeam:
                 self.timeline.step_done(self.rotations)
         return active
 
+    def _fault(self, robot: SimRobot, err: Exception) -> None:
+        """``robot``'s task raised: it says so on its board and leaves the team, whose
+        boards stop counting it alive (as liveliness does between robot processes)."""
+        log.error("%s: the task's cycle failed; the robot leaves the team", robot.name, exc_info=err)
+        robot.fault = f"{type(err).__name__}: {err}"
+        robot.board.blackboard.put("fault", robot.fault, "runtime")
+        robot.board.publish()
+        self._share(robot)
+        alive = self.running()
+        for other in self.robots:
+            if other.fault is None:
+                other.board.blackboard.update("team/alive", alive, "membership")
+
+    def running(self) -> list[str]:
+        """The robots still in the mission (not faulted), by name."""
+        return [r.name for r in self.robots if r.fault is None]
+
     def _resumed(self, robot: SimRobot) -> bool:
         """A finished robot whose task takes its word back works again (as in a robot process)."""
         if self.task.done(robot.board) is not None:
@@ -195,9 +221,12 @@ class LocalTeam:
                 return "interrupted"
             if progress and self.rotations % every == 0:
                 progress(self)
-        if not all(r.done for r in self.robots):
+        running = [r for r in self.robots if r.fault is None]
+        if not running:
+            return "no_survivors"
+        if not all(r.done for r in running):
             return "max_steps"
-        return self.task.team_done([r.board.blackboard.read("done") for r in self.robots])
+        return self.task.team_done([r.board.blackboard.read("done") for r in running])
 
     # -- what a run shows ------------------------------------------------------------------
     def view(self) -> TeamView:
@@ -220,7 +249,9 @@ class LocalTeam:
         result = build_report(self.options.world, self.options.seed, self.starts, [r.steps for r in self.robots],
                               done, self.rotations, self.hop_seconds, wall_s, self.task.name,
                               self.task.figures(self.view()), self.timeline, self.options.solo_steps)
-        result.update(transport="local", faults=[], survivors=[r.name for r in self.robots])
+        result.update(transport="local", faults=[], survivors=self.running())
+        if faulted := {r.name: r.fault for r in self.robots if r.fault is not None}:
+            result["faulted"] = faulted
         return result
 
 

@@ -438,7 +438,15 @@ class ZenohTeam:
         return False
 
     def _running(self) -> list[str]:
-        return [n for n in self.names if n not in self.dead and n not in self.stopped]
+        """The robots still in the mission: not killed, not hung, and not faulted (a robot
+        whose body or task keeps failing leaves the ring and says why on its ``fault``)."""
+        faulted = self.faulted()
+        return [n for n in self.names if n not in self.dead and n not in self.stopped and n not in faulted]
+
+    def faulted(self) -> dict[str, str]:
+        """Robots whose board says they faulted, and why (what the watcher last heard)."""
+        robots = self.watcher.robots
+        return {n: v.fault for n in self.names if (v := robots.get(n)) is not None and v.fault is not None}
 
 
     def _blank_board(self) -> Blackboard:
@@ -501,13 +509,14 @@ class ZenohTeam:
         return self.task.progress(self.view())
 
     def _live_view(self) -> TeamView | None:
-        """The team with dead and hung robots' bodies as walls, started from the survivors."""
+        """The team with dead, hung and faulted robots' bodies as walls, started from the survivors."""
         world = self.options.world
         blocked = world.blocked.copy()
-        for name in self.dead | self.stopped:
+        running = self._running()
+        for name in set(self.names) - set(running):
             x, y = self.world.physics.cells[self.names.index(name)]
             blocked[y, x] = True
-        survivors = [(*self.world.physics.cells[self.names.index(n)], Heading.NORTH) for n in self._running()]
+        survivors = [(*self.world.physics.cells[self.names.index(n)], Heading.NORTH) for n in running]
         if not survivors:
             return None
         alive_world = World(world.name, blocked, survivors, world.cell_inches, world.sonar_range_ft)
@@ -549,10 +558,13 @@ class ZenohTeam:
         result["transport"] = "zenoh"
         result["faults"] = list(self.fault_log)
         result["survivors"] = self._running()
+        if faulted := self.faulted():
+            result["faulted"] = faulted
         if self._pending:
             result["faults_not_done"] = [f"{f} ({self._why_not(f)})" for f in self._pending]
         if self.fault_log:
             result["lost_entries"] = len(self.lost())
+        if self.fault_log or faulted:
             live = self._live_view()
             figures = self.task.figures(live) if live is not None else {}
             if "coverage" in figures:
