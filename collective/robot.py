@@ -347,25 +347,25 @@ class RobotNode:
             lower_priority(CONTROL_NICE)
         failures = 0
         while not self._stop.is_set():
-            if self.board.finished:
-                # A task may take its word back (a teammate died, the goal moved): then
-                # the robot works again. Until then it still publishes what its board
-                # derives from what the team says (the map's corrections, say).
-                with self.lock:
-                    resumed = self.task.done(self.board) is None and self.board.blackboard.take("done", "runtime")
-                    news = not resumed and self.board.publish() > 0
-                    holding = self.member is not None and self.member.holding
-                if not resumed:
-                    self._cycling = False
-                    if news and holding:
-                        self._inbox.push(_WAKE)
-                    self._stop.wait(0.05)
-                    continue
-            if not self._unready.is_set():
-                self._unready.wait(READY_WAIT)  # the turn needs the interpreter (READY_SHARE)
-                if self._stop.is_set():
-                    return
             try:
+                if self.board.finished:
+                    # A task may take its word back (a teammate died, the goal moved): then
+                    # the robot works again. Until then it still publishes what its board
+                    # derives from what the team says (the map's corrections, say).
+                    with self.lock:
+                        resumed = self.task.done(self.board) is None and self.board.blackboard.take("done", "runtime")
+                        news = not resumed and self.board.publish() > 0
+                        holding = self.member is not None and self.member.holding
+                    if not resumed:
+                        self._cycling = False
+                        if news and holding:
+                            self._inbox.push(_WAKE)
+                        self._stop.wait(0.05)
+                        continue
+                if not self._unready.is_set():
+                    self._unready.wait(READY_WAIT)  # the turn needs the interpreter (READY_SHARE)
+                    if self._stop.is_set():
+                        return
                 begin = getattr(self.body, "begin_cycle", None)
                 if begin is not None:
                     begin()  # this cycle's readings, fetched before taking the lock

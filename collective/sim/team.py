@@ -162,11 +162,13 @@ class LocalTeam:
         """One rotation: every unfinished robot runs a cycle. Returns whether any did."""
         active = False
         for robot in self.robots:
-            if robot.fault is not None or (robot.done and not self._resumed(robot)):
+            if robot.fault is not None:
                 continue
-            active = True
             t0 = time.perf_counter()
             try:
+                if robot.done and not self._resumed(robot):
+                    continue
+                active = True
                 robot.cycle.run(robot.board)
                 robot.board.publish()
                 reason = self.task.done(robot.board)
