@@ -177,7 +177,7 @@ def test_a_recorder_that_joins_late_starts_from_what_the_team_holds(tmp_path):
             proc.send_signal(2)
             proc.wait(timeout=20)
     assert "recording team sim" in log.read_text()
-    observer = map_of(late, None)
+    observer = map_of(late, None).observer
     cells, x0, y0 = observer.grid()
     final = team.task.draw(team.view()).window(x0, y0, cells.shape[1], cells.shape[0])
     assert np.array_equal(cells, final)
