@@ -12,6 +12,7 @@ deterministic (a deficit counter, not a lottery), so runs stay reproducible.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from math import isfinite
 from typing import Generic, Protocol, Sequence, TypeVar
 
 from collective.behavior import Behavior, Manager
@@ -99,6 +100,9 @@ class Cycle(Generic[B]):
     def decide(self, board: B) -> Decision:
         """Rate every behavior and pick the winner, without acting."""
         ratings = {b.name: float(b.attention(board)) for b in self.behaviors}
+        for name, rating in ratings.items():
+            if not isfinite(rating):  # nan never wins nor loses: a bug, said, not a silent idle
+                raise ValueError(f"behavior {name!r} rated its attention {rating}: a rating is a finite number")
         return Decision(ratings, self.arbiter.choose(ratings))
 
     def run(self, board: B) -> Decision:

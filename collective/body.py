@@ -12,6 +12,11 @@ from dataclasses import dataclass
 from typing import Protocol
 
 
+#: Cycles failing in a row (the body, or the task raising) that fault a robot: it leaves
+#: the ring, in a robot process and in the local team alike.
+FAULT_AFTER = 3
+
+
 class BodyError(RuntimeError):
     """A body failed: its hardware (or the world behind a simulated one) did not answer,
     answered nonsense, or could not move. Every body raises this or a subclass of it, so

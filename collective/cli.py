@@ -29,6 +29,8 @@ if TYPE_CHECKING:
 
 # Only what the parser itself needs is imported above: Zenoh, numpy, the simulator and
 # the tasks load in the commands that use them, so `--help` and light commands start fast.
+#: Where a world process (``sim``, ``world``) listens unless told.
+DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
 #: Commands (and ``bench`` subcommands) whose options depend on the task.
 TASK_COMMANDS = {("sim",), ("world",), ("bench", "sim"), ("bench", "speedup")}
 
@@ -141,8 +143,8 @@ def _parser(task: Task | None) -> argparse.ArgumentParser:
     sim.add_argument("--body", choices=["sim", "brainstem"], default="sim",
                      help="sim: simulated bodies; brainstem: every robot drives its own emulated "
                           "BrainStem GP + Moto over a pty, byte for byte")
-    sim.add_argument("--listen", default="tcp/127.0.0.1:7447", metavar="ENDPOINT",
-                     help="where the world process listens, for monitors (default tcp/127.0.0.1:7447)")
+    sim.add_argument("--listen", metavar="ENDPOINT",
+                     help=f"where the world process listens, for monitors (default {DEFAULT_LISTEN})")
     sim.add_argument("--zenoh-config", metavar="PATH",
                      help="the world process joins with this zenoh JSON5 (e.g. `collective certs`' "
                           "world/zenoh.json5); robot rN with the sibling rN/zenoh.json5 if there is one")
@@ -184,8 +186,8 @@ def _parser(task: Task | None) -> argparse.ArgumentParser:
     world.add_argument("--noise", choices=sorted(NOISE), default="realistic",
                        help="sensor and motion noise (default: realistic)")
     world.add_argument("--team", default="sim", help="the team whose bodies these are (default: sim)")
-    world.add_argument("--listen", default="tcp/127.0.0.1:7447", metavar="ENDPOINT",
-                       help="where robots and monitors reach the world (default: tcp/127.0.0.1:7447)")
+    world.add_argument("--listen", metavar="ENDPOINT",
+                       help=f"where robots and monitors reach the world (default: {DEFAULT_LISTEN})")
     world.add_argument("--zenoh-config", metavar="PATH",
                        help="join with this zenoh JSON5 instead (e.g. `collective certs`' world/zenoh.json5)")
     world.add_argument("--targets", type=int, default=0, metavar="K",
@@ -425,7 +427,7 @@ def _sim(args: argparse.Namespace) -> int:
     from collective.sim.world import load_world
 
     if args.png:
-        _writable_file(args.png, "--png")
+        _picture_file(args.png)
     world = load_world(args.world).with_targets(args.targets, args.seed)
     options = SimOptions(world, args.robots, args.seed, args.noise, args.max_steps, args.arbiter,
                          args.task, briefed(args.task_object, world, task_options_given(args, args.task_object)))
@@ -438,6 +440,12 @@ def _sim(args: argparse.Namespace) -> int:
         print("collective: error: --logs keeps the robot processes' logs: it needs --transport zenoh",
               file=sys.stderr)
         return 2
+    if transport == "local" and (args.zenoh_config or args.listen):
+        flag = "--zenoh-config" if args.zenoh_config else "--listen"
+        print(f"collective: error: {flag} is for the Zenoh transport; --transport local uses no network",
+              file=sys.stderr)
+        return 2
+    args.listen = _listen_once(args)
     if args.body == "brainstem" and transport != "local":
         print("collective: error: --body brainstem runs with --transport local for now", file=sys.stderr)
         return 2
@@ -472,15 +480,17 @@ def _sim(args: argparse.Namespace) -> int:
         team = ZenohTeam(options, args.listen, faults, team=args.team,
                          workdir=_writable_dir(args.logs) if args.logs else None, zenoh_config=args.zenoh_config)
     result = run_sim(team, world.name, args.seed, args.max_steps, args.json, args.png, stop=args.signals.event)
-    return 130 if result["done"] == "interrupted" else 0
+    # A robot process that ended on its own is a failed run, whatever its teammates did.
+    return 130 if result["done"] == "interrupted" else 1 if result.get("exited") else 0
 
 
 def _monitor(args: argparse.Namespace) -> int:
     from collective import monitor
 
-    for flag in ("png", "out"):
-        if getattr(args, flag, None):
-            _writable_file(getattr(args, flag), f"--{flag}")
+    if getattr(args, "png", None):
+        _picture_file(args.png)
+    if getattr(args, "out", None):
+        _writable_file(args.out, "--out")
     if args.command == "map":
         return monitor.render_map(_existing(args.file), Path(args.png) if args.png else None, args.at,
                                   task=args.task_object)
@@ -504,6 +514,21 @@ def _writable_file(path: str, what: str) -> str:
     if not os.access(parent, os.W_OK) or (target.exists() and not os.access(target, os.W_OK)):
         raise ConfigError(f"{what} {path}: not writable")
     return path
+
+
+def _listen_once(args: argparse.Namespace) -> str:
+    """Where the world process listens: ``--listen``, or the default; with ``--zenoh-config``,
+    the file says where, and a ``--listen`` beside it is an error rather than ignored."""
+    if args.zenoh_config and args.listen:
+        raise ConfigError(f"--listen {args.listen} and --zenoh-config: give one (the config file says where to listen)")
+    return args.listen or DEFAULT_LISTEN
+
+
+def _picture_file(path: str, what: str = "--png") -> str:
+    """``path`` if a PNG can be written there: a one-line error now, not after a whole run."""
+    if Path(path).suffix.lower() != ".png":
+        raise ConfigError(f"{what} {path}: a picture's name must end in .png")
+    return _writable_file(path, what)
 
 
 def _writable_dir(path: str) -> str:
@@ -545,7 +570,8 @@ def _world(args: argparse.Namespace) -> int:
     starts = world.with_robots(args.robots, args.seed)
     names = [f"r{i + 1}" for i in range(len(starts))]
     service = WorldService(world, starts, names, NOISE[args.noise], args.seed)
-    settings = ZenohSettings(config_file=args.zenoh_config) if args.zenoh_config else ZenohSettings(listen=[args.listen])
+    listen = _listen_once(args)
+    settings = ZenohSettings(config_file=args.zenoh_config) if args.zenoh_config else ZenohSettings(listen=[listen])
     reserve_rx_workers(len(names))  # a robot's body link dropping must not silence the others'
     with open_session(settings) as session, BodyServer(session, TeamKeys(args.team), service.handle):
         return _serve_until_interrupted(
@@ -569,7 +595,7 @@ def _bench(args: argparse.Namespace) -> int:
     if args.what == "team":
         from collective.teambench import run_bench
 
-        return run_bench(args.world, args.robots, args.noise, args.seed, args.png)
+        return run_bench(args.world, args.robots, args.noise, args.seed, args.png and _picture_file(args.png))
     if args.what == "speedup":
         for name in args.world or ["office"]:
             world = load_world(name)

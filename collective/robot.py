@@ -34,7 +34,7 @@ from dataclasses import dataclass
 from typing import Any, Callable
 
 from collective.blackboard import Entry
-from collective.body import Body, BodyError, BodySpec, MoveResult
+from collective.body import FAULT_AFTER, Body, BodyError, BodySpec, MoveResult
 from collective.heading import Heading
 from collective.member import Ask, Intake, Member, Output, Put, Say, ring_first
 from collective.priority import BACKGROUND_NICE, lower_priority
@@ -51,8 +51,6 @@ log = logging.getLogger(__name__)
 #: those it heard; once one has answered, the others get :data:`STRAGGLER_WAIT` more.
 PEER_WAIT = 3.0
 STRAGGLER_WAIT = 0.5
-#: Failed cycles in a row before a robot gives its body up as faulted.
-BODY_RETRIES = 2
 #: How long stopping waits for the control thread (a body call is interrupted, not awaited).
 STOP_WAIT = 1.0
 #: A sample that only wakes the loop (the control thread wrote something worth a turn).
@@ -395,13 +393,13 @@ class RobotNode:
                 self.counters.failures += 1
                 self._cycling = False
                 failures += 1
-                if failures <= BODY_RETRIES + 1:
+                if failures <= FAULT_AFTER:
                     log.warning("%s: %s failure %d in a row: %s", self.config.robot, kind, failures, err)
-                if failures == BODY_RETRIES + 1:
+                if failures == FAULT_AFTER:
                     loop.call_soon_threadsafe(self._fault, link, kind, f"{type(err).__name__}: {err}")
                 # Keep trying, slowly once faulted: a body behind a network (a simulated one,
                 # across a PAN dropout) or a stem power-cycled may come back.
-                self._stop.wait(0.1 if failures <= BODY_RETRIES else 0.5)
+                self._stop.wait(0.1 if failures < FAULT_AFTER else 0.5)
                 continue
             if holding:  # something new to publish: the token may be passed on now
                 self._inbox.push(_WAKE)

@@ -71,3 +71,11 @@ def test_cycle_with_no_attention_acts_nobody():
 def test_behavior_names_must_be_unique():
     with pytest.raises(ValueError, match="unique"):
         Cycle([Stage("x")], [Rated("x", 1.0)], [])
+
+
+@pytest.mark.parametrize("rating", [float("nan"), float("inf")])
+def test_a_rating_that_is_no_finite_number_is_an_error_naming_the_behavior(rating):
+    board = Board()
+    with pytest.raises(ValueError, match=r"behavior 'b' rated its attention (nan|inf)"):
+        Cycle([], [Rated("a", 0.5), Rated("b", rating)], []).run(board)
+    assert "act a" not in board.log  # nobody acted on a broken decision

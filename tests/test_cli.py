@@ -76,6 +76,21 @@ def test_a_one_robot_run_of_no_steps_is_refused_in_one_line():
         assert f"argument {flag}: must be at least 1, got {bad}" in run.stderr and not run.stdout
 
 
+def test_flags_that_cannot_work_together_or_a_picture_not_named_png_are_refused_before_the_run(tmp_path):
+    cases = [
+        (("sim", "--png", str(tmp_path / "map")), "a picture's name must end in .png"),
+        (("bench", "team", "--world", "tabletop", "--png", str(tmp_path / "b.txt")), "must end in .png"),
+        (("sim", "--zenoh-config", str(tmp_path / "z.json5"), "--listen", "tcp/127.0.0.1:7"), "give one"),
+        (("sim", "--transport", "local", "--listen", "tcp/127.0.0.1:7"), "--listen is for the Zenoh transport"),
+        (("sim", "--transport", "local", "--zenoh-config", "z.json5"), "--zenoh-config is for the Zenoh"),
+    ]
+    for args, said in cases:
+        run = collective(*args)
+        assert run.returncode == 2 and run.stderr.strip().count("\n") == 0, (args, run.stderr)
+        assert said in run.stderr and not run.stdout, (args, run.stderr)
+    assert not any(tmp_path.iterdir())
+
+
 def test_missing_and_malformed_worlds_exit_2_with_one_line(tmp_path):
     run = collective("sim", "--world", str(tmp_path / "absent.world"))
     assert run.returncode == 2

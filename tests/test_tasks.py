@@ -182,6 +182,21 @@ def test_a_task_that_raises_over_zenoh_faults_its_robot_and_the_rest_finish(bugg
     assert "task failure 3 in a row" in log and "task faulted, leaving the ring" in log, log[-3000:]
 
 
+def test_a_robot_process_that_ends_at_start_says_why_and_the_run_fails(tmp_path, monkeypatch, example_on_path):
+    # The task imports in the world process but not in a robot's (a dependency it lacks).
+    (tmp_path / "fussy_task.py").write_text(
+        "import os\nif os.environ.get('COLLECTIVE_PARENT_PID'):\n"
+        "    raise ImportError('no module named lidar')\nfrom rendezvous_task import TASK\n")
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(tmp_path), os.environ["PYTHONPATH"]]))
+    r = collective("sim", "--task", "fussy_task:TASK", "--world", "hall", "--robots", "2", "--noise", "none",
+                   "--json")
+    assert r.returncode == 1, r.stderr[-2000:]
+    report = json.loads(r.stdout.splitlines()[-1])
+    assert report["done"] == "no_survivors" and set(report["exited"]) == {"r1", "r2"}, report
+    assert "no module named lidar" in report["exited"]["r1"], report
+    assert "robot r1 ended: exit 2" in r.stderr and "sim --logs DIR keeps its log" in r.stderr, r.stderr[-2000:]
+
+
 def test_the_arbiter_and_task_options_reach_every_robot_process(tmp_path):
     team = ZenohTeam(SimOptions(load_world("tabletop"), 2, 1, "none", max_steps=400, arbiter="proportional",
                                 task_options={"merge": "latest"}), free_endpoint(), workdir=str(tmp_path))

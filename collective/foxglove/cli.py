@@ -58,11 +58,11 @@ def _bridge(args: argparse.Namespace) -> int:
 
 
 def _plot(args: argparse.Namespace) -> int:
-    from collective.cli import _existing, _writable_file
+    from collective.cli import _existing, _picture_file
     from collective.foxglove.plot import PlotError, draw, timeline
 
     path = _existing(args.file)
-    png = Path(_writable_file(args.png or str(path.with_suffix(".png")), "--png"))
+    png = Path(_picture_file(args.png or str(path.with_suffix(".png"))))
     try:
         print(draw(timeline(path), png, args.robot, path.name))
     except PlotError as err:

@@ -89,7 +89,7 @@ def run_sim(team: SimTeam, world_name: str, seed: int, max_steps: int, as_json: 
 
 #: What every report has; the rest are the task's figures, shown on the summary line.
 _RUN_KEYS = {"world", "task", "robots", "seed", "done", "steps", "robot_steps", "ring", "wall_s", "transport",
-             "faults", "survivors", "faulted", "faults_not_done", "lost_entries", "coverage_live"}
+             "faults", "survivors", "faulted", "exited", "faults_not_done", "lost_entries", "coverage_live"}
 
 
 #: Figures that are ratios, not shares: shown as numbers even between 0 and 1.

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field, replace
 from typing import Any, Callable
 
 from collective.arbiter import ARBITERS, Cycle
-from collective.body import Body, BodySpec
+from collective.body import FAULT_AFTER, Body, BodySpec
 from collective.heading import Heading
 from collective.render import MapPicture
 from collective.sim.body import team_bodies
@@ -37,7 +37,9 @@ class SimRobot:
     cycle: Cycle[Any]
     body: Body
     steps: int = 0
-    #: Why its cycle failed (the task raised): it is out of the mission from then on.
+    #: Its cycles that failed in a row (the task raised).
+    failures: int = 0
+    #: Why its cycles kept failing: it is out of the mission from then on.
     fault: str | None = None
 
     @property
@@ -173,8 +175,9 @@ class LocalTeam:
                 robot.board.publish()
                 reason = self.task.done(robot.board)
             except Exception as err:  # a bug in the task: that robot is out, the rest go on
-                self._fault(robot, err)
+                self._failed(robot, err)
                 continue
+            robot.failures = 0
             if reason is not None:
                 robot.board.blackboard.put("done", reason, "runtime")
             if self.cycle_seconds is not None:
@@ -191,10 +194,18 @@ class LocalTeam:
                 self.timeline.step_done(self.rotations)
         return active
 
-    def _fault(self, robot: SimRobot, err: Exception) -> None:
-        """``robot``'s task raised: it says so on its board and leaves the team, whose
-        boards stop counting it alive (as liveliness does between robot processes)."""
-        log.error("%s: the task's cycle failed; the robot leaves the team", robot.name, exc_info=err)
+    def _failed(self, robot: SimRobot, err: Exception) -> None:
+        """``robot``'s task raised. As in a robot process, the traceback is logged once, and
+        :data:`FAULT_AFTER` failures in a row fault the robot: it says so on its board and
+        leaves the team, whose boards stop counting it alive (as liveliness does between
+        robot processes)."""
+        if robot.failures == 0:
+            log.error("%s: the task's cycle failed", robot.name, exc_info=err)
+        robot.failures += 1
+        log.warning("%s: task failure %d in a row: %s", robot.name, robot.failures, err)
+        if robot.failures < FAULT_AFTER:
+            return
+        log.warning("%s: task faulted, leaving the team: %s: %s", robot.name, type(err).__name__, err)
         robot.fault = f"{type(err).__name__}: {err}"
         robot.board.blackboard.put("fault", robot.fault, "runtime")
         robot.board.publish()

@@ -166,6 +166,8 @@ class ZenohTeam:
         self.workdir = Path(workdir or self._tmp.name)  # type: ignore[union-attr]
         self.procs: dict[str, subprocess.Popen] = {}
         self.fault_log: list[dict[str, object]] = []
+        #: Robot processes that ended on their own, and why.
+        self.exited: dict[str, str] = {}
         self.dead: set[str] = set()
         self.stopped: set[str] = set()
         self.rotations = 0
@@ -418,10 +420,22 @@ class ZenohTeam:
             for name, proc in list(self.procs.items()):
                 if name not in self.dead and proc.poll() is not None and \
                         not any(f["robot"] == name for f in self.fault_log):
-                    log.error("robot %s exited with %s; see %s", name, proc.returncode,
-                              self.workdir / f"{name}.log")
-                    self.dead.add(name)
+                    self._exited(name, proc.returncode)
         return "max_steps"
+
+    def _exited(self, name: str, code: int) -> None:
+        """A robot process ended on its own: say why (its log's last line, read now: the log
+        goes with a temporary folder), and count it out of the mission."""
+        path = self.workdir / f"{name}.log"
+        try:
+            lines = [line for line in path.read_text(errors="replace").splitlines() if line.strip()]
+        except OSError:
+            lines = []
+        why = f"exit {code}" + (f": {lines[-1].strip()}" if lines else "")
+        where = f"see {path}" if self._tmp is None else "sim --logs DIR keeps its log"
+        log.error("robot %s ended: %s (%s)", name, why, where)
+        self.exited[name] = why
+        self.dead.add(name)
 
     def _confirmed(self) -> bool:
         """Whether every running robot's own board still says it is done: a task may take its
@@ -560,6 +574,8 @@ class ZenohTeam:
         result["survivors"] = self._running()
         if faulted := self.faulted():
             result["faulted"] = faulted
+        if self.exited:
+            result["exited"] = dict(self.exited)
         if self._pending:
             result["faults_not_done"] = [f"{f} ({self._why_not(f)})" for f in self._pending]
         if self.fault_log:
