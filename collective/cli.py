@@ -69,15 +69,22 @@ def _task_flag(p: argparse.ArgumentParser) -> None:
                    help=f"the team's task, to read and draw its board (default: {DEFAULT_TASK})")
 
 
+def _number(text: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
+
+
 def _positive(text: str) -> float:
-    value = float(text)
+    value = _number(text)
     if not value > 0:
         raise argparse.ArgumentTypeError(f"must be above 0, got {text}")
     return value
 
 
 def _not_negative(text: str) -> float:
-    value = float(text)
+    value = _number(text)
     if not value >= 0:
         raise argparse.ArgumentTypeError(f"must be 0 or more, got {text}")
     return value
@@ -211,7 +218,7 @@ def _parser(task: Task | None) -> argparse.ArgumentParser:
                                        "robot's last winner and attention, who is alive.")
     watch.add_argument("--team", default="sim", help="the team to watch (default: sim)")
     watch.add_argument("--rate", type=_positive, default=4.0, help="redraws per second, above 0 (default 4)")
-    watch.add_argument("--seconds", type=float, help="stop after this long (default: until Ctrl-C)")
+    watch.add_argument("--seconds", type=_positive, help="stop after this long (default: until Ctrl-C)")
     watch.add_argument("--png", metavar="OUT", help="on leaving, write a picture of the map as it was then")
     connection(watch)
 
@@ -220,7 +227,7 @@ def _parser(task: Task | None) -> argparse.ArgumentParser:
                                         "interrupted; `collective map` and `replay` read the file.")
     record.add_argument("--team", default="sim", help="the team to record (default: sim)")
     record.add_argument("--out", required=True, metavar="FILE", help="the recording to write")
-    record.add_argument("--seconds", type=float, help="stop after this long (default: until Ctrl-C)")
+    record.add_argument("--seconds", type=_positive, help="stop after this long (default: until Ctrl-C)")
     connection(record)
 
     replay = sub.add_parser("replay", help="publish a recording back",
@@ -263,7 +270,7 @@ def _parser(task: Task | None) -> argparse.ArgumentParser:
     bsim.add_argument("--large", default="rooms:194:7:1", help="the large map (default: rooms:194:7:1, 194x194)")
     bsim.add_argument("--map-robots", type=_at_least_one, default=2, help="team size on the small and large maps (default 2)")
     bsim.add_argument("--rounds", type=_at_least_one, default=3, help="missions per case; the median counts (default 3)")
-    bsim.add_argument("--seconds", type=float, default=1.0, help="how long to run missions for the control cycle")
+    bsim.add_argument("--seconds", type=_positive, default=1.0, help="how long to run missions for the control cycle")
     bsim.add_argument("--targets", type=int, default=0, metavar="K", help="place K light targets (as sim does)")
     _task_arguments(bsim, task)
     bspeed = bench_sub.add_parser("speedup", help="any task: how much sooner bigger teams finish, over seeds "
@@ -279,7 +286,7 @@ def _parser(task: Task | None) -> argparse.ArgumentParser:
     bring = bench_sub.add_parser("ring", help="token ring latency, rotation, recovery, bytes per hop, RSS")
     bring.add_argument("--robots", type=_at_least_one, action="append",
                        help="team sizes to measure (repeatable; default 2, 4, 8, 16)")
-    bring.add_argument("--seconds", type=float, default=2.0, help="how long to watch each ring")
+    bring.add_argument("--seconds", type=_positive, default=2.0, help="how long to watch each ring")
     bring.add_argument("--world", default="rooms:128:7:1",
                        help="what the robots map for the busy figures (default: rooms:128:7:1, big enough to "
                             "keep 16 robots busy while measured)")

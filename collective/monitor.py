@@ -10,6 +10,7 @@ when its file ends in ``.mcap``; ``map`` and ``replay`` read both kinds.
 from __future__ import annotations
 
 import logging
+import shutil
 import signal
 import sys
 import threading
@@ -57,14 +58,15 @@ def record(team: str, out: Path, settings: ZenohSettings, seconds: float | None,
         with joined(settings, team, lambda k, key, p: recorder.write(k, key, p), stop, err, deadline) as up:
             if up:
                 err.write(f"recording team {team} to {out}; Ctrl-C to stop\n")
-                last = time.monotonic()
+                last, shown = time.monotonic(), 0
                 while not stop.wait(0.5) and (deadline is None or time.monotonic() < deadline):
                     recorder.tick()
-                    # On a terminal, one line counting in place; elsewhere a line each period.
+                    # On a terminal, one line counting in place; elsewhere a line each period
+                    # in which something came.
                     if live:
                         err.write(f"\r{recorder.count} samples")
-                    elif time.monotonic() - last >= PROGRESS_PERIOD:
-                        last = time.monotonic()
+                    elif time.monotonic() - last >= PROGRESS_PERIOD and recorder.count != shown:
+                        last, shown = time.monotonic(), recorder.count
                         err.write(f"{recorder.count} samples\n")
                     err.flush()
     finally:
@@ -143,7 +145,8 @@ def render_map(path: Path, png: Path | None, at: float | None, out: TextIO = sys
     observer = moment.observer
     when = "its end" if at is None else f"{at:g} s"
     picture = observer.picture(f"{path.name} at {when}: {len(observer.robots)} robots")
-    out.write(to_text(picture) + "\n")
+    text = to_text(picture)
+    out.write((text if text.strip() else f"no map known at {when}") + "\n")
     # A moment outside the samples draws an empty or a final map: say which, lest it
     # be taken for what the team knew.
     span = f"its samples run from {moment.first:.1f} to {moment.last:.1f} s" if moment.first is not None else ""
@@ -159,9 +162,12 @@ def render_map(path: Path, png: Path | None, at: float | None, out: TextIO = sys
 
 
 # -- watch ---------------------------------------------------------------------------------
-def view_text(observer: TeamObserver) -> str:
-    """One frame of the live view: the map, then a line per robot."""
-    lines = [to_text(observer.picture()), ""]
+def view_text(observer: TeamObserver, fit: tuple[int, int] | None = None) -> str:
+    """One frame of the live view: the map (within ``fit``, columns and lines, if given),
+    then a line per robot."""
+    if fit is not None:
+        fit = (fit[0], fit[1] - 4 - len(observer.robots))  # room for the lines below the map
+    lines = [to_text(observer.picture(), fit), ""]
     lines.append(f"token: {observer.holder or '-'}    samples: {observer.samples}    rejected: {observer.rejected}")
     lines.append(f"{'robot':6} {'alive':5} {'pose':14} {'state':10} {'winner':12} attention")
     for name in sorted(observer.robots):
@@ -200,7 +206,8 @@ def watch(team: str, settings: ZenohSettings, rate: float, seconds: float | None
         while not stop.is_set() and (deadline is None or time.monotonic() < deadline):
             if live:
                 with lock:
-                    frame = view_text(observer)
+                    screen = shutil.get_terminal_size()
+                    frame = view_text(observer, (screen.columns, screen.lines))
                 # Home the cursor and overwrite line by line (erasing each line's rest): no
                 # clear between frames, so no flicker.
                 out.write("\x1b[H" + frame.replace("\n", "\x1b[K\n") + "\x1b[K\n\x1b[J")

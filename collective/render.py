@@ -43,8 +43,10 @@ class MapPicture:
     marks: dict[str, list[Cell]] = field(default_factory=dict)
 
 
-def to_text(picture: MapPicture) -> str:
-    """The map as lines of ``#`` (full), ``.`` (empty), space (unknown), robots as arrows."""
+def to_text(picture: MapPicture, fit: tuple[int, int] | None = None) -> str:
+    """The map as lines of ``#`` (full), ``.`` (empty), space (unknown), robots as arrows;
+    with ``fit`` (columns, lines), shrunk by square blocks until it fits: a live view
+    redrawn in place must not scroll its terminal."""
     rows = [[_TEXT[int(v)] for v in row] for row in picture.cells]
     h, w = picture.cells.shape
     for i, cells in enumerate(picture.marks.values()):
@@ -54,7 +56,23 @@ def to_text(picture: MapPicture) -> str:
     for x, y, heading in picture.poses.values():
         if 0 <= y < h and 0 <= x < w:
             rows[y][x] = _ARROWS[heading]
+    if fit is not None:
+        rows = _shrunk(rows, *fit)
     return "\n".join("".join(r).rstrip() for r in rows)
+
+
+#: Which of a block's characters a shrunk map shows: a robot or a mark, then a wall, then free.
+_TELLING = {" ": 0, ".": 1, "#": 2}
+
+
+def _shrunk(rows: list[list[str]], columns: int, lines: int) -> list[list[str]]:
+    """``rows`` in k x k blocks, the smallest k that fits, each its most telling character."""
+    h, w = len(rows), len(rows[0]) if rows else 0
+    k = max(1, -(-h // max(lines, 1)), -(-w // max(columns, 1)))
+    if k == 1:
+        return rows
+    return [[max((rows[y][x] for y in range(by, min(by + k, h)) for x in range(bx, min(bx + k, w))),
+                 key=lambda c: _TELLING.get(c, 3)) for bx in range(0, w, k)] for by in range(0, h, k)]
 
 
 def axis_aligned(track: list[Cell]) -> list[Cell]:

@@ -108,6 +108,7 @@ def test_a_map_outside_the_recordings_samples_says_so(recorded, tmp_path):
     Recorder(empty, "sim").close()
     run = collective("map", str(empty), "--at", "1")
     assert run.returncode == 0 and "the recording holds no samples" in run.stdout, run
+    assert run.stdout.startswith("no map known at 1 s\n"), run.stdout  # not an empty line
 
 
 def test_a_recording_cut_mid_record_replays_up_to_the_cut_with_a_warning(recorded, tmp_path):

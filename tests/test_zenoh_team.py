@@ -143,6 +143,7 @@ def test_the_lowest_robot_killed_just_as_the_token_is_lost():
 def test_a_team_with_every_robot_killed_ends_with_no_survivors_not_max_steps():
     team, r = mission("tabletop", 2, faults=(Fault("kill", "r1", 1), Fault("kill", "r2", 1)))  # nothing mapped
     assert r["done"] == "no_survivors" and r["survivors"] == [] and r["steps"] < 3000, r
+    assert r["robot_steps"] == [0, 0], r  # killed at their step 1: no cycle was done
     assert 0.0 <= r["overlap"] <= 1.0 and r["coverage"] < 1.0, r
 
 

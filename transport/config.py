@@ -71,7 +71,7 @@ class ZenohSettings:
             try:
                 return zenoh.Config.from_file(str(path))
             except Exception as err:  # zenoh raises its own ZError for a bad file
-                raise ConfigError(f"{path}: {err}") from None
+                raise ConfigError(f"{path}{_zenoh_said(str(err))}") from None
         config = zenoh.Config()
         config.insert_json5("mode", json.dumps(self.mode))
         config.insert_json5("listen/endpoints", json.dumps(self.listen))
@@ -95,3 +95,12 @@ class ZenohSettings:
         if isinstance(endpoints, dict):  # zenoh's per-mode form: {"router": [...], "peer": [...]}
             endpoints = endpoints.get(json.loads(config.get_json("mode")), [])
         return f"{', '.join(endpoints) or 'no endpoint'} (from {self.config_file})"
+
+
+def _zenoh_said(text: str) -> str:
+    """Zenoh's complaint about a config file, on one line: ``:line:col: what`` from its
+    parser's multi-line picture, without the Rust source location it ends with."""
+    place = re.search(r"-->\s*(\d+):(\d+)", text)
+    said = [line.strip()[2:] for line in text.splitlines() if line.strip().startswith("= ")]
+    what = re.sub(r"\s+at \S+\.rs:\d+\.?$", "", said[0] if said else text.strip().splitlines()[0])
+    return f":{place[1]}:{place[2]}: {what}" if place else f": {what}"

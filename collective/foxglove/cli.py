@@ -10,6 +10,8 @@ from typing import Callable
 
 def register(sub: argparse._SubParsersAction, connection: Callable[[argparse.ArgumentParser], None]) -> None:
     """Add the commands; ``connection`` adds ``--connect``/``--zenoh-config`` as watch has them."""
+    from collective.cli import _positive
+
     export = sub.add_parser("export", help="convert a recording to MCAP (Foxglove, rosbag2's format)",
                             description="Write a .rec recording as MCAP: every sample, the team map as "
                                         "foxglove.Grid, the robots as a scene, and plottable state.")
@@ -24,7 +26,7 @@ def register(sub: argparse._SubParsersAction, connection: Callable[[argparse.Arg
     bridge.add_argument("--host", default="127.0.0.1",
                         help="where the WebSocket server listens (default 127.0.0.1; 0.0.0.0 for a LAN)")
     bridge.add_argument("--port", type=int, default=8765, help="its port (default 8765; 0: any free one)")
-    bridge.add_argument("--seconds", type=float, help="stop after this long (default: until Ctrl-C)")
+    bridge.add_argument("--seconds", type=_positive, help="stop after this long (default: until Ctrl-C)")
     connection(bridge)
     bridge.set_defaults(func=_bridge)
 

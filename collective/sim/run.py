@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 import sys
 import threading
 import time
@@ -49,7 +50,8 @@ def run_sim(team: SimTeam, world_name: str, seed: int, max_steps: int, as_json: 
         line = f"step {t.team_steps():5d}  {t.progress_line()}".rstrip()
         if live:
             # Home the cursor and overwrite in place: no clear, so no flicker.
-            drawing = to_text(t.picture()).replace("\n", "\x1b[K\n")
+            screen = shutil.get_terminal_size()
+            drawing = to_text(t.picture(), (screen.columns, screen.lines - 2)).replace("\n", "\x1b[K\n")
             err.write(f"\x1b[H{drawing}\x1b[K\n{line}\x1b[K\n\x1b[J")
         else:
             err.write(line + "\n")

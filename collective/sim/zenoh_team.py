@@ -166,6 +166,7 @@ class ZenohTeam:
         self.workdir = Path(workdir or self._tmp.name)  # type: ignore[union-attr]
         self.procs: dict[str, subprocess.Popen] = {}
         self.fault_log: list[dict[str, object]] = []
+        self._cycles_at_fault: dict[str, int] = {}
         #: Robot processes that ended on their own, and why.
         self.exited: dict[str, str] = {}
         self.dead: set[str] = set()
@@ -274,6 +275,8 @@ class ZenohTeam:
         with self._lock:
             self.fault_log.append({"robot": fault.robot, "fault": fault.action, "step": step,
                                    "when": fault.when, "t_s": round(time.monotonic() - self._t0, 3)})
+            # The cycles it had begun: the world still answers the sensing a fault lands on.
+            self._cycles_at_fault[fault.robot] = self.world.cycles[fault.robot]
         if fault.action == "stop":
             proc.send_signal(signal.SIGSTOP)
             self.stopped.add(fault.robot)
@@ -549,12 +552,18 @@ class ZenohTeam:
         """Every robot's last cycle, and the tiles only the final collection brought (a
         robot publishes at its token turns, and its last ones may not have been heard)."""
         for name in self.names:  # a last cycle ends a step after it began
-            self._stand(name, self.world.cycles[name], min(self._sensed_at[name] + 1, self.team_steps()))
+            self._stand(name, self._whole_cycles(name), min(self._sensed_at[name] + 1, self.team_steps()))
         with self._lock:
             for entry in self._board.snapshot():
                 if entry.path.startswith(Timeline.PATHS):
                     self.timeline.learn(entry)
             self.timeline.step_done(self.team_steps())
+
+    def _whole_cycles(self, robot: str) -> int:
+        """The cycles ``robot`` did: for one killed or stopped, those it had begun when the
+        fault came (at its step N, N - 1), not the sensing the world answered after."""
+        cycles = self.world.cycles[robot]
+        return min(cycles, self._cycles_at_fault.get(robot, cycles)) if robot in self.dead | self.stopped else cycles
 
     def _why_not(self, fault: Fault) -> str:
         """Why a fault asked for never happened."""
@@ -564,7 +573,7 @@ class ZenohTeam:
         return "the mission ended first"
 
     def report(self, done: str, wall_s: float) -> dict[str, object]:
-        steps = [self.world.cycles[n] for n in self.names]
+        steps = [self._whole_cycles(n) for n in self.names]
         self._close_timeline()
         result = build_report(self.options.world, self.options.seed, self.starts, steps, done, self.rotations,
                               self.ring.hops, wall_s, self.task.name, self.task.figures(self.view()),

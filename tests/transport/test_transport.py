@@ -62,6 +62,12 @@ def test_zenoh_settings_make_a_config_or_pass_a_file_through(tmp_path):
     assert json.loads(ZenohSettings(config_file=str(file)).to_config().get_json("mode")) == "router"
     with pytest.raises(ConfigError, match="no such zenoh config"):
         ZenohSettings(config_file=str(tmp_path / "missing.json5")).to_config()
+    broken = tmp_path / "broken.json5"
+    broken.write_text('{ mode: "peer", listen: { endpoints: [ "tcp/127.0.0.1:7447" ')
+    with pytest.raises(ConfigError) as said:
+        ZenohSettings(config_file=str(broken)).to_config()
+    assert str(said.value).startswith(f"{broken}:1:40: ") and "\n" not in str(said.value), said.value
+    assert ".rs:" not in str(said.value)  # zenoh's own source location is no help to a user
     with pytest.raises(ConfigError, match="mode"):
         ZenohSettings(mode="mesh")
     with pytest.raises(ConfigError, match="unknown"):

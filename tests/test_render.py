@@ -1,0 +1,22 @@
+"""The text map: a live view shrunk to its terminal keeps what tells most."""
+
+import numpy as np
+
+from collective.grid import EMPTY, FULL, UNKNOWN
+from collective.heading import Heading
+from collective.render import MapPicture, to_text
+
+
+def test_a_map_bigger_than_the_terminal_is_shrunk_by_blocks_keeping_robots_and_walls():
+    cells = np.full((60, 100), EMPTY, dtype=np.int8)
+    cells[0, :] = FULL
+    cells[30:, 50:] = UNKNOWN
+    picture = MapPicture(cells, poses={"r1": (99, 59, Heading.EAST)})
+    whole = to_text(picture).splitlines()
+    assert len(whole) == 60 and len(whole[0]) == 100
+    small = to_text(picture, (80, 22)).splitlines()  # 60 lines into 22: blocks of 3
+    assert len(small) == 20 and max(map(len, small)) <= 34
+    assert set(small[0]) == {"#"}  # a block with a wall in it shows the wall
+    assert small[-1].endswith(">")  # the robot is drawn, in the unknown corner's block
+    assert small[15][:16] == "." * 16 and small[15][17:].strip() == ""  # free, then unknown
+    assert to_text(picture, (100, 60)) == to_text(picture)  # it fits already: unchanged
