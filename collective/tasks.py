@@ -12,7 +12,9 @@ An entry point (or ``module:attr``) names a task object, or a class to instantia
 from __future__ import annotations
 
 import importlib
-from typing import TYPE_CHECKING, Any
+import traceback
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Callable
 
 if TYPE_CHECKING:  # collective.task brings numpy in; looking names up must stay light
     from collective.task import Task
@@ -42,18 +44,19 @@ def load_task(name: str) -> Task:
     if ":" in name:
         module, _, attr = name.partition(":")
         try:
-            found: Any = getattr(importlib.import_module(module), attr)
+            loaded = _imported(name, lambda: importlib.import_module(module))
         except ImportError as err:
             raise _unknown(name, f"task {name!r}: cannot import {module!r} ({err})") from None
-        except AttributeError:
-            raise _unknown(name, f"task {name!r}: {module!r} has no {attr!r}") from None
+        if not hasattr(loaded, attr):
+            raise _unknown(name, f"task {name!r}: {module!r} has no {attr!r}")
+        found: Any = getattr(loaded, attr)
     else:
         from importlib.metadata import entry_points
 
         eps = [ep for ep in entry_points(group=GROUP) if ep.name == name]
         if not eps:
             raise _unknown(name, f"no task {name!r}")
-        found = eps[0].load()
+        found = _imported(name, eps[0].load)
     # A class must have a task's methods before it is made (making just any class could
     # fail, or do anything); what it is given when made (its name, say) is asked after.
     _require(name, found, _METHODS)
@@ -68,6 +71,23 @@ def load_task(name: str) -> Task:
 
 
 _METHODS = ("build", "done", "team_done", "figures", "progress", "draw")
+
+
+def _imported(name: str, load: Callable[[], Any]) -> Any:
+    """``load()``; a failure of the task module's own code (not a missing module) is one
+    line that says where it failed."""
+    try:
+        return load()
+    except ImportError:
+        raise
+    except Exception as err:
+        # Where in the task's own code: the first frame past this module's and importlib's.
+        frames = traceback.extract_tb(err.__traceback__)
+        machinery = Path(importlib.__file__).parent
+        where = next((f for f in frames if f.filename != __file__ and not f.filename.startswith("<")
+                      and machinery not in Path(f.filename).parents), frames[-1])
+        raise TaskError(f"task {name!r}: its module failed as it was imported: {type(err).__name__}: {err} "
+                        f"({where.filename}:{where.lineno})") from None
 
 
 def _require(name: str, found: object, attributes: tuple[str, ...]) -> None:

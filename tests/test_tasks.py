@@ -57,6 +57,15 @@ def test_the_bundled_task_is_found_by_its_entry_point_and_unknown_ones_are_one_l
     assert run.returncode == 2 and "merge" in run.stderr
 
 
+def test_a_task_module_whose_own_code_fails_on_import_says_where(tmp_path, monkeypatch):
+    (tmp_path / "typo_task.py").write_text("import collective\n\nTASK = collective.no_such_thing\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    with pytest.raises(TaskError) as said:  # not "has no TASK": the module never got that far
+        load_task("typo_task:TASK")
+    assert "its module failed as it was imported: AttributeError" in str(said.value), said.value
+    assert f"({tmp_path / 'typo_task.py'}:3)" in str(said.value), said.value
+
+
 def test_an_option_a_task_does_not_declare_is_refused_naming_its_options():
     task = load_task("mapping")
     with pytest.raises(OptionError, match="no option reach .*merge"):
@@ -180,6 +189,38 @@ def test_a_task_that_raises_over_zenoh_faults_its_robot_and_the_rest_finish(bugg
     log = (tmp_path / "r3.log").read_text()
     assert log.count("Traceback") == 1, log[-3000:]  # once, not at every retry
     assert "task failure 3 in a row" in log and "task faulted, leaving the ring" in log, log[-3000:]
+
+
+#: Rendezvous whose schema refuses what its own robots write on ``arrived``.
+STRICT_TASK = """
+import rendezvous_task as rt
+from collective.task import BoardPath, Schema
+
+
+rt.SCHEMA = Schema(tuple(p if p.pattern != "arrived" else BoardPath("arrived", "never", lambda v: "not today")
+                         for p in rt.SCHEMA.paths))  # what its boards check with
+
+
+class Strict(rt.Rendezvous):
+    name = "strict"
+    schema = rt.SCHEMA
+
+
+TASK = Strict()
+"""
+
+
+@pytest.mark.parametrize("transport", ["local", "zenoh"])
+def test_a_schema_that_refuses_its_own_robots_entries_is_said_at_the_end(transport, tmp_path, monkeypatch,
+                                                                       example_on_path):
+    (tmp_path / "strict_task.py").write_text(STRICT_TASK)
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(tmp_path), os.environ["PYTHONPATH"]]))
+    r = collective("sim", "--task", "strict_task:TASK", "--transport", transport, "--world", "hall", "--robots", "2",
+                   "--noise", "none", "--max-steps", "60", "--json")
+    assert r.returncode == 0, r.stderr[-2000:]
+    report = json.loads(r.stdout.splitlines()[-1])
+    assert report["rejected"]["count"] > 0 and report["rejected"]["latest"].endswith("arrived: not today"), report
+    assert "warning: the team rejected" in r.stderr and "a task's schema must accept" in r.stderr, r.stderr[-2000:]
 
 
 def test_a_robot_process_that_ends_at_start_says_why_and_the_run_fails(tmp_path, monkeypatch, example_on_path):

@@ -75,6 +75,9 @@ def run_sim(team: SimTeam, world_name: str, seed: int, max_steps: int, as_json: 
               f"{figures + ', ' if figures else ''}{result['wall_s']:.2f} s\n")
     for fault in result.get("faults", []):  # type: ignore[union-attr]
         out.write(f"fault: {fault['fault']} {fault['robot']} at its step {fault['step']}\n")
+    if rejected := result.get("rejected"):
+        err.write(f"warning: the team rejected {rejected['count']} entries (the latest: "  # type: ignore[index]
+                  f"{rejected['latest']}); a task's schema must accept what its robots write\n")  # type: ignore[index]
     for robot, why in result.get("faulted", {}).items():  # type: ignore[union-attr]
         err.write(f"warning: {robot} faulted and left the mission: {why}\n")
     for fault in result.get("faults_not_done", []):  # type: ignore[union-attr]
@@ -91,7 +94,7 @@ def run_sim(team: SimTeam, world_name: str, seed: int, max_steps: int, as_json: 
 
 #: What every report has; the rest are the task's figures, shown on the summary line.
 _RUN_KEYS = {"world", "task", "robots", "seed", "done", "steps", "robot_steps", "ring", "wall_s", "transport",
-             "faults", "survivors", "faulted", "exited", "faults_not_done", "lost_entries", "coverage_live"}
+             "faults", "survivors", "faulted", "exited", "rejected", "faults_not_done", "lost_entries", "coverage_live"}
 
 
 #: Figures that are ratios, not shares: shown as numbers even between 0 and 1.

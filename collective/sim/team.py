@@ -102,6 +102,8 @@ class LocalTeam:
     timeline: Timeline | None = None
     #: What the boards share: the team copy, fed here once per publication.
     shared: Shared = field(default_factory=Shared)
+    #: Teammates' entries the boards refused (their schema's checker said no), and the latest why.
+    rejected: tuple[int, str] = (0, "")
 
     @classmethod
     def build(cls, options: SimOptions, clock: Callable[[], float] = time.time,
@@ -147,6 +149,9 @@ class LocalTeam:
         self.published[sender.name] = pub.top
         refused = others[0].board.blackboard.refused(pub.delta)
         checked = not refused
+        if refused:  # every board runs the same task: what one refuses, all do
+            e, why = refused[-1]
+            self.rejected = (self.rejected[0] + len(refused), f"{e.owner}/{e.path}: {why}")
         t0 = time.perf_counter()
         copy = self.shared.team
         if copy is not None:
@@ -265,6 +270,8 @@ class LocalTeam:
         result.update(transport="local", faults=[], survivors=self.running())
         if faulted := {r.name: r.fault for r in self.robots if r.fault is not None}:
             result["faulted"] = faulted
+        if self.rejected[0]:
+            result["rejected"] = {"count": self.rejected[0], "latest": self.rejected[1]}
         return result
 
 

@@ -585,6 +585,9 @@ class ZenohTeam:
             result["faulted"] = faulted
         if self.exited:
             result["exited"] = dict(self.exited)
+        if self.rejected:
+            latest = [*self.watcher.intake.reasons, *self._intake.reasons]
+            result["rejected"] = {"count": self.rejected, "latest": latest[-1] if latest else ""}
         if self._pending:
             result["faults_not_done"] = [f"{f} ({self._why_not(f)})" for f in self._pending]
         if self.fault_log:
