@@ -47,6 +47,8 @@ log = logging.getLogger(__name__)
 FAULTS = ("kill", "stop", "restart")
 #: Wall-clock guard for a whole run, on top of --max-steps.
 RUN_TIMEOUT = 600.0
+#: How long the robots get to begin before the world says it has heard from none.
+START_WARN = 15.0
 #: How long robot processes get to stop on SIGTERM before they are killed (they take well
 #: under a second; the world must exit within 2 s of its own SIGTERM).
 SHUTDOWN_GRACE = 1.2
@@ -372,6 +374,7 @@ class ZenohTeam:
         # directly, so a late gossip never splits the team's view of who is alive.
         settings = ZenohSettings(config_file=self.zenoh_config) if self.zenoh_config else \
             ZenohSettings(mode="router", listen=[self.listen])
+        self._where = settings.where()
         with open_session(settings) as session:
             world = self.world = WorldService(opts.world, self.starts, self.names, NOISE[opts.noise], opts.seed,
                                               self._on_cycle)
@@ -398,7 +401,13 @@ class ZenohTeam:
     def _wait(self, world: WorldService, progress: Callable[[ZenohTeam], None] | None,
               hold: threading.Event | None) -> str:
         deadline = time.monotonic() + RUN_TIMEOUT
+        unheard = time.monotonic() + START_WARN
         while time.monotonic() < deadline:
+            if unheard and time.monotonic() > unheard and self.team_steps() == 0:
+                unheard = 0.0  # said once
+                where = f"see {self.workdir}" if self._tmp is None else "sim --logs DIR keeps their logs"
+                log.warning("no robot has begun a cycle after %.0f s: can they reach the world on %s? (%s)",
+                            START_WARN, self._where, where)
             if hold is not None:
                 while not hold.wait(0.05) and not self._stop.is_set():
                     pass
