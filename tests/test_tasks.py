@@ -220,7 +220,7 @@ def test_a_schema_that_refuses_its_own_robots_entries_is_said_at_the_end(transpo
     assert r.returncode == 0, r.stderr[-2000:]
     report = json.loads(r.stdout.splitlines()[-1])
     assert report["rejected"]["count"] > 0 and report["rejected"]["latest"].endswith("arrived: not today"), report
-    assert "warning: the team rejected" in r.stderr and "a task's schema must accept" in r.stderr, r.stderr[-2000:]
+    assert "entries or samples were rejected" in r.stderr and "the task's schema refuses" in r.stderr, r.stderr[-2000:]
 
 
 def test_a_robot_process_that_ends_at_start_says_why_and_the_run_fails(tmp_path, monkeypatch, example_on_path):

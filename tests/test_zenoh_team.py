@@ -105,9 +105,12 @@ def test_a_hung_robot_is_skipped_and_the_others_finish():
                                            Fault("kill", "r1", 100000)))
     assert r["done"] in ("met", "explored") and "r2" not in r["survivors"], r
     assert r["coverage_live"] >= 0.99 and r["lost_entries"] == 0
-    # what was asked for and could not be done is reported, with why
+    # what was asked for and could not be done is reported, with why (which of the two
+    # stops comes first, the token at step 20 or step 21, is the machine's timing)
+    stopped = r["faults"][0]
+    other = "stop r2@21" if stopped["when"] == "holding" else "stop r2@20:holding"
     assert sorted(r["faults_not_done"]) == ["kill r1@100000 (the mission ended first)",
-                                            f"stop r2@21 (r2 was stopped at its step {r['faults'][0]['step']} first)"]
+                                            f"{other} (r2 was stopped at its step {stopped['step']} first)"], r
 
 
 def test_a_restarted_robot_recovers_its_state_and_rejoins_the_ring():

@@ -76,8 +76,8 @@ def run_sim(team: SimTeam, world_name: str, seed: int, max_steps: int, as_json: 
     for fault in result.get("faults", []):  # type: ignore[union-attr]
         out.write(f"fault: {fault['fault']} {fault['robot']} at its step {fault['step']}\n")
     if rejected := result.get("rejected"):
-        err.write(f"warning: the team rejected {rejected['count']} entries (the latest: "  # type: ignore[index]
-                  f"{rejected['latest']}); a task's schema must accept what its robots write\n")  # type: ignore[index]
+        err.write(f"warning: {rejected['count']} entries or samples were rejected (the latest: "  # type: ignore[index]
+                  f"{rejected['latest']}): a malformed sample, or an entry the task's schema refuses\n")  # type: ignore[index]
     for robot, why in result.get("faulted", {}).items():  # type: ignore[union-attr]
         err.write(f"warning: {robot} faulted and left the mission: {why}\n")
     for fault in result.get("faults_not_done", []):  # type: ignore[union-attr]
