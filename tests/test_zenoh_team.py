@@ -143,6 +143,19 @@ def test_the_lowest_robot_killed_just_as_the_token_is_lost():
     assert r["coverage_live"] >= 0.99 and r["lost_entries"] == 0
 
 
+def test_robots_reach_a_world_whose_config_file_says_where_it_listens(tmp_path):
+    # No robot config files beside it: the robots connect to the file's endpoint, not
+    # to --listen's default (where nobody listens).
+    config = tmp_path / "world" / "zenoh.json5"
+    config.parent.mkdir()
+    config.write_text('{ mode: "router", listen: { endpoints: ["%s"] }, scouting: { multicast: { enabled: false } } }'
+                      % free_endpoint())
+    team = ZenohTeam(SimOptions(load_world("tabletop"), 2, 1, "none", max_steps=3000), "tcp/127.0.0.1:9",
+                     zenoh_config=str(config))
+    r = team.report(team.run(), 0.0)
+    assert r["done"] in ("met", "explored") and r["coverage"] == 1.0, r
+
+
 def test_a_team_with_every_robot_killed_ends_with_no_survivors_not_max_steps():
     team, r = mission("tabletop", 2, faults=(Fault("kill", "r1", 1), Fault("kill", "r2", 1)))  # nothing mapped
     assert r["done"] == "no_survivors" and r["survivors"] == [] and r["steps"] < 3000, r

@@ -85,16 +85,22 @@ class ZenohSettings:
         config.insert_json5("transport/link/tx/lease", json.dumps(self.lease_ms))
         return config
 
-    def where(self) -> str:
-        """Where a session of these settings listens, for a process to say: a config
-        file's own endpoints (with the file named), else the listen list."""
+    def endpoints(self) -> list[str]:
+        """Where a session of these settings listens: a config file's own endpoints, else
+        the listen list."""
         if not self.config_file:
-            return ", ".join(self.listen) or "no endpoint (it connects out)"
+            return list(self.listen)
         config = self.to_config()
         endpoints = json.loads(config.get_json("listen/endpoints"))
         if isinstance(endpoints, dict):  # zenoh's per-mode form: {"router": [...], "peer": [...]}
             endpoints = endpoints.get(json.loads(config.get_json("mode")), [])
-        return f"{', '.join(endpoints) or 'no endpoint'} (from {self.config_file})"
+        return list(endpoints)
+
+    def where(self) -> str:
+        """:meth:`endpoints`, for a process to say (a config file named)."""
+        if not self.config_file:
+            return ", ".join(self.listen) or "no endpoint (it connects out)"
+        return f"{', '.join(self.endpoints()) or 'no endpoint'} (from {self.config_file})"
 
 
 def _zenoh_said(text: str) -> str:

@@ -208,11 +208,15 @@ class ZenohTeam:
         return path
 
     def _robot_zenoh(self, name: str) -> ZenohSettings:
+        """A robot's own config file beside the world's, if there is one; else it connects
+        to where the world listens (the world's config file's endpoints, or ``listen``)."""
+        world = [self.listen]
         if self.zenoh_config:
             own = Path(self.zenoh_config).resolve().parent.parent / name / "zenoh.json5"
             if own.is_file():
                 return ZenohSettings(config_file=str(own))
-        return ZenohSettings(listen=["tcp/127.0.0.1:0"], connect=[self.listen])
+            world = [e.replace("/0.0.0.0:", "/127.0.0.1:") for e in ZenohSettings(config_file=self.zenoh_config).endpoints()]
+        return ZenohSettings(listen=["tcp/127.0.0.1:0"], connect=world)
 
     def _spawn(self, name: str) -> None:
         # A fresh interpreter per robot (never fork a process holding a Zenoh session).
