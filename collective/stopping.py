@@ -23,6 +23,7 @@ class Stop:
         #: When false (the default), the first signal raises ``KeyboardInterrupt`` as usual.
         self.graceful = False
         self._callbacks: list[Callable[[], None]] = []
+        self._handling = False
 
     @classmethod
     def install(cls) -> Stop:
@@ -33,15 +34,24 @@ class Stop:
         return stop
 
     def _handle(self, signum: int, frame: object) -> None:
-        first = not self.event.is_set()
         self.signum = signum
-        self.event.set()
-        if not self.graceful:
-            if first:
-                raise KeyboardInterrupt
+        # A second signal can land inside this handler (Ctrl-C twice; a group kill of a
+        # process under `timeout`, which forwards it), while ``Event.set`` holds its lock:
+        # taking it again would block the main thread for good. The first one is stopping.
+        if self._handling:
             return
-        for callback in list(self._callbacks):
-            callback()
+        self._handling = True
+        try:
+            first = not self.event.is_set()
+            self.event.set()
+            if not self.graceful:
+                if first:
+                    raise KeyboardInterrupt
+                return
+            for callback in list(self._callbacks):
+                callback()
+        finally:
+            self._handling = False
 
     def on_stop(self, callback: Callable[[], None]) -> None:
         """Call ``callback`` when a signal comes, from the signal handler: keep it quick and

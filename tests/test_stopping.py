@@ -102,3 +102,31 @@ def test_serving_commands_stop_on_sigterm(command, tmp_path):
         for p in procs:
             os.killpg(p.pid, signal.SIGKILL)
             p.wait()
+
+
+#: A second SIGINT that lands while the first one's handler holds the stop event's lock
+#: (made certain here: the event's notify sends it), as Ctrl-C twice can.
+SECOND_SIGNAL = """
+import os, signal, sys, threading
+from collective.stopping import Stop
+
+stop = Stop.install()
+stop.graceful = True
+
+
+class Cond(threading.Condition):
+    def notify_all(self):
+        os.kill(os.getpid(), signal.SIGINT)
+        super().notify_all()
+
+
+stop.event._cond = Cond(threading.Lock())
+os.kill(os.getpid(), signal.SIGINT)
+print("stopping" if stop.wait(5) else "not told")
+"""
+
+
+def test_a_second_signal_inside_the_first_ones_handler_does_not_hang_the_process():
+    run = subprocess.run([sys.executable, "-c", SECOND_SIGNAL], capture_output=True, text=True, timeout=60,
+                         start_new_session=True)
+    assert run.returncode == 0 and run.stdout.strip() == "stopping", (run.returncode, run.stdout, run.stderr)
