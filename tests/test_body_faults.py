@@ -31,7 +31,7 @@ def _toml(name: str, port: str, listen: str, connect: str) -> str:
             f'[start]\nx = {1 if name == "r1" else 2}\ny = 1\nheading = "north"\n'
             f'[zenoh]\nlisten = ["{listen}"]\nconnect = [{connect}]\n'
             f'[body]\nkind = "brainstem"\nport = "{port}"\n'
-            f'[calibration]\ntime_scale = 20.0\nranging_s = 0.004\nreply_timeout_s = 0.2\n')
+            f'[calibration]\ntime_scale = 20.0\nreply_timeout_s = 0.2\n')
 
 
 def test_a_stem_that_stops_answering_leaves_the_ring_at_once_and_says_why(tmp_path):

@@ -73,6 +73,9 @@ def brainstem_body(port: str, calibration: dict[str, object] | None = None,
     spec = spec or BodySpec()
     cal = Calibration.from_mapping({**(calibration or {}), "port": port, "cell_inches": spec.cell_inches,
                                     "sonar_range_inches": spec.sonar_range_inches})
+    # The table describes the robot at life's pace; an emulator run ``time_scale`` times
+    # faster (``brainstem emulate --time-scale``) moves, ranges and times out that much sooner.
+    cal = replace(cal, time_scale=1.0).scaled(cal.time_scale)
     with Link.open(cal.port, cal.link_config()) as link:
         link.resync()
         body = BrainStemBody(link, cal)

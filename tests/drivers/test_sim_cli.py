@@ -113,8 +113,13 @@ def test_a_missing_robot_file_is_a_clear_error(tmp_path: Path) -> None:
 def test_the_run_body_opens_any_pyserial_url_with_the_robot_calibration() -> None:
     from collective.drivers.brainstem.bodies import brainstem_body
 
-    with brainstem_body("brainstem://tabletop?robot=2&scale=20", {"time_scale": 20.0, "ranging_s": 0.004}) as body:
+    # The calibration is the robot's at life's pace: time_scale makes it the emulator's,
+    # so a cell driven is a cell (not twenty).
+    with brainstem_body("brainstem://tabletop?robot=2&scale=20", {"time_scale": 20.0}) as body:
+        assert body.cal.ranging_s == pytest.approx(0.0035) and body.cal.forward_inches_per_s == 120
         assert body.sonar("left") == 40 and round(body.compass()) == 90
+        assert body.sonar("front") == 40 and body.forward("front").ok
+        assert body.sonar("front") == 24 and body.sonar("back") == 24
 
 
 def test_a_team_on_emulated_brainstems_maps_the_office_with_realistic_noise() -> None:
