@@ -235,7 +235,7 @@ def _parser(task: Task | None) -> argparse.ArgumentParser:
                                         "or one at a time.")
     replay.add_argument("file", metavar="FILE", help="a recording made by `collective record`")
     pace = replay.add_mutually_exclusive_group()
-    pace.add_argument("--speed", type=float, default=1.0, help="times the original pace (0: as fast as possible)")
+    pace.add_argument("--speed", type=_not_negative, default=1.0, help="times the original pace (0: as fast as possible)")
     pace.add_argument("--step", action="store_true", help="one sample per Enter")
     connection(replay)
 

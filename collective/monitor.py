@@ -103,6 +103,7 @@ def replay(path: Path, settings: ZenohSettings, speed: float, step: bool,
                 err.write(f"[{r.t:8.3f}] {r.kind} {r.key} ({len(r.payload)} bytes) — Enter for the next ")
                 err.flush()
                 if not stdin.readline():
+                    err.write("(end of input)\n")
                     break
             elif speed > 0:
                 delay = start + r.t / speed - time.monotonic()

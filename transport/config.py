@@ -100,7 +100,7 @@ class ZenohSettings:
         """:meth:`endpoints`, for a process to say (a config file named)."""
         if not self.config_file:
             return ", ".join(self.listen) or "no endpoint (it connects out)"
-        return f"{', '.join(self.endpoints()) or 'no endpoint'} (from {self.config_file})"
+        return f"{', '.join(self.endpoints()) or 'no endpoint of its own'} (from {self.config_file})"
 
 
 def _zenoh_said(text: str) -> str:
