@@ -251,11 +251,17 @@ class ZenohTeam:
         """Inject every pending fault that is due (at a step, or as the token moves)."""
         with self._lock:
             due = []
+            # Two faults due at once on one robot (stop at step 21, and stop when it holds
+            # the token, with both true): the second finds it stopped, and never happens.
+            struck = {("stop", r) for r in self.stopped} | {("kill", r) for r in self.dead}
             for fault in list(self._pending):
                 at = (steps or {}).get(fault.counted, self.world.cycles[fault.counted] + 1)
+                if (fault.action, fault.robot) in struck:
+                    continue
                 if (steps is None or fault.counted in steps) and fault.due(at, taker, passer):
                     self._pending.remove(fault)
                     due.append((fault, at))
+                    struck.add((fault.action, fault.robot))
         for fault, at in due:
             self._inject(fault, at)
 
