@@ -128,7 +128,8 @@ def test_rendezvous_over_zenoh_survivors_meet_after_a_robot_is_killed(example_on
     assert abs(poses["r3"][0] - mx) + abs(poses["r3"][1] - my) <= 1, poses
 
 
-#: Rendezvous with a bug: on r3, from its 4th cycle, a sensor manager raises.
+#: Rendezvous with a bug: on r3, from its 4th cycle, a sensor manager raises (and r3 never
+#: finishes: it leaves only by faulting).
 BUGGY_TASK = """
 import rendezvous_task as rt
 from collective.arbiter import Cycle
@@ -154,6 +155,10 @@ class Buggy(rt.Rendezvous):
         robot = super().build(setup, body, arbiter)
         c = robot.cycle
         return TaskRobot(robot.board, Cycle([*c.sensors, Trip(setup.robot)], c.behaviors, c.actuators, c.arbiter))
+
+    def done(self, board):
+        # r3 never finishes, or it could stop cycling (and so raising) before its fourth cycle
+        return None if board.robot == "r3" else super().done(board)
 
 
 TASK = Buggy()
