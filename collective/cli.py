@@ -452,7 +452,7 @@ def _sim(args: argparse.Namespace) -> int:
         print(f"collective: error: {flag} is for the Zenoh transport; --transport local uses no network",
               file=sys.stderr)
         return 2
-    args.listen = _listen_once(args)
+    listen = _listen_once(args)
     if args.body == "brainstem" and transport != "local":
         print("collective: error: --body brainstem runs with --transport local for now", file=sys.stderr)
         return 2
@@ -484,7 +484,7 @@ def _sim(args: argparse.Namespace) -> int:
     else:
         from collective.sim.zenoh_team import ZenohTeam
 
-        team = ZenohTeam(options, args.listen, faults, team=args.team,
+        team = ZenohTeam(options, listen, faults, team=args.team,
                          workdir=_writable_dir(args.logs) if args.logs else None, zenoh_config=args.zenoh_config)
     result = run_sim(team, world.name, args.seed, args.max_steps, args.json, args.png, stop=args.signals.event)
     # A robot process that ended on its own is a failed run, whatever its teammates did.

@@ -166,11 +166,17 @@ TASK = Buggy()
 
 
 @pytest.fixture
-def buggy_on_path(tmp_path, monkeypatch, example_on_path):
-    """The buggy task importable here and in every robot process this test starts."""
-    (tmp_path / "buggy_task.py").write_text(BUGGY_TASK)
+def task_module(tmp_path, monkeypatch, example_on_path):
+    """Writes a task module a test wants, importable here and in every robot process the
+    test starts (the example beside it)."""
     monkeypatch.syspath_prepend(str(tmp_path))
     monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(tmp_path), os.environ["PYTHONPATH"]]))
+    return lambda name, text: (tmp_path / f"{name}.py").write_text(text)
+
+
+@pytest.fixture
+def buggy_on_path(task_module):
+    task_module("buggy_task", BUGGY_TASK)
 
 
 def test_a_task_that_raises_takes_its_robot_out_and_the_rest_finish_locally(buggy_on_path):
@@ -216,10 +222,8 @@ TASK = Strict()
 
 
 @pytest.mark.parametrize("transport", ["local", "zenoh"])
-def test_a_schema_that_refuses_its_own_robots_entries_is_said_at_the_end(transport, tmp_path, monkeypatch,
-                                                                       example_on_path):
-    (tmp_path / "strict_task.py").write_text(STRICT_TASK)
-    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(tmp_path), os.environ["PYTHONPATH"]]))
+def test_a_schema_that_refuses_its_own_robots_entries_is_said_at_the_end(transport, task_module):
+    task_module("strict_task", STRICT_TASK)
     r = collective("sim", "--task", "strict_task:TASK", "--transport", transport, "--world", "hall", "--robots", "2",
                    "--noise", "none", "--max-steps", "60", "--json")
     assert r.returncode == 0, r.stderr[-2000:]
@@ -228,19 +232,18 @@ def test_a_schema_that_refuses_its_own_robots_entries_is_said_at_the_end(transpo
     assert "entries or samples were rejected" in r.stderr and "the task's schema refuses" in r.stderr, r.stderr[-2000:]
 
 
-def test_a_robot_process_that_ends_at_start_says_why_and_the_run_fails(tmp_path, monkeypatch, example_on_path):
+def test_a_robot_process_that_ends_at_start_says_why_and_the_run_fails(task_module):
     # The task imports in the world process but not in a robot's (a dependency it lacks).
-    (tmp_path / "fussy_task.py").write_text(
-        "import os\nif os.environ.get('COLLECTIVE_PARENT_PID'):\n"
-        "    raise ImportError('no module named lidar')\nfrom rendezvous_task import TASK\n")
-    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(tmp_path), os.environ["PYTHONPATH"]]))
+    task_module("fussy_task", "import os\nif os.environ.get('COLLECTIVE_PARENT_PID'):\n"
+                              "    raise ImportError('no module named lidar')\nfrom rendezvous_task import TASK\n")
     r = collective("sim", "--task", "fussy_task:TASK", "--world", "hall", "--robots", "2", "--noise", "none",
                    "--json")
     assert r.returncode == 1, r.stderr[-2000:]
     report = json.loads(r.stdout.splitlines()[-1])
     assert report["done"] == "no_survivors" and set(report["exited"]) == {"r1", "r2"}, report
     assert "no module named lidar" in report["exited"]["r1"], report
-    assert "robot r1 ended: exit 2" in r.stderr and "sim --logs DIR keeps its log" in r.stderr, r.stderr[-2000:]
+    assert "robot r1 ended: exit 2" in r.stderr and "sim --logs DIR keeps the robots' logs" in r.stderr, \
+        r.stderr[-2000:]
 
 
 def test_the_arbiter_and_task_options_reach_every_robot_process(tmp_path):

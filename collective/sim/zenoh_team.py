@@ -415,9 +415,8 @@ class ZenohTeam:
         while time.monotonic() < deadline:
             if unheard and time.monotonic() > unheard and self.team_steps() == 0:
                 unheard = 0.0  # said once
-                where = f"see {self.workdir}" if self._tmp is None else "sim --logs DIR keeps their logs"
                 log.warning("no robot has begun a cycle after %.0f s: can they reach the world on %s? (%s)",
-                            START_WARN, self._where, where)
+                            START_WARN, self._where, self._logs_hint(self.workdir))
             if hold is not None:
                 while not hold.wait(0.05) and not self._stop.is_set():
                     pass
@@ -454,10 +453,14 @@ class ZenohTeam:
         except OSError:
             lines = []
         why = f"exit {code}" + (f": {lines[-1].strip()}" if lines else "")
-        where = f"see {path}" if self._tmp is None else "sim --logs DIR keeps its log"
-        log.error("robot %s ended: %s (%s)", name, why, where)
+        log.error("robot %s ended: %s (%s)", name, why, self._logs_hint(path))
         self.exited[name] = why
         self.dead.add(name)
+
+    def _logs_hint(self, path: Path) -> str:
+        """Where to read the robots' logs: ``path`` when kept, else how to keep them (a
+        temporary folder goes with the run)."""
+        return f"see {path}" if self._tmp is None else "sim --logs DIR keeps the robots' logs"
 
     def _confirmed(self) -> bool:
         """Whether every running robot's own board still says it is done: a task may take its
