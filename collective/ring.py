@@ -33,6 +33,11 @@ SUSPICION_LAPSES = 4
 #: A holder with nothing new to publish keeps the token up to this long before passing
 #: it on, so an idle team does not spin the token as fast as the network allows.
 IDLE_HOLD = 0.005
+#: Each rotation the token comes back with nothing published by anyone, a robot with
+#: nothing new holds it twice as long as the last time, up to this (never less than
+#: the idle hold): a finished team's token slows to a few turns a second instead of
+#: keeping every robot busy, and the first news brings the pace back at the next turn.
+IDLE_HOLD_MAX = 0.05
 #: How long a holder missing entries the token says exist waits for them to arrive
 #: before it asks for them. Entries travel on their owners' keys and the token on its
 #: sender's, so under load the token often overtakes them by a few milliseconds; a
@@ -185,12 +190,16 @@ class Ring:
     def __init__(self, team: str, me: str, order: list[str], hop_timeout: float = HOP_TIMEOUT,
                  loss_timeout: float | None = None, now: float = 0.0, idle_hold: float = IDLE_HOLD,
                  eager: bool = False, digests: Callable[[], dict[str, int]] | None = None,
-                 in_flight: float = 0.0) -> None:
+                 in_flight: float = 0.0, idle_hold_max: float = IDLE_HOLD_MAX) -> None:
         if me not in order:
             raise ValueError(f"{me!r} is not in the ring order {order}")
         self.team, self.me, self.order = team, me, tuple(order)
         self.hop_timeout = hop_timeout
         self.idle_hold = idle_hold
+        self.idle_hold_max = max(idle_hold, idle_hold_max)
+        #: Rotations in a row the token came back with nothing new from anyone (IDLE_HOLD_MAX).
+        self.quiet = 0
+        self._handed_vv: VersionVector | None = None  # the version vector we last passed on
         #: How long to wait for missing entries before fetching them (0: fetch at once).
         self.in_flight = in_flight
         self._digests = digests  # our board's digests, when the caller keeps them
@@ -282,6 +291,7 @@ class Ring:
             return []
         self.holding = message
         self.held_since = now
+        self._came_back(message.vv)
         effects: list[Effect] = [Announce(Taken(self.team, message.epoch, message.seq, self.me))]
         if have is None or own_seq is None:
             self.awaiting = now + self.in_flight
@@ -353,7 +363,7 @@ class Ring:
             if silence >= (self._live_position(now) + 1) * self.loss_timeout:
                 return self._issue(now, have, own_seq, "token lost")
         if self.holding is not None and not self.fetching and \
-                (own_seq > self.published or now - self.held_since >= self.idle_hold):
+                (own_seq > self.published or now - self.held_since >= self.hold):
             # Something new to publish, or held long enough: pass it on. Alone in the
             # ring, this is also how the lone robot keeps taking turns.
             return self._finish_turn(now, have, own_seq)
@@ -374,6 +384,16 @@ class Ring:
                 return True  # we come next (or nobody else may take it)
         return False
 
+    @property
+    def hold(self) -> float:
+        """How long a holder with nothing new keeps the token now (see :data:`IDLE_HOLD_MAX`)."""
+        return min(self.idle_hold * 2 ** min(self.quiet, 32), self.idle_hold_max)
+
+    def _came_back(self, vv: VersionVector) -> None:
+        """The token is ours again, with ``vv``: a quiet rotation if nobody published since
+        we passed it on."""
+        self.quiet = self.quiet + 1 if vv == self._handed_vv else 0
+
     def live(self, now: float) -> int:
         """How many robots the token goes round now: this one, and the live teammates not
         suspected of being gone."""
@@ -387,7 +407,7 @@ class Ring:
                 return now + self.hop_timeout  # the fetch's own answer wakes us first
             if self.awaiting is not None:
                 return self.awaiting
-            return now if own_seq > self.published else self.held_since + self.idle_hold
+            return now if own_seq > self.published else self.held_since + self.hold
         if self.passing is not None:
             return self.passing[2]
         if self.away:
@@ -437,10 +457,14 @@ class Ring:
         """Pass ``token`` (held or bounced back) to the next candidate after its holder."""
         successor = self._successor(token.holder, now)
         if successor is None:
-            # Nobody else to take it: we hold it ourselves.
+            # Nobody else to take it: we hold it ourselves (alone, a turn with nothing
+            # new is a quiet rotation).
+            self._came_back(token.vv)
+            self._handed_vv = token.vv
             self.holding = Token(token.team, token.epoch, token.seq, self.me, token.order, token.vv, token.dg)
             self.last_activity = self.held_since = now
             return []
+        self._handed_vv = token.vv
         nxt = Token(token.team, token.epoch, max(token.seq, self.newest[1]) + 1, successor,
                     token.order, dict(token.vv), dict(token.dg), self.me)
         self.holding = None

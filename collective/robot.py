@@ -202,7 +202,8 @@ class RobotNode:
                 bb.merge(others)
                 # A fresh team starts its ring at once; a restarted robot joins the running one.
                 ring = Ring(c.team, c.robot, c.members, c.hop_timeout, c.loss_timeout, now=time.time(),
-                            idle_hold=c.idle_hold, eager=not own, digests=bb.digests, in_flight=IN_FLIGHT)
+                            idle_hold=c.idle_hold, eager=not own, digests=bb.digests, in_flight=IN_FLIGHT,
+                            idle_hold_max=c.idle_hold_max)
                 with self.lock:
                     self.member = Member(self.keys, c.robot, self.board, ring)
                     for robot in alive:  # heard while waiting: the ring and the board learn it now

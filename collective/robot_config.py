@@ -13,7 +13,7 @@ from collective.arbiter import ARBITERS
 from collective.blackboard import ID_PATTERN
 from collective.body import BodySpec
 from collective.heading import Heading
-from collective.ring import HOP_TIMEOUT, IDLE_HOLD
+from collective.ring import HOP_TIMEOUT, IDLE_HOLD, IDLE_HOLD_MAX
 from collective.tasks import DEFAULT_TASK
 from collective.transport.config import ConfigError, ZenohSettings
 
@@ -44,6 +44,8 @@ class RobotConfig:
     hop_timeout: float = HOP_TIMEOUT
     loss_timeout: float | None = None
     idle_hold: float = IDLE_HOLD
+    #: The longest a holder with nothing new keeps the token once the team has gone quiet.
+    idle_hold_max: float = IDLE_HOLD_MAX
 
     def __post_init__(self) -> None:
         for name in (self.robot, self.team, *self.members):
@@ -59,6 +61,12 @@ class RobotConfig:
             raise ConfigError("a brainstem body needs a serial port (body.port)")
         if self.arbiter not in ARBITERS:
             raise ConfigError(f"arbiter {self.arbiter!r} is not one of {', '.join(ARBITERS)}")
+        # Teammates take a ring that stays silent for the loss timeout for a lost token.
+        limit, name = min((self.hop_timeout, "hop_timeout_ms"), (self.loss_timeout or float("inf"), "loss_timeout_ms"))
+        for key, hold in (("idle_hold_ms", self.idle_hold), ("idle_hold_max_ms", self.idle_hold_max)):
+            if hold >= limit:
+                raise ConfigError(f"[ring].{key} ({hold * 1000:g}) must be under {name} ({limit * 1000:g}): "
+                                  f"a token held that long is taken for lost")
 
 
 def load_robot_config(path: str | Path) -> RobotConfig:
@@ -85,7 +93,7 @@ _KNOWN = {"": {"robot", "arbiter", "team", "start", "zenoh", "body", "calibratio
           "team": {"name", "members", "order"}, "start": {"x", "y", "heading"},
           "body": {"kind", "port", "cell_inches", "sonar_range_ft", "light_range_cells", "sonar_margin_inches",
                    "sonar_margin_fraction"},
-          "ring": {"hop_timeout_ms", "loss_timeout_ms", "idle_hold_ms"}}
+          "ring": {"hop_timeout_ms", "loss_timeout_ms", "idle_hold_ms", "idle_hold_max_ms"}}
 
 
 def _table(t: dict[str, Any], name: str) -> dict[str, Any]:
@@ -149,6 +157,7 @@ def _from_table(t: dict[str, Any]) -> RobotConfig:
         hop_timeout=_number(ring, "[ring]", "hop_timeout_ms", HOP_TIMEOUT * 1000) / 1000,
         loss_timeout=_number(ring, "[ring]", "loss_timeout_ms", 1) / 1000 if "loss_timeout_ms" in ring else None,
         idle_hold=_number(ring, "[ring]", "idle_hold_ms", IDLE_HOLD * 1000, strict=False) / 1000,
+        idle_hold_max=_number(ring, "[ring]", "idle_hold_max_ms", IDLE_HOLD_MAX * 1000, strict=False) / 1000,
     )
 
 
@@ -157,7 +166,8 @@ def robot_toml(c: RobotConfig) -> str:
     :func:`load_robot_config` reads it back to an equal config."""
     x, y, h = c.start
     z = c.zenoh
-    ring: dict[str, Any] = {"hop_timeout_ms": c.hop_timeout * 1000, "idle_hold_ms": c.idle_hold * 1000}
+    ring: dict[str, Any] = {"hop_timeout_ms": c.hop_timeout * 1000, "idle_hold_ms": c.idle_hold * 1000,
+                            "idle_hold_max_ms": c.idle_hold_max * 1000}
     if c.loss_timeout is not None:
         ring["loss_timeout_ms"] = c.loss_timeout * 1000
     zenoh: dict[str, Any] = {"mode": z.mode, "listen": z.listen, "connect": z.connect,

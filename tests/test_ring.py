@@ -5,8 +5,8 @@ from dataclasses import dataclass, field
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-from collective.ring import (Announce, Fetch, Log, PublishOwn, Ring, RingError, SendToken, Taken, Token,
-                             message_from_wire)
+from collective.ring import (IDLE_HOLD, IDLE_HOLD_MAX, Announce, Fetch, Log, PublishOwn, Ring, RingError, SendToken,
+                             Taken, Token, message_from_wire)
 
 HOP = 0.25
 LATENCY = 0.001  # one hop on loopback
@@ -118,6 +118,50 @@ def test_the_token_goes_round_and_everyone_publishes_in_turn():
     assert len(net.holders()) == 1
     hops = net.rings["r1"].stats.hops
     assert hops and max(hops) < HOP
+
+
+def test_a_quiet_team_slows_its_token_and_the_first_news_brings_the_pace_back():
+    net = Net(["r1", "r2", "r3"])
+    kick(net)
+    busy = sum(net.turns().values())
+    net.advance(0.5)
+    busy = sum(net.turns().values()) - busy
+    net.writing = False  # the team is done: nobody has anything new
+    net.advance(2.0)
+    assert all(r.hold == IDLE_HOLD_MAX for r in net.rings.values())
+    quiet = sum(net.turns().values())
+    net.advance(1.0)
+    quiet = sum(net.turns().values()) - quiet
+    # A turn per IDLE_HOLD_MAX and hop at most, against one per write (5 ms) while busy.
+    assert 0 < quiet <= 1 / IDLE_HOLD_MAX + 1 < busy
+    assert len(net.holders()) == 1 and not any("issuing" in line for line in net.logs[1:])
+    # r2 writes: its turn comes within a slow rotation, and the next holders are quick again.
+    net.own_seq["r2"] += 1
+    wrote = net.now
+    for _ in range(1000):
+        if ("r2", net.own_seq["r2"]) in net.published:
+            break
+        net.advance(0.001)
+    assert ("r2", net.own_seq["r2"]) in net.published
+    assert net.now - wrote <= 3 * (IDLE_HOLD_MAX + 2 * 0.001)
+    net.advance(IDLE_HOLD_MAX + 0.01)
+    assert net.rings["r3"].hold == IDLE_HOLD
+
+
+def test_a_lone_robot_with_nothing_new_takes_its_turns_slower_and_slower():
+    ring = Ring("t", "r1", ["r1"], HOP, eager=True)
+    now, turns, waits = 0.0, [], []
+    ring.tick(now, {}, 0)  # issues the first token to itself
+    for _ in range(10):
+        deadline = ring.next_deadline(now, 0)
+        waits.append(round(deadline - now, 6))
+        now = deadline + 1e-9  # a driver sleeps until the deadline, and a little more
+        ring.tick(now, {}, 0)
+        turns.append(ring.stats.turns)
+    assert turns == list(range(1, 11))
+    # (the first turn after the token was issued has no rotation before it to be quiet)
+    assert waits[:4] == [IDLE_HOLD, IDLE_HOLD, 2 * IDLE_HOLD, 4 * IDLE_HOLD] and waits[-1] == IDLE_HOLD_MAX
+    assert ring.next_deadline(now, 1) == now  # something new: its turn at once
 
 
 def test_a_dead_successor_is_skipped_at_once():

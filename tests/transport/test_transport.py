@@ -117,6 +117,10 @@ def test_robot_configs_round_trip_and_errors_name_the_file(tmp_path):
                            ("[body]\nsonar_margin_fraction = 1\n", r"\[body\] sonar margin .* under a whole reading \(1\).*inches = 3, .*fraction = 1$"),
                            ("[start]\nheading = \"up\"\n", "not north, east"),
                            ("[ring]\nhop = 1\n", r"unknown \[ring\] settings: hop"),
+                           ("[ring]\nidle_hold_max_ms = 250\n",
+                            r"\[ring\].idle_hold_max_ms \(250\) must be under hop_timeout_ms \(250\): a token held"),
+                           ("[ring]\nloss_timeout_ms = 20\nidle_hold_ms = 30\n",
+                            r"\[ring\].idle_hold_ms \(30\) must be under loss_timeout_ms \(20\)"),
                            ("[zenoh]\nlease_ms = \"x\"\n", "broken.toml: zenoh lease_ms must be a positive whole number .* got 'x'"),
                            ("[zenoh]\nmulticast_scouting = \"no\"\n", "multicast_scouting must be true or false"),
                            ("[zenoh]\nconnect = \"tcp/127.0.0.1:7447\"\n", "connect must be a list of endpoints")):
