@@ -360,7 +360,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"collective: error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        return 130
+        return signals.code()
     if extra:
         where = f"collective {args.command}"
         hint = ""
@@ -386,7 +386,7 @@ def main(argv: list[str] | None = None) -> int:
         sys.stdout.flush()  # a reader gone away shows here, not as a traceback at exit
         return code
     except KeyboardInterrupt:
-        return 130
+        return signals.code()
     except BrokenPipeError:
         # The reader went away (`collective bench team | head`): what is left to print has
         # nobody to read it. Point stdout at nothing, so the exit's flush cannot fail again.
@@ -469,7 +469,7 @@ def _sim(args: argparse.Namespace) -> int:
         options.solo_steps, how = solo_steps(options, args.signals.event)
         if how == "interrupted":
             print(f"interrupted during the one-robot run, at its step {options.solo_steps}", file=sys.stderr)
-            return 130
+            return args.signals.code()
         print(f"one robot: {how} after {options.solo_steps} steps"
               f"{' (so steps_x_n is an upper bound)' if how == 'max_steps' else ''}", file=sys.stderr)
     if args.body == "brainstem":
@@ -478,7 +478,7 @@ def _sim(args: argparse.Namespace) -> int:
         with brainstem_team(options) as team:
             result = run_sim(team, world.name, args.seed, args.max_steps, args.json, args.png,  # type: ignore[arg-type]
                              stop=args.signals.event)
-        return 130 if result["done"] == "interrupted" else 0
+        return args.signals.code() if result["done"] == "interrupted" else 0
     if transport == "local":
         team = LocalTeam.build(options)
     else:
@@ -488,7 +488,7 @@ def _sim(args: argparse.Namespace) -> int:
                          workdir=_writable_dir(args.logs) if args.logs else None, zenoh_config=args.zenoh_config)
     result = run_sim(team, world.name, args.seed, args.max_steps, args.json, args.png, stop=args.signals.event)
     # A robot process that ended on its own is a failed run, whatever its teammates did.
-    return 130 if result["done"] == "interrupted" else 1 if result.get("exited") else 0
+    return args.signals.code() if result["done"] == "interrupted" else 1 if result.get("exited") else 0
 
 
 def _monitor(args: argparse.Namespace) -> int:

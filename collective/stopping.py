@@ -53,6 +53,11 @@ class Stop:
         finally:
             self._handling = False
 
+    def code(self) -> int:
+        """The exit code of a command the signal interrupted: 128 plus its number, as a
+        shell reports a process the signal ended (130 for Ctrl-C, 143 for SIGTERM)."""
+        return 128 + (self.signum or signal.SIGINT)
+
     def on_stop(self, callback: Callable[[], None]) -> None:
         """Call ``callback`` when a signal comes, from the signal handler: keep it quick and
         thread-safe (set flags, interrupt a body, hand work to a loop)."""

@@ -130,3 +130,21 @@ def test_a_second_signal_inside_the_first_ones_handler_does_not_hang_the_process
     run = subprocess.run([sys.executable, "-c", SECOND_SIGNAL], capture_output=True, text=True, timeout=60,
                          start_new_session=True)
     assert run.returncode == 0 and run.stdout.strip() == "stopping", (run.returncode, run.stdout, run.stderr)
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_an_interrupted_sim_exits_with_128_plus_the_signal_and_says_so(sig):
+    # One robot on a big map: several seconds of work, interrupted well before its end.
+    proc = subprocess.Popen([sys.executable, "-m", "collective", "sim", "--transport", "local", "--world",
+                             "rooms:194:7:1", "--robots", "1", "--noise", "none"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        time.sleep(1.5)
+        os.killpg(proc.pid, sig)
+        out, err = proc.communicate(timeout=BOUND_S * 4)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 128 + sig, (proc.returncode, err[-500:])
+    assert "interrupted" in out + err, (out[-500:], err[-500:])
