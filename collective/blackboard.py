@@ -91,6 +91,47 @@ def _version_hash(e: Entry) -> int:
     return zlib.crc32(f"{e.path}\x00{e.seq}".encode())
 
 
+#: What msgpack carries (README, "Blackboard"): a value made of anything else cannot
+#: reach a teammate over the network, so a put refuses it on every transport.
+_WIRE_SCALARS = (str, float, bytes, type(None))
+#: msgpack's integers: signed 64-bit, or unsigned 64-bit above that.
+_INT_RANGE = (-2 ** 63, 2 ** 64)
+
+
+def check_value(path: str, value: Any) -> None:
+    """Raise :class:`EntryError` unless ``value`` is one msgpack can carry: ``None``,
+    bools, 64-bit integers, floats, strings, bytes, and lists, tuples and maps of them."""
+    problem = _unwirable(value, 0)
+    if problem is not None:
+        raise EntryError(f"{path}: a board value must be None, a bool, int, float, str or bytes, or lists "
+                         f"and maps of them (it travels as msgpack): {problem}")
+
+
+def _unwirable(value: Any, depth: int) -> str | None:
+    """Why msgpack cannot carry ``value`` (``None``: it can)."""
+    if isinstance(value, int):
+        return None if _INT_RANGE[0] <= value < _INT_RANGE[1] else f"{value} is out of 64-bit range"
+    if isinstance(value, _WIRE_SCALARS):
+        return None
+    if depth >= 32:
+        return "nested more than 32 deep"
+    if isinstance(value, (list, tuple)):
+        for v in value:
+            problem = _unwirable(v, depth + 1)
+            if problem is not None:
+                return problem
+        return None
+    if isinstance(value, dict):
+        for k, v in value.items():
+            # A list as a key packs, but comes back unhashable: no map can hold it.
+            problem = "a map key is a list or a map" if isinstance(k, (dict, list, tuple)) \
+                else _unwirable(k, depth + 1) or _unwirable(v, depth + 1)
+            if problem is not None:
+                return problem
+        return None
+    return f"got a {type(value).__name__}"
+
+
 def check_path(path: str) -> None:
     """Raise :class:`EntryError` unless ``path`` is a valid entry path."""
     if not isinstance(path, str) or not PATH_PATTERN.fullmatch(path):
@@ -185,6 +226,7 @@ class Blackboard:
         if path not in self._valid_paths:
             check_path(path)
             self._valid_paths.add(path)
+        check_value(path, value)
         return self._write(path, value, writer, deleted=False)
 
     def update(self, path: str, value: Any, writer: str = "") -> Entry | None:

@@ -76,6 +76,16 @@ def _number(text: str) -> float:
         raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
 
 
+def team_name(text: str) -> str:
+    """``--team``: a name the key space takes (it is the T of ``collective/T/...``)."""
+    from collective.transport.keys import KeySpaceError, check_id
+
+    try:
+        return check_id("team", text)
+    except KeySpaceError as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
+
+
 def _positive(text: str) -> float:
     value = _number(text)
     if not value > 0:
@@ -155,7 +165,7 @@ def _parser(task: Task | None) -> argparse.ArgumentParser:
     sim.add_argument("--zenoh-config", metavar="PATH",
                      help="the world process joins with this zenoh JSON5 (e.g. `collective certs`' "
                           "world/zenoh.json5); robot rN with the sibling rN/zenoh.json5 if there is one")
-    sim.add_argument("--team", default="sim", help="the team's name (default: sim)")
+    sim.add_argument("--team", default="sim", type=team_name, help="the team's name (default: sim)")
     for action, what in (("kill", "SIGKILL"), ("stop", "SIGSTOP (a hung robot)"),
                          ("restart", "SIGKILL and start again")):
         sim.add_argument(f"--{action}", action="append", default=[], metavar="R@STEP",
@@ -192,7 +202,7 @@ def _parser(task: Task | None) -> argparse.ArgumentParser:
     world.add_argument("--seed", type=int, default=1, help="random seed of placement and noise (default: 1)")
     world.add_argument("--noise", choices=sorted(NOISE), default="realistic",
                        help="sensor and motion noise (default: realistic)")
-    world.add_argument("--team", default="sim", help="the team whose bodies these are (default: sim)")
+    world.add_argument("--team", default="sim", type=team_name, help="the team whose bodies these are (default: sim)")
     world.add_argument("--listen", metavar="ENDPOINT",
                        help=f"where robots and monitors reach the world (default: {DEFAULT_LISTEN})")
     world.add_argument("--zenoh-config", metavar="PATH",
@@ -216,7 +226,7 @@ def _parser(task: Task | None) -> argparse.ArgumentParser:
     watch = sub.add_parser("watch", help="a live terminal view of a team",
                            description="Live view of a team: its merged map, poses, the token, each "
                                        "robot's last winner and attention, who is alive.")
-    watch.add_argument("--team", default="sim", help="the team to watch (default: sim)")
+    watch.add_argument("--team", default="sim", type=team_name, help="the team to watch (default: sim)")
     watch.add_argument("--rate", type=_positive, default=4.0, help="redraws per second, above 0 (default 4)")
     watch.add_argument("--seconds", type=_positive, help="stop after this long (default: until Ctrl-C)")
     watch.add_argument("--png", metavar="OUT", help="on leaving, write a picture of the map as it was then")
@@ -225,7 +235,7 @@ def _parser(task: Task | None) -> argparse.ArgumentParser:
     record = sub.add_parser("record", help="record every sample of a team to a file",
                             description="Record every sample of a team's key space, with its time, until "
                                         "interrupted; `collective map` and `replay` read the file.")
-    record.add_argument("--team", default="sim", help="the team to record (default: sim)")
+    record.add_argument("--team", default="sim", type=team_name, help="the team to record (default: sim)")
     record.add_argument("--out", required=True, metavar="FILE", help="the recording to write")
     record.add_argument("--seconds", type=_positive, help="stop after this long (default: until Ctrl-C)")
     connection(record)
@@ -476,19 +486,23 @@ def _sim(args: argparse.Namespace) -> int:
         from collective.drivers.brainstem.bodies import brainstem_team
 
         with brainstem_team(options) as team:
+            args.signals.on_stop(team.interrupt_stuck)
             result = run_sim(team, world.name, args.seed, args.max_steps, args.json, args.png,  # type: ignore[arg-type]
                              stop=args.signals.event)
         return args.signals.code() if result["done"] == "interrupted" else 0
     if transport == "local":
         team = LocalTeam.build(options)
+        args.signals.on_stop(team.interrupt_stuck)
     else:
         from collective.sim.zenoh_team import ZenohTeam
 
         team = ZenohTeam(options, listen, faults, team=args.team,
                          workdir=_writable_dir(args.logs) if args.logs else None, zenoh_config=args.zenoh_config)
     result = run_sim(team, world.name, args.seed, args.max_steps, args.json, args.png, stop=args.signals.event)
-    # A robot process that ended on its own is a failed run, whatever its teammates did.
-    return args.signals.code() if result["done"] == "interrupted" else 1 if result.get("exited") else 0
+    # A robot process that ended on its own is a failed run, whatever its teammates did;
+    # so is a team with nobody left to finish.
+    failed = result.get("exited") or result["done"] == "no_survivors"
+    return args.signals.code() if result["done"] == "interrupted" else 1 if failed else 0
 
 
 def _monitor(args: argparse.Namespace) -> int:

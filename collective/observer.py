@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from collective.blackboard import Blackboard, Entry
+from collective.display import Display
 from collective.grid import UNKNOWN
 from collective.heading import Heading
 from collective.member import Heard, HeardAlive, HeardEntry, HeardOther, HeardRing, Intake
@@ -61,6 +62,7 @@ class TeamObserver:
 
             task = load_task(DEFAULT_TASK)
         self.task = task
+        self.display = Display(task)
         self.keys = TeamKeys(team)
         self.members = list(members or [])
         self.intake = Intake(self.keys, members)
@@ -142,7 +144,7 @@ class TeamObserver:
         return TeamView.of(members, self.board.snapshot(), world, starts or [])
 
     def drawing(self) -> Drawing:
-        return self.task.draw(self.view())
+        return self.display.draw(self.view())
 
     def extent(self, drawing: Drawing) -> tuple[int, int, int, int]:
         """(x0, y0, width, height) of everything known, with a one-cell margin."""

@@ -83,6 +83,9 @@ def test_flags_that_cannot_work_together_or_a_picture_not_named_png_are_refused_
         (("sim", "--zenoh-config", str(tmp_path / "z.json5"), "--listen", "tcp/127.0.0.1:7"), "give one"),
         (("sim", "--transport", "local", "--listen", "tcp/127.0.0.1:7"), "--listen is for the Zenoh transport"),
         (("sim", "--transport", "local", "--zenoh-config", "z.json5"), "--zenoh-config is for the Zenoh"),
+        (("sim", "--team", "Lab"), "argument --team: team 'Lab' must match"),
+        (("watch", "--team", "a/b"), "argument --team: team 'a/b' must match"),
+        (("foxglove", "--team", ""), "argument --team: team '' must match"),
     ]
     for args, said in cases:
         run = collective(*args)

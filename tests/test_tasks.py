@@ -8,9 +8,12 @@ installed. Robot processes are real ``collective run`` processes over Zenoh on l
 from __future__ import annotations
 
 import json
+import logging
 import os
+import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -298,3 +301,124 @@ def test_a_robot_toml_names_its_task_and_options_and_a_bad_one_is_a_one_line_err
         bad.write_text(base + extra)
         run = collective("run", "--config", str(bad), timeout=60)
         assert run.returncode == 2 and run.stderr.count("\n") == 1 and message in run.stderr, run.stderr
+
+
+#: Rendezvous whose display hooks misbehave: its figures take the report's own keys and
+#: one JSON cannot carry, and its drawing's marks are no cells.
+SHOWY_TASK = """
+from collective.task import Drawing
+from rendezvous_task import Rendezvous
+
+
+class Showy(Rendezvous):
+    name = "showy"
+
+    def figures(self, view):
+        return {**super().figures(view), "done": "hacked", "steps": -1, "odd": {1, 2}}
+
+    def draw(self, view):
+        return Drawing(marks={"meeting cell": None})
+
+
+TASK = Showy()
+"""
+
+
+@pytest.mark.parametrize("transport", ["local", "zenoh"])
+def test_a_task_whose_figures_and_drawing_are_wrong_still_runs_and_reports(transport, task_module):
+    task_module("showy_task", SHOWY_TASK)
+    r = collective("sim", "--task", "showy_task:TASK", "--transport", transport, "--world", "hall", "--robots", "2",
+                   "--noise", "none", "--json")
+    assert r.returncode == 0, r.stderr[-2000:]
+    report = json.loads(r.stdout.splitlines()[-1])
+    assert report["done"] == "met" and report["steps"] > 0 and "odd" not in report, report
+    assert report["arrived"] == 2 and report["agreed"] is True, report  # the task's good figures stay
+    assert r.stderr.count("'done' is the report's own key") == 1, r.stderr[-2000:]
+    assert "figure 'odd' cannot go in a JSON report" in r.stderr and "its draw() failed" in r.stderr
+
+
+#: Rendezvous whose r3, from its 4th cycle, writes a value msgpack cannot carry (a set).
+SET_TASK = BUGGY_TASK.replace('raise ValueError("trip wire")', 'board.blackboard.put("odd", {1, 2}, "trip")')
+
+
+@pytest.mark.parametrize("transport", ["local", "zenoh"])
+def test_a_value_the_network_cannot_carry_is_refused_where_it_is_put(transport, task_module):
+    task_module("set_task", SET_TASK)
+    r = collective("sim", "--task", "set_task:TASK", "--transport", transport, "--world", "hall", "--robots", "3",
+                   "--noise", "none", "--json")
+    assert r.returncode == 0, r.stderr[-2000:]
+    report = json.loads(r.stdout.splitlines()[-1])
+    assert report["done"] == "met" and report["survivors"] == ["r1", "r2"], report
+    assert report["faulted"]["r3"].startswith("EntryError: odd: a board value must be"), report
+    assert report["faulted"]["r3"].endswith("got a set") and "exited" not in report, report
+
+
+#: Rendezvous whose r2 blocks for ever in its second cycle.
+HANG_TASK = """
+import time
+
+from rendezvous_task import Rendezvous
+
+
+class Hang(Rendezvous):
+    name = "hang"
+
+    def build(self, setup, body, arbiter):
+        robot = super().build(setup, body, arbiter)
+        if setup.robot == "r2":
+            run, cycles = robot.cycle.run, []
+
+            def stuck(board):
+                cycles.append(1)
+                if len(cycles) > 1:
+                    time.sleep(10 ** 6)
+                run(board)
+
+            robot.cycle.run = stuck
+        return robot
+
+
+TASK = Hang()
+"""
+
+
+def test_a_stop_signal_interrupts_a_local_cycle_that_never_returns(task_module):
+    from collective.sim.team import STUCK_AFTER
+
+    task_module("hang_task", HANG_TASK)
+    proc = subprocess.Popen([sys.executable, "-m", "collective", "sim", "--task", "hang_task:TASK", "--transport",
+                             "local", "--world", "office", "--noise", "none"], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        time.sleep(STUCK_AFTER + 1.5)
+        os.killpg(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 130, err[-2000:]
+    assert "r2's cycle has run for" in err and "interrupting it" in err, err[-2000:]
+
+
+def test_the_world_says_which_robot_has_stopped_cycling_without_being_done(task_module, monkeypatch, caplog):
+    import collective.sim.zenoh_team as zt
+
+    task_module("hang_task", HANG_TASK)
+    monkeypatch.setattr(zt, "START_WARN", 2.0)
+    team = ZenohTeam(SimOptions(load_world("office"), 2, 1, "none", max_steps=10 ** 6, task="hang_task:TASK"),
+                     free_endpoint())
+    stop = threading.Event()
+    runner = threading.Thread(target=team.run, kwargs={"stop": stop}, daemon=True)
+    with caplog.at_level(logging.WARNING, logger="collective.sim.zenoh_team"):
+        runner.start()
+        try:
+            for _ in range(300):  # bounded: 30 s
+                if "r2 has begun no cycle" in caplog.text:
+                    break
+                time.sleep(0.1)
+        finally:
+            stop.set()
+            runner.join(60)
+    said = [r.getMessage() for r in caplog.records if "has begun no cycle" in r.getMessage()]
+    assert len(said) == 1 and said[0].startswith("r2 has begun no cycle for ") and "not done" in said[0], said

@@ -265,10 +265,10 @@ class TeamChannels:
     def _redraw(self, t: float) -> list[Out]:
         o = self.observer
         view = o.view()
-        team = o.task.draw(view)
+        team = o.display.draw(view)
         x0, y0, w, h = o.extent(team)
         cells = team.window(x0, y0, w, h)
-        own = {r: o.task.draw(TeamView(view.members, {r: view.entries.get(r, [])})).window(x0, y0, w, h)
+        own = {r: o.display.draw(TeamView(view.members, {r: view.entries.get(r, [])})).window(x0, y0, w, h)
                for r in sorted(o.robots)}
         self._team_cells = int((cells != UNKNOWN).sum())
         self._cells = {r: int((c != UNKNOWN).sum()) for r, c in own.items()}

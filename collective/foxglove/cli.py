@@ -10,7 +10,7 @@ from typing import Callable
 
 def register(sub: argparse._SubParsersAction, connection: Callable[[argparse.ArgumentParser], None]) -> None:
     """Add the commands; ``connection`` adds ``--connect``/``--zenoh-config`` as watch has them."""
-    from collective.cli import _positive
+    from collective.cli import _positive, team_name
 
     export = sub.add_parser("export", help="convert a recording to MCAP (Foxglove, rosbag2's format)",
                             description="Write a .rec recording as MCAP: every sample, the team map as "
@@ -22,7 +22,7 @@ def register(sub: argparse._SubParsersAction, connection: Callable[[argparse.Arg
     bridge = sub.add_parser("foxglove", help="serve a live team to the Foxglove app (WebSocket)",
                             description="Watch a team read-only, as watch does, and serve the channels a "
                                         "recording holds over Foxglove's WebSocket protocol.")
-    bridge.add_argument("--team", default="sim", help="the team to bridge (default: sim)")
+    bridge.add_argument("--team", default="sim", type=team_name, help="the team to bridge (default: sim)")
     bridge.add_argument("--host", default="127.0.0.1",
                         help="where the WebSocket server listens (default 127.0.0.1; 0.0.0.0 for a LAN)")
     bridge.add_argument("--port", type=int, default=8765, help="its port (default 8765; 0: any free one)")

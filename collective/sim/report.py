@@ -200,6 +200,15 @@ def steps_x_n(team_steps: int, robots: int, solo_steps: int) -> float:
     return round(team_steps * robots / max(solo_steps, 1), 4)
 
 
+#: What every report has; the rest (the timeline's figures and the task's) are shown on
+#: the summary line.
+RUN_KEYS = frozenset({"world", "task", "robots", "seed", "done", "steps", "robot_steps", "ring", "wall_s",
+                      "transport", "faults", "survivors", "faulted", "exited", "rejected", "faults_not_done",
+                      "lost_entries", "coverage_live"})
+#: Keys a task's figures may not take: the run's own and the timeline's.
+RESERVED_KEYS = RUN_KEYS | {"t90", "travel_overlap", "straggler", "steps_x_n"}
+
+
 def build_report(world: World, seed: int, starts: list[Pose], robot_steps: list[int], done: str,
                  rotations: int, hops: list[float], wall_s: float, task: str,
                  figures: dict[str, object], timeline: Timeline | None = None,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import sys
 import threading
@@ -11,6 +12,7 @@ from pathlib import Path
 from typing import Callable, Protocol, TextIO
 
 from collective.render import MapPicture, to_png, to_text
+from collective.sim.report import RUN_KEYS
 
 
 class SimTeam(Protocol):
@@ -50,7 +52,7 @@ def run_sim(team: SimTeam, world_name: str, seed: int, max_steps: int, as_json: 
         line = f"step {t.team_steps():5d}  {t.progress_line()}".rstrip()
         if live:
             # Home the cursor and overwrite in place: no clear, so no flicker.
-            screen = shutil.get_terminal_size()
+            screen = _screen(err)
             drawing = to_text(t.picture(), (screen.columns, screen.lines - 2)).replace("\n", "\x1b[K\n")
             err.write(f"\x1b[H{drawing}\x1b[K\n{line}\x1b[K\n\x1b[J")
         else:
@@ -67,7 +69,7 @@ def run_sim(team: SimTeam, world_name: str, seed: int, max_steps: int, as_json: 
         err.write(f"{line}{', ' + team.progress_line().strip() if team.progress_line().strip() else ''}\n")
         return result
     figures = ", ".join(f"{k} {_figure(v, k not in _RATIOS)}" for k, v in result.items()
-                        if k not in _RUN_KEYS and isinstance(v, (int, float)) and not isinstance(v, bool))
+                        if k not in RUN_KEYS and isinstance(v, (int, float)) and not isinstance(v, bool))
     drawing = team.picture(f"{world_name}: {result['task']}, {_count(result['robots'], 'robot')}, seed {seed}")
     out.write(to_text(drawing) + "\n")
     out.write(f"{result['world']}: {_count(result['robots'], 'robot')}, {result['done']} after "
@@ -92,13 +94,16 @@ def run_sim(team: SimTeam, world_name: str, seed: int, max_steps: int, as_json: 
     return result
 
 
-#: What every report has; the rest are the task's figures, shown on the summary line.
-_RUN_KEYS = {"world", "task", "robots", "seed", "done", "steps", "robot_steps", "ring", "wall_s", "transport",
-             "faults", "survivors", "faulted", "exited", "rejected", "faults_not_done", "lost_entries", "coverage_live"}
-
-
 #: Figures that are ratios, not shares: shown as numbers even between 0 and 1.
 _RATIOS = {"steps_x_n"}
+
+
+def _screen(err: TextIO) -> os.terminal_size:
+    """The size of the terminal ``err`` draws on (stdout may be a file meanwhile)."""
+    try:
+        return os.get_terminal_size(err.fileno())
+    except (AttributeError, OSError, ValueError):  # no descriptor of its own (a test's stream)
+        return shutil.get_terminal_size()
 
 
 def _figure(v: float, share: bool = True) -> str:

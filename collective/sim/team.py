@@ -19,13 +19,17 @@ from collective.heading import Heading
 from collective.render import MapPicture
 from collective.sim.body import team_bodies
 from collective.sim.models import NOISE
-from collective.sim.report import Timeline, build_report, picture
+from collective.display import Display
+from collective.sim.report import RESERVED_KEYS, Timeline, build_report, picture
 from collective.sim.world import World
 from collective.teamcopy import Shared
 from collective.task import RobotSetup, Task, TeamView
-from collective.tasks import DEFAULT_TASK, load_task
+from collective.tasks import DEFAULT_TASK, TaskError, load_task
 
 log = logging.getLogger(__name__)
+#: A cycle running this long (seconds) is stuck: a stop signal interrupts it (a simulated
+#: robot's cycle takes well under a millisecond, an emulated BrainStem's a second or so).
+STUCK_AFTER = 5.0
 
 
 @dataclass
@@ -78,7 +82,11 @@ def build_robot(task: Task, options: dict[str, object], arbiter: str, name: str,
     """One robot of ``task`` over ``body``; ``shared``: what it shares with the other robots
     of the process."""
     setup = RobotSetup(name, members, start, spec, dict(options), clock, shared=shared)
-    built = task.build(setup, body, ARBITERS[arbiter]())
+    try:
+        built = task.build(setup, body, ARBITERS[arbiter]())
+    except Exception as err:  # the task's code: its author wants the traceback, the user one line
+        log.error("%s: the task's build() failed", name, exc_info=err)
+        raise TaskError(f"task {task.name}: build() failed for {name}: {type(err).__name__}: {err}") from None
     return SimRobot(name, built.board, built.cycle, body)
 
 
@@ -104,6 +112,21 @@ class LocalTeam:
     shared: Shared = field(default_factory=Shared)
     #: Teammates' entries the boards refused (their schema's checker said no), and the latest why.
     rejected: tuple[int, str] = (0, "")
+
+    def __post_init__(self) -> None:
+        self.display = Display(self.task, RESERVED_KEYS)
+        self._cycle: tuple[str, float] | None = None  # the robot whose cycle runs, since when
+
+    def interrupt_stuck(self) -> None:
+        """Called from a signal handler: a robot's cycle that has run for :data:`STUCK_AFTER`
+        never comes back to see the stop at the end of its step (a behavior or body call
+        that never returns), so it is interrupted where it is, and the run ends without
+        its report."""
+        cycle = self._cycle
+        if cycle is not None and time.monotonic() - cycle[1] >= STUCK_AFTER:
+            log.warning("%s's cycle has run for %.0f s: interrupting it (a behavior or body call that never "
+                        "returns?)", cycle[0], time.monotonic() - cycle[1])
+            raise KeyboardInterrupt
 
     @classmethod
     def build(cls, options: SimOptions, clock: Callable[[], float] = time.time,
@@ -176,7 +199,11 @@ class LocalTeam:
                 if robot.done and not self._resumed(robot):
                     continue
                 active = True
-                robot.cycle.run(robot.board)
+                self._cycle = (robot.name, time.monotonic())
+                try:
+                    robot.cycle.run(robot.board)
+                finally:
+                    self._cycle = None
                 robot.board.publish()
                 reason = self.task.done(robot.board)
             except Exception as err:  # a bug in the task: that robot is out, the rest go on
@@ -257,16 +284,16 @@ class LocalTeam:
         return max((r.steps for r in self.robots), default=0)
 
     def progress_line(self) -> str:
-        return self.task.progress(self.view())
+        return self.display.progress(self.view())
 
     def picture(self, title: str = "") -> MapPicture:
         poses = {r.name: r.board.pose for r in self.robots}
-        return picture(self.options.world, self.task.draw(self.view()), poses, self.paths, title)
+        return picture(self.options.world, self.display.draw(self.view()), poses, self.paths, title)
 
     def report(self, done: str, wall_s: float) -> dict[str, object]:
         result = build_report(self.options.world, self.options.seed, self.starts, [r.steps for r in self.robots],
                               done, self.rotations, self.hop_seconds, wall_s, self.task.name,
-                              self.task.figures(self.view()), self.timeline, self.options.solo_steps)
+                              self.display.figures(self.view()), self.timeline, self.options.solo_steps)
         result.update(transport="local", faults=[], survivors=self.running())
         if faulted := {r.name: r.fault for r in self.robots if r.fault is not None}:
             result["faulted"] = faulted

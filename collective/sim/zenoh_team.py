@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from collective.blackboard import Blackboard, Entry
+from collective.display import Display
 from collective.heading import Heading
 from collective.member import HeardEntry, HeardRing, Intake
 from collective.observer import TeamObserver
@@ -33,7 +34,7 @@ from collective.render import MapPicture
 from collective.ring import IDLE_HOLD, Taken, Token
 from collective.robot_config import PARENT_ENV, RobotConfig, robot_toml
 from collective.sim.models import NOISE
-from collective.sim.report import Timeline, build_report, picture
+from collective.sim.report import RESERVED_KEYS, Timeline, build_report, picture
 from collective.sim.service import WorldService
 from collective.sim.team import SimOptions
 from collective.sim.world import World
@@ -47,7 +48,10 @@ log = logging.getLogger(__name__)
 FAULTS = ("kill", "stop", "restart")
 #: Wall-clock guard for a whole run, on top of --max-steps.
 RUN_TIMEOUT = 600.0
-#: How long the robots get to begin before the world says it has heard from none.
+#: How long the robots get to begin before the world says it has heard from none; and
+#: how long a robot that is not done may go without beginning a cycle before the world
+#: says so (its liveliness stays, so its teammates do not skip it: a behavior or a body
+#: call that never returns).
 START_WARN = 15.0
 #: How long robot processes get to stop on SIGTERM before they are killed (they take well
 #: under a second; the world must exit within 2 s of its own SIGTERM).
@@ -158,6 +162,7 @@ class ZenohTeam:
         # team with access control, each process under its own identity.
         self.zenoh_config = zenoh_config
         self.task, self.task_values = options.load()
+        self.display = Display(self.task, RESERVED_KEYS)
         self.idle_hold = idle_hold
         self._before_robots = before_robots  # e.g. a recorder that must not miss the start
         self.keys = TeamKeys(team)
@@ -193,6 +198,9 @@ class ZenohTeam:
         #: in their own processes cycle at their own pace, so the timeline counts when a
         #: robot moved on this one clock (a straggler is late on it, not merely slower).
         self._sensed_at = {name: 0 for name in self.names}
+        #: When each robot last began a cycle (monotonic), and those said to be stalled.
+        self._cycled_at: dict[str, float] = {}
+        self._stalled: set[str] = set()
 
     # -- processes ----------------------------------------------------------------------
     def _config(self, name: str) -> Path:
@@ -231,6 +239,8 @@ class ZenohTeam:
     def _on_cycle(self, robot: str, step: int) -> None:
         """Called by the world before it answers ``robot``'s ``step``-th sensing: the
         robot's previous cycle, motions and all, is over."""
+        self._cycled_at[robot] = time.monotonic()
+        self._stalled.discard(robot)
         now = self.team_steps()
         self._stand(robot, step - 1, now)
         self._sensed_at[robot] = now
@@ -436,6 +446,7 @@ class ZenohTeam:
                 return self.task.team_done([reasons[n] for n in running])
             if not running:
                 return "no_survivors"  # every robot died or hung: nobody is left to finish
+            self._say_stalled(running, reasons)
             if max(world.cycles.values()) >= self.options.max_steps:
                 return "max_steps"
             for name, proc in list(self.procs.items()):
@@ -443,6 +454,17 @@ class ZenohTeam:
                         not any(f["robot"] == name for f in self.fault_log):
                     self._exited(name, proc.returncode)
         return "max_steps"
+
+    def _say_stalled(self, running: list[str], done: dict[str, str]) -> None:
+        """Say once of each robot still working that has begun no cycle for START_WARN."""
+        now = time.monotonic()
+        for name in running:
+            since = self._cycled_at.get(name)
+            if since is not None and name not in done and name not in self._stalled and now - since > START_WARN:
+                self._stalled.add(name)
+                log.warning("%s has begun no cycle for %.0f s and is not done: a behavior or body call that "
+                            "never returns? Its teammates still count it alive. (%s)", name, now - since,
+                            self._logs_hint(self.workdir))
 
     def _exited(self, name: str, code: int) -> None:
         """A robot process ended on its own: say why (its log's last line, read now: the log
@@ -545,7 +567,7 @@ class ZenohTeam:
         return max(self.world.cycles.values(), default=0)
 
     def progress_line(self) -> str:
-        return self.task.progress(self.view())
+        return self.display.progress(self.view())
 
     def _live_view(self) -> TeamView | None:
         """The team with dead, hung and faulted robots' bodies as walls, started from the survivors."""
@@ -568,7 +590,7 @@ class ZenohTeam:
             views = {n: v for n, v in self.watcher.robots.items() if n in self.names}
             poses = {n: v.pose for n, v in views.items() if v.pose is not None}
             paths = {n: v.route() for n, v in views.items()}
-        return picture(self.options.world, self.task.draw(view), poses, paths, title)
+        return picture(self.options.world, self.display.draw(view), poses, paths, title)
 
     def _close_timeline(self) -> None:
         """Every robot's last cycle, and the tiles only the final collection brought (a
@@ -598,7 +620,7 @@ class ZenohTeam:
         steps = [self._whole_cycles(n) for n in self.names]
         self._close_timeline()
         result = build_report(self.options.world, self.options.seed, self.starts, steps, done, self.rotations,
-                              self.ring.hops, wall_s, self.task.name, self.task.figures(self.view()),
+                              self.ring.hops, wall_s, self.task.name, self.display.figures(self.view()),
                               self.timeline, self.options.solo_steps)
         result["transport"] = "zenoh"
         result["faults"] = list(self.fault_log)
@@ -616,7 +638,7 @@ class ZenohTeam:
             result["lost_entries"] = len(self.lost())
         if self.fault_log or faulted:
             live = self._live_view()
-            figures = self.task.figures(live) if live is not None else {}
+            figures = self.display.figures(live) if live is not None else {}
             if "coverage" in figures:
                 result["coverage_live"] = figures["coverage"]
         return result
