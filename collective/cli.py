@@ -344,6 +344,8 @@ def _dispatch(args: argparse.Namespace) -> int:
             return run_robot(config, args.signals)
         except OptionError as err:  # the task's options come from the file's [task] table
             raise OptionError(f"{args.config}: [task] {err}") from None
+        except TaskError as err:  # so does its name, unless --task gave it
+            raise TaskError(err if args.task else f"{args.config}: [task] {err}") from None
         except BodyError as err:
             if config.body == "brainstem":
                 hint = f"is the BrainStem on {config.port} powered and cabled, at the [calibration] baud rate?"
@@ -566,6 +568,8 @@ def _writable_dir(path: str) -> str:
 def _existing(path: str) -> Path:
     from collective.recording import RecordingError
 
+    if Path(path).is_dir():
+        raise RecordingError(f"{path}: a folder, not a recording")
     if not Path(path).is_file():
         raise RecordingError(f"{path}: no such recording")
     return Path(path)

@@ -112,7 +112,8 @@ class TeamObserver:
         """Entries from anywhere (samples, or the team's queryables): keep the newest of each."""
         result = self.board.merge(entries)
         for e, why in result.rejected:
-            self.intake.reject(f"{e.owner}/{e.path}: {why}")
+            # A schema's reason names the entry; the merge's own ("claims to be ...") does not.
+            self.intake.reject(why if why.startswith(f"{e.owner}/{e.path}:") else f"{e.owner}/{e.path}: {why}")
         for e in result.accepted:
             self._note(e)
 

@@ -95,7 +95,10 @@ def read(path: str | Path) -> tuple[Header, Iterator[Record]]:
     unpacker = msgpack.Unpacker(f, raw=False, strict_map_key=False, max_buffer_size=16 * 1024 * 1024)
     try:
         head = next(unpacker)
-    except (StopIteration, ValueError, msgpack.UnpackException) as err:
+    except StopIteration:
+        f.close()
+        raise RecordingError(f"{path}: empty, not a recording (a record that never started?)") from None
+    except (ValueError, msgpack.UnpackException) as err:
         f.close()
         raise RecordingError(f"{path}: not a collective recording ({type(err).__name__})") from None
     if not isinstance(head, dict) or head.get("format") != FORMAT:

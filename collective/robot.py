@@ -238,6 +238,10 @@ class RobotNode:
         m = self.member
         if m is None:
             return
+        # Said where the start was said: a world that sees the process end quotes its last line.
+        state = "done" if self.board is not None and self.board.finished else "working"
+        print(f"{self.config.robot}: stopped ({state}) after {self.counters.cycles} cycles in "
+              f"{time.monotonic() - self.started:.1f} s", flush=True)
         st = m.ring.stats
         log.info("%s: %d cycles in %.1f s, %d turns, %d hops sent, %d skipped, %d tokens issued, %d dropped, "
                  "%d rejected, %d forged, %d samples dropped, %d bytes published", self.config.robot,

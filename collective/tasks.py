@@ -80,6 +80,9 @@ def _imported(name: str, load: Callable[[], Any]) -> Any:
         return load()
     except ImportError:
         raise
+    except SyntaxError as err:  # the module's text itself: it says where (its message has no place)
+        raise TaskError(f"task {name!r}: its module failed as it was imported: {type(err).__name__}: {err.msg} "
+                        f"({err.filename}:{err.lineno})") from None
     except Exception as err:
         # Where in the task's own code: the first frame past this module's and importlib's.
         frames = traceback.extract_tb(err.__traceback__)

@@ -149,6 +149,11 @@ def test_a_file_that_is_not_a_recording_is_a_clear_error(tmp_path):
         run = collective(*args)
         assert run.returncode == 2 and run.stderr.count("\n") == 1, run.stderr
         assert "not a collective recording" in run.stderr or "no such recording" in run.stderr
+    empty = tmp_path / "empty.rec"
+    empty.write_bytes(b"")
+    for args, said in ((("replay", str(empty)), "empty, not a recording"), (("map", str(tmp_path)), "a folder, not")):
+        run = collective(*args)
+        assert run.returncode == 2 and run.stderr.count("\n") == 1 and said in run.stderr, run.stderr
 
 
 def test_a_recorder_that_joins_late_starts_from_what_the_team_holds(tmp_path):

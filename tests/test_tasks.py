@@ -67,6 +67,10 @@ def test_a_task_module_whose_own_code_fails_on_import_says_where(tmp_path, monke
         load_task("typo_task:TASK")
     assert "its module failed as it was imported: AttributeError" in str(said.value), said.value
     assert f"({tmp_path / 'typo_task.py'}:3)" in str(said.value), said.value
+    (tmp_path / "garbled_task.py").write_text("TASK = 1\ndef (:\n")
+    with pytest.raises(TaskError) as said:
+        load_task("garbled_task:TASK")
+    assert str(said.value).endswith(f"SyntaxError: invalid syntax ({tmp_path / 'garbled_task.py'}:2)"), said.value
 
 
 def test_an_option_a_task_does_not_declare_is_refused_naming_its_options():
@@ -203,6 +207,10 @@ def test_a_task_that_raises_over_zenoh_faults_its_robot_and_the_rest_finish(bugg
     log = (tmp_path / "r3.log").read_text()
     assert log.count("Traceback") == 1, log[-3000:]  # once, not at every retry
     assert "task failure 3 in a row" in log and "task faulted, leaving the ring" in log, log[-3000:]
+    # Stopped at the end, each robot says so last, done or not (what a world quotes of a robot that ended).
+    for name, state in (("r1", "done"), ("r3", "working")):
+        last = (tmp_path / f"{name}.log").read_text().strip().splitlines()[-1]
+        assert last.startswith(f"{name}: stopped ({state}) after ") and last.endswith(" s"), last
 
 
 #: Rendezvous whose schema refuses what its own robots write on ``arrived``.

@@ -106,7 +106,9 @@ class ZenohSettings:
 def _zenoh_said(text: str) -> str:
     """Zenoh's complaint about a config file, on one line: ``:line:col: what`` from its
     parser's multi-line picture, without the Rust source location it ends with."""
-    place = re.search(r"-->\s*(\d+):(\d+)", text)
+    place = re.search(r"-->\s*(\d+):(\d+)", text) or re.search(r"Location \{ line: (\d+), column: (\d+) \}", text)
     said = [line.strip()[2:] for line in text.splitlines() if line.strip().startswith("= ")]
     what = re.sub(r"\s+at \S+\.rs:\d+\.?$", "", said[0] if said else text.strip().splitlines()[0])
+    if 'msg: "' in what:  # a serde error in Rust's debug form: its message only
+        what = what.split('msg: "', 1)[1].rsplit('"', 1)[0]
     return f":{place[1]}:{place[2]}: {what}" if place else f": {what}"

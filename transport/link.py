@@ -69,8 +69,10 @@ def open_session(settings: ZenohSettings) -> Iterator[zenoh.Session]:
     try:
         session = zenoh.open(settings.to_config())
     except zenoh.ZError as err:
-        raise TransportError(f"zenoh could not start (check --listen/--connect and the config): "
-                             f"{zenoh_message(str(err))}") from None
+        said = zenoh_message(str(err))
+        if "create a new" in said and "listener" in said:
+            said += " (is that port taken, by another sim, world or router? --listen picks another)"
+        raise TransportError(f"zenoh could not start (check --listen/--connect and the config): {said}") from None
     try:
         yield session
     finally:

@@ -173,8 +173,7 @@ class LocalTeam:
         refused = others[0].board.blackboard.refused(pub.delta)
         checked = not refused
         if refused:  # every board runs the same task: what one refuses, all do
-            e, why = refused[-1]
-            self.rejected = (self.rejected[0] + len(refused), f"{e.owner}/{e.path}: {why}")
+            self.rejected = (self.rejected[0] + len(refused), refused[-1][1])  # the reason names the entry
         t0 = time.perf_counter()
         copy = self.shared.team
         if copy is not None:

@@ -68,6 +68,10 @@ def test_zenoh_settings_make_a_config_or_pass_a_file_through(tmp_path):
         ZenohSettings(config_file=str(broken)).to_config()
     assert str(said.value).startswith(f"{broken}:1:40: ") and "\n" not in str(said.value), said.value
     assert ".rs:" not in str(said.value)  # zenoh's own source location is no help to a user
+    broken.write_text('{ mode: "banana" }')
+    with pytest.raises(ConfigError) as said:  # Rust's debug form of the error is no help either
+        ZenohSettings(config_file=str(broken)).to_config()
+    assert str(said.value) == f"{broken}:1:9: unknown variant `banana`, expected one of `router`, `peer`, `client`"
     with pytest.raises(ConfigError, match="mode"):
         ZenohSettings(mode="mesh")
     with pytest.raises(ConfigError, match="unknown"):
