@@ -384,6 +384,8 @@ class RobotNode:
                     reason = self.task.done(self.board)
                     if reason is not None:
                         self.board.blackboard.put("done", reason, "runtime")
+                        print(f"{self.config.robot}: done ({reason}) after {self.counters.cycles + 1} cycles",
+                              flush=True)
                     holding = self.member is not None and self.member.holding
                 self.counters.cycles += 1
                 if self.faulted:

@@ -211,6 +211,7 @@ def test_a_task_that_raises_over_zenoh_faults_its_robot_and_the_rest_finish(bugg
     for name, state in (("r1", "done"), ("r3", "working")):
         last = (tmp_path / f"{name}.log").read_text().strip().splitlines()[-1]
         assert last.startswith(f"{name}: stopped ({state}) after ") and last.endswith(" s"), last
+    assert "r1: done (met) after " in (tmp_path / "r1.log").read_text() and "done (" not in log, log[-3000:]
 
 
 #: Rendezvous whose schema refuses what its own robots write on ``arrived``.
