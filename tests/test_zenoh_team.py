@@ -306,3 +306,19 @@ def test_a_robot_slower_than_its_teammates_is_no_straggler_while_it_keeps_moving
     # r2's last turn is in its cycle begun at team step 3, over when its next one begins
     # (team step 6): the fast robot moved four steps longer.
     assert mission(4)["straggler"] == 0.4
+
+
+def test_a_killed_world_s_temporary_folder_is_swept_by_the_next_run(tmp_path):
+    from collective.sim.zenoh_team import OWNER_FILE, WORKDIR_PREFIX, sweep_stale_workdirs
+
+    gone = subprocess.Popen([sys.executable, "-c", "pass"])
+    gone.wait()  # a pid nobody runs now
+    folders = {}
+    for name, owner in (("dead", str(gone.pid)), ("alive", str(os.getpid())), ("unsaid", None)):
+        folder = folders[name] = tmp_path / f"{WORKDIR_PREFIX}{name}"
+        folder.mkdir()
+        (folder / "r1.log").write_text("a robot's log\n")
+        if owner is not None:
+            (folder / OWNER_FILE).write_text(owner)
+    assert sweep_stale_workdirs(str(tmp_path)) == [folders["dead"]]
+    assert not folders["dead"].exists() and folders["alive"].exists() and folders["unsaid"].exists()

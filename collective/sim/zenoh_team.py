@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import logging
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -169,8 +170,12 @@ class ZenohTeam:
         world = options.world
         self.starts = world.with_robots(options.robots, options.seed)
         self.names = [f"r{i + 1}" for i in range(len(self.starts))]
-        self._tmp = tempfile.TemporaryDirectory(prefix="collective-sim-") if workdir is None else None
+        if workdir is None:
+            sweep_stale_workdirs()
+        self._tmp = tempfile.TemporaryDirectory(prefix=WORKDIR_PREFIX) if workdir is None else None
         self.workdir = Path(workdir or self._tmp.name)  # type: ignore[union-attr]
+        if self._tmp is not None:
+            (self.workdir / OWNER_FILE).write_text(str(os.getpid()))
         self.procs: dict[str, subprocess.Popen] = {}
         self.fault_log: list[dict[str, object]] = []
         self._cycles_at_fault: dict[str, int] = {}
@@ -642,6 +647,29 @@ class ZenohTeam:
             if "coverage" in figures:
                 result["coverage_live"] = figures["coverage"]
         return result
+
+
+#: A run's temporary folder (robot configs and logs, unless --logs keeps them), and the
+#: file in it naming the world process that made it.
+WORKDIR_PREFIX = "collective-sim-"
+OWNER_FILE = "world.pid"
+
+
+def sweep_stale_workdirs(root: str | None = None) -> list[Path]:
+    """Remove the temporary folders of runs whose world process is gone without cleaning
+    up (SIGKILLed); returns them. A folder whose owner may still run, or that names none,
+    is left alone."""
+    swept = []
+    for folder in Path(root or tempfile.gettempdir()).glob(WORKDIR_PREFIX + "*"):
+        try:
+            pid = int((folder / OWNER_FILE).read_text())
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            shutil.rmtree(folder, ignore_errors=True)
+            swept.append(folder)
+        except (OSError, ValueError):  # no owner said, unreadable, or someone else's process
+            continue
+    return swept
 
 
 #: The start of the ephemeral port range, when the system's cannot be read (Linux's default).
