@@ -44,6 +44,14 @@ def collective(*args: str, env: dict | None = None, timeout: float = 120) -> sub
                           timeout=timeout, env=env, start_new_session=True)
 
 
+def hall_run(task: str, transport: str, robots: int, *more: str) -> tuple[subprocess.CompletedProcess, dict]:
+    """``collective sim`` of ``task`` in the hall without noise, which must succeed, and its report."""
+    r = collective("sim", "--task", task, "--transport", transport, "--world", "hall", "--robots", str(robots),
+                   "--noise", "none", "--json", *more)
+    assert r.returncode == 0, r.stderr[-2000:]
+    return r, json.loads(r.stdout.splitlines()[-1])
+
+
 def test_the_bundled_task_is_found_by_its_entry_point_and_unknown_ones_are_one_line_errors():
     assert "mapping" in known_tasks()
     assert load_task("mapping").name == "mapping"
@@ -236,10 +244,7 @@ TASK = Strict()
 @pytest.mark.parametrize("transport", ["local", "zenoh"])
 def test_a_schema_that_refuses_its_own_robots_entries_is_said_at_the_end(transport, task_module):
     task_module("strict_task", STRICT_TASK)
-    r = collective("sim", "--task", "strict_task:TASK", "--transport", transport, "--world", "hall", "--robots", "2",
-                   "--noise", "none", "--max-steps", "60", "--json")
-    assert r.returncode == 0, r.stderr[-2000:]
-    report = json.loads(r.stdout.splitlines()[-1])
+    r, report = hall_run("strict_task:TASK", transport, 2, "--max-steps", "60")
     assert report["rejected"]["count"] > 0 and report["rejected"]["latest"].endswith("arrived: not today"), report
     assert "entries or samples were rejected" in r.stderr and "the task's schema refuses" in r.stderr, r.stderr[-2000:]
 
@@ -336,10 +341,7 @@ TASK = Showy()
 @pytest.mark.parametrize("transport", ["local", "zenoh"])
 def test_a_task_whose_figures_and_drawing_are_wrong_still_runs_and_reports(transport, task_module):
     task_module("showy_task", SHOWY_TASK)
-    r = collective("sim", "--task", "showy_task:TASK", "--transport", transport, "--world", "hall", "--robots", "2",
-                   "--noise", "none", "--json")
-    assert r.returncode == 0, r.stderr[-2000:]
-    report = json.loads(r.stdout.splitlines()[-1])
+    r, report = hall_run("showy_task:TASK", transport, 2)
     assert report["done"] == "met" and report["steps"] > 0 and "odd" not in report, report
     assert report["arrived"] == 2 and report["agreed"] is True, report  # the task's good figures stay
     assert r.stderr.count("'done' is the report's own key") == 1, r.stderr[-2000:]
@@ -353,10 +355,7 @@ SET_TASK = BUGGY_TASK.replace('raise ValueError("trip wire")', 'board.blackboard
 @pytest.mark.parametrize("transport", ["local", "zenoh"])
 def test_a_value_the_network_cannot_carry_is_refused_where_it_is_put(transport, task_module):
     task_module("set_task", SET_TASK)
-    r = collective("sim", "--task", "set_task:TASK", "--transport", transport, "--world", "hall", "--robots", "3",
-                   "--noise", "none", "--json")
-    assert r.returncode == 0, r.stderr[-2000:]
-    report = json.loads(r.stdout.splitlines()[-1])
+    _, report = hall_run("set_task:TASK", transport, 3)
     assert report["done"] == "met" and report["survivors"] == ["r1", "r2"], report
     assert report["faulted"]["r3"].startswith("EntryError: odd: a board value must be"), report
     assert report["faulted"]["r3"].endswith("got a set") and "exited" not in report, report
