@@ -195,10 +195,7 @@ def buggy_on_path(task_module):
 
 
 def test_a_task_that_raises_takes_its_robot_out_and_the_rest_finish_locally(buggy_on_path):
-    r = collective("sim", "--task", "buggy_task:TASK", "--transport", "local", "--world", "hall", "--robots", "3",
-                   "--noise", "none", "--json")
-    assert r.returncode == 0, r.stderr[-2000:]
-    report = json.loads(r.stdout.splitlines()[-1])
+    r, report = hall_run("buggy_task:TASK", "local", 3)
     assert report["done"] == "met" and report["survivors"] == ["r1", "r2"], report
     assert report["faulted"] == {"r3": "ValueError: trip wire"} and report["robot_steps"][2] == 3, report
     assert "warning: r3 faulted and left the mission: ValueError: trip wire" in r.stderr
