@@ -19,6 +19,8 @@ import zlib
 from dataclasses import dataclass, field
 from typing import Any, Callable, Iterable, Mapping
 
+import msgpack
+
 #: Robot ids and team names: lower-case letters, digits, ``_`` and ``-``.
 ID_PATTERN = re.compile(r"[a-z0-9_-]{1,32}")
 #: Entry paths: up to eight ``/``-separated segments of the same alphabet plus ``.``
@@ -91,45 +93,37 @@ def _version_hash(e: Entry) -> int:
     return zlib.crc32(f"{e.path}\x00{e.seq}".encode())
 
 
-#: What msgpack carries (README, "Blackboard"): a value made of anything else cannot
-#: reach a teammate over the network, so a put refuses it on every transport.
-_WIRE_SCALARS = (str, float, bytes, type(None))
+#: The most a value may pack to: a teammate takes an entry of up to 64 KiB on the wire
+#: (``collective.transport.codec.MAX_PAYLOAD``), and the entry's other fields take a few
+#: bytes of that.
+MAX_VALUE_BYTES = 63 * 1024
 #: msgpack's integers: signed 64-bit, or unsigned 64-bit above that.
 _INT_RANGE = (-2 ** 63, 2 ** 64)
 
 
 def check_value(path: str, value: Any) -> None:
-    """Raise :class:`EntryError` unless ``value`` is one msgpack can carry: ``None``,
-    bools, 64-bit integers, floats, strings, bytes, and lists, tuples and maps of them."""
-    problem = _unwirable(value, 0)
-    if problem is not None:
-        raise EntryError(f"{path}: a board value must be None, a bool, int, float, str or bytes, or lists "
-                         f"and maps of them (it travels as msgpack): {problem}")
+    """Raise :class:`EntryError` unless msgpack can carry ``value`` to a teammate, in an
+    entry a teammate takes: ``None``, bools, 64-bit integers, floats, strings, bytes, and
+    lists, tuples and maps of them, packing to at most :data:`MAX_VALUE_BYTES`.
 
-
-def _unwirable(value: Any, depth: int) -> str | None:
-    """Why msgpack cannot carry ``value`` (``None``: it can)."""
-    if isinstance(value, int):
-        return None if _INT_RANGE[0] <= value < _INT_RANGE[1] else f"{value} is out of 64-bit range"
-    if isinstance(value, _WIRE_SCALARS):
-        return None
-    if depth >= 32:
-        return "nested more than 32 deep"
-    if isinstance(value, (list, tuple)):
-        for v in value:
-            problem = _unwirable(v, depth + 1)
-            if problem is not None:
-                return problem
-        return None
-    if isinstance(value, dict):
-        for k, v in value.items():
-            # A list as a key packs, but comes back unhashable: no map can hold it.
-            problem = "a map key is a list or a map" if isinstance(k, (dict, list, tuple)) \
-                else _unwirable(k, depth + 1) or _unwirable(v, depth + 1)
-            if problem is not None:
-                return problem
-        return None
-    return f"got a {type(value).__name__}"
+    A value made of anything else could not reach a teammate over the network, so a put
+    refuses it on every transport, where it is written. Most values are a number or a
+    short string, told apart at once; the rest are packed (in C, faster than a walk
+    over a list of numbers in Python).
+    """
+    kind = type(value)
+    if kind is int:
+        if _INT_RANGE[0] <= value < _INT_RANGE[1]:
+            return
+    elif kind in (float, bool, type(None)) or (kind is str and len(value) < MAX_VALUE_BYTES // 4):
+        return
+    try:
+        size = len(msgpack.packb(value, use_bin_type=True))
+    except (TypeError, ValueError, OverflowError) as err:
+        raise EntryError(f"{path}: a board value must be None, a bool, int, float, str or bytes, or lists and "
+                         f"maps of them (it travels as msgpack): {err}") from None
+    if size > MAX_VALUE_BYTES:
+        raise EntryError(f"{path}: the value packs to {size} bytes; a teammate takes at most {MAX_VALUE_BYTES}")
 
 
 def check_path(path: str) -> None:

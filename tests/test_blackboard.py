@@ -247,3 +247,21 @@ def test_listeners_hear_only_the_paths_they_ask_for():
     r2.merge([Entry("map/1/0", 1, "r3", 1, 1.0), Entry("winner", "x", "r3", 2, 1.0)])
     assert heard == ["pose", "map/0/0", "map/1/0"]
     assert everything == ["pose", "sonar/left", "map/0/0", "mode", "map/1/0", "winner"]
+
+
+def test_a_value_the_network_cannot_carry_is_refused_at_the_put_and_nothing_is_written():
+    import numpy as np
+
+    from collective.blackboard import MAX_VALUE_BYTES
+
+    b = Blackboard("r1")
+    for good in (None, True, -2 ** 63, 2 ** 64 - 1, 1.5, "s" * 100, b"\x00", [1, (2.0, None)], {"k": {"j": [b"x"]}}):
+        b.put("v", good)
+        assert b.read("v") == good
+    seq = b.seq
+    for bad, said in (({1, 2}, "can not serialize 'set' object"), (np.int64(3), "numpy.int64"),
+                      (2 ** 64, "out of range"), ([1, {2}], "'set'"), ("x" * MAX_VALUE_BYTES, "packs to"),
+                      (bytes(MAX_VALUE_BYTES), "a teammate takes at most")):
+        with pytest.raises(EntryError, match=said):
+            b.put("v", bad)
+    assert b.seq == seq and b.read("v") == {"k": {"j": [b"x"]}}  # nothing was written

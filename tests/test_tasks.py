@@ -355,7 +355,7 @@ def test_a_value_the_network_cannot_carry_is_refused_where_it_is_put(transport, 
     _, report = hall_run("set_task:TASK", transport, 3)
     assert report["done"] == "met" and report["survivors"] == ["r1", "r2"], report
     assert report["faulted"]["r3"].startswith("EntryError: odd: a board value must be"), report
-    assert report["faulted"]["r3"].endswith("got a set") and "exited" not in report, report
+    assert report["faulted"]["r3"].endswith("can not serialize 'set' object") and "exited" not in report, report
 
 
 #: Rendezvous whose r2 blocks for ever in its second cycle.
