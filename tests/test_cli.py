@@ -133,3 +133,41 @@ def test_a_reader_that_goes_away_ends_the_command_quietly():
             proc.wait()
     assert proc.returncode == 128 + signal.SIGPIPE, err
     assert "Traceback" not in err and "BrokenPipeError" not in err
+
+
+def test_the_live_map_fits_the_terminal_it_is_drawn_on_with_stdout_in_a_file(tmp_path):
+    import fcntl
+    import pty
+    import re
+    import struct
+    import termios
+
+    leader, follower = pty.openpty()
+    fcntl.ioctl(follower, termios.TIOCSWINSZ, struct.pack("HHHH", 15, 40, 0, 0))  # 15 rows, 40 columns
+    with open(tmp_path / "out.txt", "w") as out:
+        proc = subprocess.Popen([sys.executable, "-m", "collective", "sim", "--transport", "local", "--world",
+                                 "rooms:64:7:1", "--robots", "2", "--noise", "none"], stdout=out, stderr=follower,
+                                start_new_session=True)
+    os.close(follower)
+    drawn = b""
+    try:
+        while True:  # bounded by the run's end (the pty closes) and the wait below
+            try:
+                chunk = os.read(leader, 65536)
+            except OSError:
+                break
+            if not chunk:
+                break
+            drawn += chunk
+        proc.wait(timeout=120)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+        os.close(leader)
+    assert proc.returncode == 0
+    frames = [re.sub(r"\x1b\[[0-9;]*[A-Za-z]", "", f) for f in drawn.decode(errors="replace").split("\x1b[H")[1:]]
+    assert frames, drawn[-500:]
+    for frame in frames:
+        lines = frame.replace("\r", "").rstrip("\n").split("\n")
+        assert len(lines) <= 15 and max(len(line) for line in lines) <= 40, (len(lines), lines)
