@@ -347,6 +347,15 @@ def _dispatch(args: argparse.Namespace) -> int:
         except TaskError as err:  # so does its name, unless --task gave it
             raise TaskError(err if args.task else f"{args.config}: [task] {err}") from None
         except BodyError as err:
+            from collective.drivers.brainstem.errors import CalibrationError, PortError
+
+            if isinstance(err, CalibrationError):
+                print(f"collective: error: {args.config}: [calibration] {err}", file=sys.stderr)
+                return 2
+            if isinstance(err, PortError):
+                print(f"collective: error: {config.robot}: {err} (the robot's port: --port or [body] port)",
+                      file=sys.stderr)
+                return 2
             if config.body == "brainstem":
                 hint = f"is the BrainStem on {config.port} powered and cabled, at the [calibration] baud rate?"
             else:
@@ -461,7 +470,8 @@ def _sim(args: argparse.Namespace) -> int:
         return 2
     if transport == "local" and (args.zenoh_config or args.listen):
         flag = "--zenoh-config" if args.zenoh_config else "--listen"
-        print(f"collective: error: {flag} is for the Zenoh transport; --transport local uses no network",
+        local = "--transport local" if args.transport else "--body brainstem runs on the local transport, which"
+        print(f"collective: error: {flag} is for the Zenoh transport; {local} uses no network",
               file=sys.stderr)
         return 2
     listen = _listen_once(args)

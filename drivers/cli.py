@@ -44,8 +44,8 @@ def _probe(args: argparse.Namespace) -> int:
 
     try:
         link = Link.open(args.port, LinkConfig(baud=args.baud))
-    except (BrainStemError, OSError) as err:  # no such port: bad input, as a missing file is
-        print(f"collective: error: {args.port}: {err}", file=sys.stderr)
+    except BrainStemError as err:  # no such port: bad input, as a missing file is (the error names it)
+        print(f"collective: error: {err}", file=sys.stderr)
         return 2
     try:
         with link:

@@ -16,6 +16,7 @@ import threading
 import time
 
 import msgpack
+import pytest
 
 from collective.sim.zenoh_team import free_endpoint
 from collective.transport.config import DEFAULT_LEASE_MS, ZenohSettings
@@ -115,3 +116,21 @@ def test_a_stem_that_never_answers_is_a_one_line_error_about_the_stem(tmp_path):
     assert run.returncode == 2 and run.stderr.strip().count("\n") == 0, run.stderr
     assert "r1's body does not answer" in run.stderr and "is the BrainStem on loop:// powered" in run.stderr
     assert "collective world" not in run.stderr  # the hint for a simulated body is not this one's
+
+
+@pytest.mark.parametrize("port, calibration, said", [
+    ("PORT", "", "r1: cannot open the serial port {port}: [Errno 2] could not open port"),
+    ("xx://foo", "", "r1: cannot open the serial port xx://foo: invalid URL, protocol 'xx' not known"),
+    ("loop://", 'baud = "fast"\n', "r1.toml: [calibration] baud must be a whole number"),
+    ("loop://", "forward = [300, 140]\n", "r1.toml: [calibration] forward must be [right, left]"),
+    ("loop://", "sonars = { right = 0xE0, back = 0xE0 }\n",
+     "r1.toml: [calibration] the four sonars and the compass need an IIC address each"),
+])
+def test_a_port_that_cannot_open_or_a_wrong_calibration_is_a_one_line_error_about_the_config(
+        tmp_path, port, calibration, said):
+    port = port.replace("PORT", str(tmp_path / "ttyNOPE"))
+    (tmp_path / "r1.toml").write_text(_toml("r1", port, free_endpoint(), "") + calibration)  # [calibration] keys
+    run = subprocess.run([sys.executable, "-m", "collective", "run", "--config", str(tmp_path / "r1.toml")],
+                         capture_output=True, text=True, timeout=60, start_new_session=True)
+    assert run.returncode == 2 and run.stderr.strip().count("\n") == 0, run.stderr
+    assert said.format(port=port) in run.stderr and "powered and cabled" not in run.stderr, run.stderr

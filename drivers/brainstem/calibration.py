@@ -14,7 +14,7 @@ from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
-from collective.drivers.brainstem.errors import ParameterError
+from collective.drivers.brainstem.errors import CalibrationError
 from collective.drivers.brainstem.link import LinkConfig
 
 SIDES = ("front", "right", "back", "left")
@@ -65,26 +65,32 @@ class Calibration:
     time_scale: float = 1.0
 
     def __post_init__(self) -> None:
+        if type(self.baud) is not int or self.baud <= 0:
+            raise CalibrationError(f"baud must be a whole number of bits per second, not {self.baud!r}")
         if set(self.sonars) != set(SIDES):
-            raise ParameterError(f"sonars must name exactly {', '.join(SIDES)}, not {sorted(self.sonars)}")
+            raise CalibrationError(f"sonars must name exactly {', '.join(SIDES)}, not {sorted(self.sonars)}")
+        addresses = [*self.sonars.values(), self.compass]
+        if len(set(addresses)) != len(addresses):
+            raise CalibrationError("the four sonars and the compass need an IIC address each, not "
+                                   f"sonars {self.sonars} and compass {self.compass:#04x}")
         for name in ("forward", "turn_right", "turn_left"):
             pair = getattr(self, name)
             if len(pair) != 2 or not all(isinstance(v, int) and 0 <= v <= 255 for v in pair):
-                raise ParameterError(f"{name} must be [right, left] servo positions 0..255, not {pair!r}")
+                raise CalibrationError(f"{name} must be [right, left] servo positions 0..255, not {pair!r}")
         for name in ("right_servo", "left_servo"):
             if getattr(self, name) not in range(4):
-                raise ParameterError(f"{name} must be a GP servo output 0..3")
+                raise CalibrationError(f"{name} must be a GP servo output 0..3")
         if self.right_servo == self.left_servo:
-            raise ParameterError("the right and left drives need different servo outputs")
+            raise CalibrationError("the right and left drives need different servo outputs")
         positive = ("forward_inches_per_s", "turn_degrees_per_s", "min_pulse_s", "max_pulse_s",
                     "turn_tolerance_degrees", "anchor_tolerance_inches", "time_scale", "reply_timeout_s")
         for name in positive:
             if not getattr(self, name) > 0:
-                raise ParameterError(f"{name} must be positive, not {getattr(self, name)!r}")
+                raise CalibrationError(f"{name} must be positive, not {getattr(self, name)!r}")
         if self.far_readings < 1:
-            raise ParameterError(f"far_readings must be at least 1, not {self.far_readings!r}")
+            raise CalibrationError(f"far_readings must be at least 1, not {self.far_readings!r}")
         if self.max_pulses < 1 or self.min_pulse_s > self.max_pulse_s:
-            raise ParameterError("max_pulses must be at least 1 and min_pulse_s at most max_pulse_s")
+            raise CalibrationError("max_pulses must be at least 1 and min_pulse_s at most max_pulse_s")
 
     @property
     def byte_s(self) -> float:
@@ -111,7 +117,7 @@ class Calibration:
         known = {f.name for f in fields(cls)}
         unknown = set(table) - known
         if unknown:
-            raise ParameterError(f"unknown calibration keys: {', '.join(sorted(unknown))}")
+            raise CalibrationError(f"unknown calibration keys: {', '.join(sorted(unknown))}")
         values = {k: tuple(v) if isinstance(v, list) else v for k, v in table.items()}
         if "sonars" in values:
             values["sonars"] = {**cls().sonars, **values["sonars"]}
@@ -127,7 +133,7 @@ class Calibration:
             with open(path, "rb") as f:
                 document = tomllib.load(f)
         except (OSError, tomllib.TOMLDecodeError) as err:
-            raise ParameterError(f"{path}: {err}") from err
+            raise CalibrationError(f"{path}: {err}") from err
         table = dict(document.get("calibration", {}))
         port = document.get("body", {}).get("port")
         if port:
@@ -139,5 +145,5 @@ class Calibration:
             table["sonar_range_inches"] = int(float(mapping["sonar_range_ft"]) * 12)
         try:
             return cls.from_mapping(table)
-        except (ParameterError, TypeError) as err:
-            raise ParameterError(f"{path}: {err}") from err
+        except (CalibrationError, TypeError) as err:
+            raise CalibrationError(f"{path}: {err}") from err

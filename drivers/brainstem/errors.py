@@ -13,6 +13,14 @@ class ParameterError(BrainStemError, ValueError):
     """A caller asked for something the hardware cannot do (bad index, range, address)."""
 
 
+class CalibrationError(ParameterError):
+    """A robot's ``[calibration]`` table is wrong: bad input from its TOML, not a hardware fault."""
+
+
+class PortError(BrainStemError):
+    """The serial port cannot be opened: no such device, not a URL pyserial knows, or busy."""
+
+
 class NotFoundError(BrainStemError):
     """Nobody answered at an address: an IIC write went unacknowledged, or a read came back empty."""
 

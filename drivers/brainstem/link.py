@@ -40,7 +40,7 @@ from collective.drivers.brainstem import codec
 from collective.drivers.brainstem.clock import REAL_TIME, Clock
 from collective.drivers.brainstem.codec import Decoder, Garbage, Packet, Truncated
 from collective.drivers.brainstem.errors import (BadLengthError, BodyStopped, BrainStemError, LinkDownError,
-                                                 NotFoundError, ReplyTimeoutError)
+                                                 NotFoundError, PortError, ReplyTimeoutError)
 
 log = logging.getLogger(__name__)
 T = TypeVar("T")
@@ -120,8 +120,11 @@ class Link:
 
         register()
         config = config or LinkConfig()
-        port = serial.serial_for_url(url, baudrate=config.baud, timeout=config.idle_gap_s,
-                                     write_timeout=config.write_timeout_s)
+        try:
+            port = serial.serial_for_url(url, baudrate=config.baud, timeout=config.idle_gap_s,
+                                         write_timeout=config.write_timeout_s)
+        except (serial.SerialException, ValueError) as err:  # no such device; a URL pyserial does not know
+            raise PortError(f"cannot open the serial port {url}: {err}") from None
         return cls(port, config, clock)
 
     def __enter__(self) -> Link:

@@ -99,7 +99,9 @@ def test_the_example_robot_file_loads_the_thesis_constants() -> None:
 
 
 @pytest.mark.parametrize("table", [{"forwrd": [118, 140]}, {"forward": [118]}, {"forward": [118, 300]},
-                                   {"right_servo": 1}, {"turn_degrees_per_s": 0}, {"sonars": {"up": 0xE0}}])
+                                   {"right_servo": 1}, {"turn_degrees_per_s": 0}, {"sonars": {"up": 0xE0}},
+                                   {"baud": "fast"}, {"baud": 0}, {"sonars": {"right": 0xE0, "back": 0xE0}},
+                                   {"compass": 0xE6}, {"max_pulse_s": float("nan")}])
 def test_bad_calibration_is_rejected(table: dict) -> None:
     with pytest.raises(ParameterError):
         Calibration.from_mapping(table)
