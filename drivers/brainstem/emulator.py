@@ -324,7 +324,9 @@ class EmulatedStem:
 
     def _heartbeat(self, t: float) -> None:
         if self._hb_awaiting is not None and self.link_up:
-            log.warning("stem %d: heartbeat unanswered, link down", self.index)
+            # Before any host has spoken, an unanswered heartbeat is a stem waiting, not a link lost.
+            (log.warning if self.commands_heard else log.info)("stem %d: heartbeat unanswered, link down",
+                                                               self.index)
             self.link_up = False
             if self.config.stop_on_link_down:
                 for idx in (self.config.drive.right_servo, self.config.drive.left_servo):

@@ -102,3 +102,25 @@ def test_the_url_handler_serves_the_same_bytes_and_faults() -> None:
             Srf08(link, 0xE6).revision()
         assert Srf08(link, 0xE4, ranging_s=0.005).range().range == 40   # robot 2 faces east; left is north
         assert link.stats.heartbeats >= 1
+
+
+def test_a_stem_no_host_has_spoken_to_yet_waits_quietly_and_warns_once_one_goes(caplog) -> None:
+    import logging
+
+    from collective.drivers.brainstem.codec import Packet
+    from collective.drivers.brainstem.emulator import team_stems, world_physics
+    from collective.sim.models import NOISE
+    from collective.sim.world import load_world
+
+    stem = team_stems(world_physics(load_world("tabletop")), NOISE["none"], 1)[0]
+    with caplog.at_level(logging.INFO, logger="collective.drivers.brainstem.emulator"):
+        stem.poll(2.5)  # heartbeats at 1 s and 2 s, nobody to echo them
+        assert not stem.link_up
+        waiting = [r for r in caplog.records if "heartbeat unanswered" in r.getMessage()]
+        assert [r.levelno for r in waiting] == [logging.INFO], waiting
+        caplog.clear()
+        stem.link_up = True  # a host came, spoke, and went
+        stem.receive(Packet(stem.config.router, bytes((18, 0))).encode(), 2.6)
+        stem.poll(4.5)
+        gone = [r for r in caplog.records if "heartbeat unanswered" in r.getMessage()]
+    assert stem.commands_heard == 1 and [r.levelno for r in gone] == [logging.WARNING], gone
