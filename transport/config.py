@@ -103,6 +103,14 @@ class ZenohSettings:
         return f"{', '.join(self.endpoints()) or 'no endpoint of its own'} (from {self.config_file})"
 
 
+def zenoh_message(text: str) -> str:
+    """The part of a zenoh error a person can act on: zenoh wraps it in Rust debug output
+    (``Json5Err(Message { msg: "..." ...})``) and appends source paths (``at /root/...``)."""
+    if 'msg: "' in text:
+        text = text.split('msg: "', 1)[1].split('"', 1)[0]
+    return text.split(" at /")[0].split(": [")[0].strip().rstrip(":.") or "no reason given"
+
+
 def _zenoh_said(text: str) -> str:
     """Zenoh's complaint about a config file, on one line: ``:line:col: what`` from its
     parser's multi-line picture, without the Rust source location it ends with."""
@@ -110,5 +118,5 @@ def _zenoh_said(text: str) -> str:
     said = [line.strip()[2:] for line in text.splitlines() if line.strip().startswith("= ")]
     what = re.sub(r"\s+at \S+\.rs:\d+\.?$", "", said[0] if said else text.strip().splitlines()[0])
     if 'msg: "' in what:  # a serde error in Rust's debug form: its message only
-        what = what.split('msg: "', 1)[1].rsplit('"', 1)[0]
+        what = zenoh_message(what)
     return f":{place[1]}:{place[2]}: {what}" if place else f": {what}"

@@ -17,7 +17,7 @@ import zenoh
 
 from collective.blackboard import Entry
 from collective.transport.codec import ENCODING, encode, encode_entry
-from collective.transport.config import ZenohSettings
+from collective.transport.config import ZenohSettings, zenoh_message
 from collective.transport.keys import TeamKeys
 
 log = logging.getLogger(__name__)
@@ -28,14 +28,6 @@ Provider = Callable[[str], list[tuple[str, bytes]]]
 
 class TransportError(RuntimeError):
     """Zenoh could not start or reach the team (a taken port, a bad endpoint or config)."""
-
-
-def zenoh_message(text: str) -> str:
-    """The part of a zenoh error a person can act on: zenoh wraps it in Rust debug output
-    (``Json5Err(Message { msg: "..." ...})``) and appends source paths (``at /root/...``)."""
-    if 'msg: "' in text:
-        text = text.split('msg: "', 1)[1].split('"', 1)[0]
-    return text.split(" at /")[0].split(": [")[0].strip().rstrip(":.") or "no reason given"
 
 
 #: Zenoh's runtimes are sized from this variable, read once, when a process's first

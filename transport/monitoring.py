@@ -15,9 +15,9 @@ from typing import Callable, Iterator, TextIO
 import zenoh
 
 from collective.transport.codec import ENCODING
-from collective.transport.config import ZenohSettings
+from collective.transport.config import ZenohSettings, zenoh_message
 from collective.transport.keys import TeamKeys
-from collective.transport.link import TransportError, zenoh_message
+from collective.transport.link import TransportError
 
 #: ``sink(kind, key, payload)``: kind is ``put``, ``delete``, ``alive`` or ``gone``.
 Sink = Callable[[str, str, bytes], None]
