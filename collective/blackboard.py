@@ -138,6 +138,7 @@ class MergeResult:
 
     accepted: list[Entry] = field(default_factory=list)
     stale: list[Entry] = field(default_factory=list)
+    #: Each refused entry and why, the reason starting with the entry's ``owner/path``.
     rejected: list[tuple[Entry, str]] = field(default_factory=list)
 
 
@@ -348,7 +349,7 @@ class Blackboard:
         result = MergeResult()
         for e in entries:
             if e.owner == self.owner:
-                result.rejected.append((e, "claims to be this robot's own entry"))
+                result.rejected.append((e, f"{e.owner}/{e.path}: claims to be this robot's own entry"))
                 continue
             held = self._entries.get(e.owner, {}).get(e.path)
             if held is not None and held.seq >= e.seq:

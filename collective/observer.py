@@ -111,9 +111,8 @@ class TeamObserver:
     def merge(self, entries: list[Entry]) -> None:
         """Entries from anywhere (samples, or the team's queryables): keep the newest of each."""
         result = self.board.merge(entries)
-        for e, why in result.rejected:
-            # A schema's reason names the entry; the merge's own ("claims to be ...") does not.
-            self.intake.reject(why if why.startswith(f"{e.owner}/{e.path}:") else f"{e.owner}/{e.path}: {why}")
+        for _, why in result.rejected:
+            self.intake.reject(why)  # every reason names its entry
         for e in result.accepted:
             self._note(e)
 
