@@ -10,7 +10,6 @@ when its file ends in ``.mcap``; ``map`` and ``replay`` read both kinds.
 from __future__ import annotations
 
 import logging
-import shutil
 import signal
 import sys
 import threading
@@ -20,7 +19,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from collective.observer import TeamObserver
-from collective.render import to_png, to_text
+from collective.render import terminal_size, to_png, to_text
 from collective.transport.config import ZenohSettings
 
 log = logging.getLogger(__name__)
@@ -207,7 +206,7 @@ def watch(team: str, settings: ZenohSettings, rate: float, seconds: float | None
         while not stop.is_set() and (deadline is None or time.monotonic() < deadline):
             if live:
                 with lock:
-                    screen = shutil.get_terminal_size()
+                    screen = terminal_size(out)
                     frame = view_text(observer, (screen.columns, screen.lines))
                 # Home the cursor and overwrite line by line (erasing each line's rest): no
                 # clear between frames, so no flicker.

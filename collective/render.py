@@ -7,8 +7,11 @@ simulation all draw the same way.
 
 from __future__ import annotations
 
+import os
+import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TextIO
 
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
@@ -73,6 +76,14 @@ def _shrunk(rows: list[list[str]], columns: int, lines: int) -> list[list[str]]:
         return rows
     return [[max((rows[y][x] for y in range(by, min(by + k, h)) for x in range(bx, min(bx + k, w))),
                  key=lambda c: _TELLING.get(c, 3)) for bx in range(0, w, k)] for by in range(0, h, k)]
+
+
+def terminal_size(stream: TextIO) -> os.terminal_size:
+    """The size of the terminal ``stream`` draws on (another stream may be a file meanwhile)."""
+    try:
+        return os.get_terminal_size(stream.fileno())
+    except (AttributeError, OSError, ValueError):  # no descriptor of its own (a test's stream)
+        return shutil.get_terminal_size()
 
 
 def axis_aligned(track: list[Cell]) -> list[Cell]:

@@ -3,15 +3,13 @@
 from __future__ import annotations
 
 import json
-import os
-import shutil
 import sys
 import threading
 import time
 from pathlib import Path
 from typing import Callable, Protocol, TextIO
 
-from collective.render import MapPicture, to_png, to_text
+from collective.render import MapPicture, terminal_size, to_png, to_text
 from collective.sim.report import RUN_KEYS
 
 
@@ -52,7 +50,7 @@ def run_sim(team: SimTeam, world_name: str, seed: int, max_steps: int, as_json: 
         line = f"step {t.team_steps():5d}  {t.progress_line()}".rstrip()
         if live:
             # Home the cursor and overwrite in place: no clear, so no flicker.
-            screen = _screen(err)
+            screen = terminal_size(err)
             drawing = to_text(t.picture(), (screen.columns, screen.lines - 2)).replace("\n", "\x1b[K\n")
             err.write(f"\x1b[H{drawing}\x1b[K\n{line}\x1b[K\n\x1b[J")
         else:
@@ -96,14 +94,6 @@ def run_sim(team: SimTeam, world_name: str, seed: int, max_steps: int, as_json: 
 
 #: Figures that are ratios, not shares: shown as numbers even between 0 and 1.
 _RATIOS = {"steps_x_n"}
-
-
-def _screen(err: TextIO) -> os.terminal_size:
-    """The size of the terminal ``err`` draws on (stdout may be a file meanwhile)."""
-    try:
-        return os.get_terminal_size(err.fileno())
-    except (AttributeError, OSError, ValueError):  # no descriptor of its own (a test's stream)
-        return shutil.get_terminal_size()
 
 
 def _figure(v: float, share: bool = True) -> str:
