@@ -15,11 +15,11 @@ from typing import Any, Callable
 
 from collective.arbiter import ARBITERS, Cycle
 from collective.body import FAULT_AFTER, Body, BodySpec
+from collective.display import Display
 from collective.heading import Heading
 from collective.render import MapPicture
 from collective.sim.body import team_bodies
 from collective.sim.models import NOISE
-from collective.display import Display
 from collective.sim.report import RESERVED_KEYS, Timeline, build_report, picture
 from collective.sim.world import World
 from collective.teamcopy import Shared
