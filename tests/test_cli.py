@@ -5,6 +5,7 @@ import os
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 from PIL import Image
@@ -139,6 +140,7 @@ def test_the_live_map_fits_the_terminal_it_is_drawn_on_with_stdout_in_a_file(tmp
     import fcntl
     import pty
     import re
+    import select
     import struct
     import termios
 
@@ -150,8 +152,11 @@ def test_the_live_map_fits_the_terminal_it_is_drawn_on_with_stdout_in_a_file(tmp
                                 start_new_session=True)
     os.close(follower)
     drawn = b""
+    deadline = time.monotonic() + 120
     try:
-        while True:  # bounded by the run's end (the pty closes) and the wait below
+        while time.monotonic() < deadline:  # until the run ends and the pty closes
+            if not select.select([leader], [], [], 1.0)[0]:
+                continue
             try:
                 chunk = os.read(leader, 65536)
             except OSError:
@@ -159,7 +164,7 @@ def test_the_live_map_fits_the_terminal_it_is_drawn_on_with_stdout_in_a_file(tmp
             if not chunk:
                 break
             drawn += chunk
-        proc.wait(timeout=120)
+        proc.wait(timeout=10)
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
