@@ -179,7 +179,8 @@ def _parser(task: Task | None) -> argparse.ArgumentParser:
     solo.add_argument("--solo", action="store_true",
                       help="first run one robot on the same world, seed, noise and task (in this process), "
                            "for the report's steps_x_n")
-    sim.add_argument("--json", action="store_true", help="print the report as JSON on the last line")
+    sim.add_argument("--json", action="store_true",
+                     help="print only the report, as JSON, on stdout (the picture and summary go to stderr)")
     sim.add_argument("--png", metavar="PATH", help="write a picture of the final map")
     sim.add_argument("--logs", metavar="DIR",
                      help="keep each robot process's config and log (rN.toml, rN.log) in DIR "

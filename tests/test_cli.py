@@ -23,16 +23,19 @@ def collective(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
     return subprocess.run([*command(), *args], capture_output=True, text=True, timeout=timeout)
 
 
-def test_sim_prints_map_summary_and_json_report_last(tmp_path):
+def test_sim_prints_map_and_summary_and_with_json_only_the_report_on_stdout(tmp_path):
     png = tmp_path / "map.png"
     run = collective("sim", "--world", "tabletop", "--robots", "2", "--seed", "3", "--json", "--png", str(png),
                      "--listen", free_endpoint())
     assert run.returncode == 0, run.stderr
-    lines = run.stdout.strip().splitlines()
-    report = json.loads(lines[-1])
+    report = json.loads(run.stdout)  # nothing else on stdout: `collective sim --json | jq .steps`
+    assert run.stdout.count("\n") == 1
     assert report["world"] == "tabletop" and report["robots"] == 2 and report["seed"] == 3
     assert report["coverage"] >= 0.97 and report["done"] in ("met", "explored")  # over Zenoh, meeting is timing
-    assert "#" in run.stdout and "coverage" in lines[-3]
+    said = run.stderr.strip().splitlines()
+    assert "#" in run.stderr and "coverage" in said[-2] and said[-1] == f"map written to {png}"
+    plain = collective("sim", "--transport", "local", "--world", "tabletop", "--noise", "none")
+    assert plain.returncode == 0 and "#" in plain.stdout and "coverage" in plain.stdout.strip().splitlines()[-1]
     with Image.open(png) as image:
         assert image.format == "PNG" and image.width >= 8 * 16
 
@@ -54,7 +57,7 @@ def test_sim_reports_steps_x_n_against_one_robot_run_first_or_given():
     report = json.loads(run.stdout.strip().splitlines()[-1])
     solo = int(run.stderr.split("one robot: explored after ")[1].split()[0])
     assert report["transport"] == "zenoh" and report["steps_x_n"] == round(report["steps"] * 2 / solo, 4)
-    assert f"steps_x_n {report['steps_x_n']:.3f}" in run.stdout.strip().splitlines()[-2]
+    assert f"steps_x_n {report['steps_x_n']:.3f}" in run.stderr.strip().splitlines()[-1]
     assert {"t90", "travel_overlap", "straggler"} <= set(report)
     given = json.loads(collective("sim", "--transport", "local", "--solo-steps", "400", "--json").stdout
                        .strip().splitlines()[-1])

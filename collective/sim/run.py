@@ -37,8 +37,11 @@ class SimTeam(Protocol):
 def run_sim(team: SimTeam, world_name: str, seed: int, max_steps: int, as_json: bool, png: str | None,
             out: TextIO = sys.stdout, err: TextIO = sys.stderr,
             stop: threading.Event | None = None) -> dict[str, object]:
-    """Run the team, showing progress on ``err`` (a live map on a terminal), then the result."""
+    """Run the team, showing progress on ``err`` (a live map on a terminal), then the result:
+    the picture and a summary on ``out``, or, ``as_json``, on ``err``, with ``out`` holding
+    only the report (``collective sim --json | jq .steps``)."""
     live = err.isatty() and not as_json
+    human = err if as_json else out
     every = 1 if live else max(1, max_steps // 200)
     last = [0.0]
 
@@ -69,12 +72,12 @@ def run_sim(team: SimTeam, world_name: str, seed: int, max_steps: int, as_json: 
     figures = ", ".join(f"{k} {_figure(v, k not in _RATIOS)}" for k, v in result.items()
                         if k not in RUN_KEYS and isinstance(v, (int, float)) and not isinstance(v, bool))
     drawing = team.picture(f"{world_name}: {result['task']}, {_count(result['robots'], 'robot')}, seed {seed}")
-    out.write(to_text(drawing) + "\n")
-    out.write(f"{result['world']}: {_count(result['robots'], 'robot')}, {result['done']} after "
-              f"{_count(result['steps'], 'step')}, "
-              f"{figures + ', ' if figures else ''}{result['wall_s']:.2f} s\n")
+    human.write(to_text(drawing) + "\n")
+    human.write(f"{result['world']}: {_count(result['robots'], 'robot')}, {result['done']} after "
+                f"{_count(result['steps'], 'step')}, "
+                f"{figures + ', ' if figures else ''}{result['wall_s']:.2f} s\n")
     for fault in result.get("faults", []):  # type: ignore[union-attr]
-        out.write(f"fault: {fault['fault']} {fault['robot']} at its step {fault['step']}\n")
+        human.write(f"fault: {fault['fault']} {fault['robot']} at its step {fault['step']}\n")
     if rejected := result.get("rejected"):
         err.write(f"warning: {rejected['count']} entries or samples were rejected (the latest: "  # type: ignore[index]
                   f"{rejected['latest']}): a malformed sample, or an entry the task's schema refuses\n")  # type: ignore[index]
@@ -84,7 +87,7 @@ def run_sim(team: SimTeam, world_name: str, seed: int, max_steps: int, as_json: 
         err.write(f"warning: a fault never happened: {fault}\n")
     if png:
         try:
-            out.write(f"map written to {to_png(drawing, Path(png))}\n")
+            human.write(f"map written to {to_png(drawing, Path(png))}\n")
         except OSError as e:  # checked before the run; the disk can still change its mind
             err.write(f"collective: error: could not write the map to {png}: {e.strerror}\n")
     if as_json:
