@@ -29,6 +29,7 @@ from typing import Any
 from collective.arbiter import Cycle
 from collective.sim.team import LocalTeam, SimOptions
 from collective.sim.world import World
+from collective.text import count
 
 
 @dataclass
@@ -168,7 +169,7 @@ class TeamFigures:
         for robots, steps in sorted(self.steps.items()):
             of_means, mean_of = self.ratios(robots)
             ended = ", ".join(sorted(set(self.done[robots])))
-            out.append(f"  {robots} robots: steps {steps} (mean {statistics.mean(steps):.1f}, ended {ended}); "
+            out.append(f"  {count(robots, 'robot')}: steps {steps} (mean {statistics.mean(steps):.1f}, ended {ended}); "
                        f"against {smallest}: ratio of means {of_means:.3f}, mean of ratios {mean_of:.3f}")
         return out
 

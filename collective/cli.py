@@ -23,6 +23,7 @@ from collective.sim.models import NOISE
 from collective.stopping import Stop
 from collective.transport.config import ConfigError
 from collective.tasks import DEFAULT_TASK, TaskError, briefed, load_task
+from collective.text import count
 
 if TYPE_CHECKING:
     from collective.task import Task
@@ -493,7 +494,7 @@ def _sim(args: argparse.Namespace) -> int:
         if how == "interrupted":
             print(f"interrupted during the one-robot run, at its step {options.solo_steps}", file=sys.stderr)
             return args.signals.code()
-        print(f"one robot: {how} after {options.solo_steps} steps"
+        print(f"one robot: {how} after {count(options.solo_steps, 'step')}"
               f"{' (so steps_x_n is an upper bound)' if how == 'max_steps' else ''}", file=sys.stderr)
     if args.body == "brainstem":
         from collective.drivers.brainstem.bodies import brainstem_team

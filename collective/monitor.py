@@ -20,6 +20,7 @@ from typing import Any, TextIO
 
 from collective.observer import TeamObserver
 from collective.render import terminal_size, to_png, to_text
+from collective.text import count
 from collective.transport.config import ZenohSettings
 
 log = logging.getLogger(__name__)
@@ -144,7 +145,7 @@ def render_map(path: Path, png: Path | None, at: float | None, out: TextIO = sys
     moment = map_of(path, at, task)
     observer = moment.observer
     when = "its end" if at is None else f"{at:g} s"
-    picture = observer.picture(f"{path.name} at {when}: {len(observer.robots)} robots")
+    picture = observer.picture(f"{path.name} at {when}: {count(len(observer.robots), 'robot')}")
     text = to_text(picture)
     out.write((text if text.strip() else f"no map known at {when}") + "\n")
     # A moment outside the samples draws an empty or a final map: say which, lest it
@@ -218,6 +219,6 @@ def watch(team: str, settings: ZenohSettings, rate: float, seconds: float | None
                 out.write(view_text(observer) + "\n")
     if png is not None:
         with lock:
-            picture = observer.picture(f"team {team}, live: {len(observer.robots)} robots")
+            picture = observer.picture(f"team {team}, live: {count(len(observer.robots), 'robot')}")
         out.write(f"map written to {to_png(picture, png)}\n")
     return 0

@@ -41,6 +41,7 @@ from collective.priority import BACKGROUND_NICE, lower_priority
 from collective.ring import IN_FLIGHT, Ring
 from collective.robot_config import PARENT_ENV, RobotConfig
 from collective.task import RobotSetup, Task
+from collective.text import count
 from collective.transport.bridge import INBOX_LIMIT, Inbox
 from collective.transport.codec import encode_entry
 from collective.transport.keys import TeamKeys, kind_of
@@ -240,7 +241,7 @@ class RobotNode:
             return
         # Said where the start was said: a world that sees the process end quotes its last line.
         state = "done" if self.board is not None and self.board.finished else "working"
-        print(f"{self.config.robot}: stopped ({state}) after {self.counters.cycles} cycles in "
+        print(f"{self.config.robot}: stopped ({state}) after {count(self.counters.cycles, 'cycle')} in "
               f"{time.monotonic() - self.started:.1f} s", flush=True)
         st = m.ring.stats
         log.info("%s: %d cycles in %.1f s, %d turns, %d hops sent, %d skipped, %d tokens issued, %d dropped, "
@@ -384,7 +385,7 @@ class RobotNode:
                     reason = self.task.done(self.board)
                     if reason is not None:
                         self.board.blackboard.put("done", reason, "runtime")
-                        print(f"{self.config.robot}: done ({reason}) after {self.counters.cycles + 1} cycles",
+                        print(f"{self.config.robot}: done ({reason}) after {count(self.counters.cycles + 1, 'cycle')}",
                               flush=True)
                     holding = self.member is not None and self.member.holding
                 self.counters.cycles += 1

@@ -24,6 +24,7 @@ from collective.render import PLOT_INSTALL
 from collective.sim.report import steps_x_n
 from collective.sim.team import LocalTeam, SimOptions
 from collective.sim.world import BUNDLED, World, WorldError, load_world
+from collective.text import count
 
 SIZES = (1, 2, 4, 8, 16)
 #: Generated maps of the default set: three 64x64 room maps (like MovingAI's
@@ -188,7 +189,7 @@ def run_bench(worlds: list[str] | None, sizes: list[int] | None, noise: str, see
     loaded = [bench_world(spec) for spec in worlds or default_worlds()]  # a bad world: its error, no table
 
     def skipped(world: str, n: int) -> None:
-        print(f"{world}: no room along its outer wall for {n} robots; left out, with larger teams",
+        print(f"{world}: no room along its outer wall for {count(n, 'robot')}; left out, with larger teams",
               file=sys.stderr, flush=True)
 
     print(HEADER, flush=True)

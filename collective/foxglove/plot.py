@@ -17,6 +17,7 @@ from collective.foxglove.channels import ATTENTION, ROBOT_STATE, SAMPLE, TEAM_ST
 from collective.foxglove.mcap_file import MAGIC, read_logged
 from collective.recording import read as read_rec
 from collective.render import PLOT_INSTALL, ROBOT_COLOURS
+from collective.text import count
 
 Series = list[tuple[float, Any]]
 
@@ -112,7 +113,7 @@ def draw(line: Timeline, png: Path, robot: str | None = None, source: str = "") 
     colour = {r: tuple(c / 255 for c in ROBOT_COLOURS[i % len(ROBOT_COLOURS)]) for i, r in enumerate(robots)}
     fig = Figure(figsize=(11, 9), layout="constrained")
     cover, token, attention = fig.subplots(3, 1, sharex=True, height_ratios=[3, 1.4, 3])
-    fig.suptitle(f"{source + ': ' if source else ''}team {line.team}, {len(robots)} robots, {line.end:.1f} s")
+    fig.suptitle(f"{source + ': ' if source else ''}team {line.team}, {count(len(robots), 'robot')}, {line.end:.1f} s")
 
     if line.team_cells:
         cover.step(*_steps(line.team_cells, line.end), where="post", color="black", linewidth=2, label="team")
@@ -152,5 +153,5 @@ def draw(line: Timeline, png: Path, robot: str | None = None, source: str = "") 
     attention.grid(alpha=0.3)
     fig.savefig(png, dpi=100)
     points = len(line.team_cells) + sum(len(s) for s in line.cells.values())
-    return (f"timeline written to {png}: coverage of the team and {len(line.cells)} robots ({points} points), "
+    return (f"timeline written to {png}: coverage of the team and {count(len(line.cells), 'robot')} ({points} points), "
             f"{turns} token turns, attention of {robot or '-'} ({len(behaviors)} behaviors)")

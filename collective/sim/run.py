@@ -11,6 +11,7 @@ from typing import Callable, Protocol, TextIO
 
 from collective.render import MapPicture, terminal_size, to_png, to_text
 from collective.sim.report import RUN_KEYS
+from collective.text import count
 
 
 class SimTeam(Protocol):
@@ -66,15 +67,15 @@ def run_sim(team: SimTeam, world_name: str, seed: int, max_steps: int, as_json: 
     done = team.run(progress, every, stop)
     result = team.report(done, time.perf_counter() - start)
     if done == "interrupted":
-        line = f"interrupted at step {result['steps']} of {_count(result['robots'], 'robot')} on {world_name}"
+        line = f"interrupted at step {result['steps']} of {count(result['robots'], 'robot')} on {world_name}"
         err.write(f"{line}{', ' + team.progress_line().strip() if team.progress_line().strip() else ''}\n")
         return result
     figures = ", ".join(f"{k} {_figure(v, k not in _RATIOS)}" for k, v in result.items()
                         if k not in RUN_KEYS and isinstance(v, (int, float)) and not isinstance(v, bool))
-    drawing = team.picture(f"{world_name}: {result['task']}, {_count(result['robots'], 'robot')}, seed {seed}")
+    drawing = team.picture(f"{world_name}: {result['task']}, {count(result['robots'], 'robot')}, seed {seed}")
     human.write(to_text(drawing) + "\n")
-    human.write(f"{result['world']}: {_count(result['robots'], 'robot')}, {result['done']} after "
-                f"{_count(result['steps'], 'step')}, "
+    human.write(f"{result['world']}: {count(result['robots'], 'robot')}, {result['done']} after "
+                f"{count(result['steps'], 'step')}, "
                 f"{figures + ', ' if figures else ''}{result['wall_s']:.2f} s\n")
     for fault in result.get("faults", []):  # type: ignore[union-attr]
         human.write(f"fault: {fault['fault']} {fault['robot']} at its step {fault['step']}\n")
@@ -104,8 +105,3 @@ def _figure(v: float, share: bool = True) -> str:
     if share and isinstance(v, float) and 0.0 <= v <= 1.0:
         return f"{v:.1%}"
     return f"{v:.3f}" if isinstance(v, float) else str(v)
-
-
-def _count(n: object, what: str) -> str:
-    """``1 robot``, ``2 robots``."""
-    return f"{n} {what}{'' if n == 1 else 's'}"

@@ -25,6 +25,7 @@ from collective.body import BodySpec
 from collective.grid import DEFAULT_BOUND
 from collective.heading import Heading, step
 from collective.sim import BUNDLED
+from collective.text import count
 
 Cell = tuple[int, int]
 #: ``; key: value`` settings a world file may carry, with their defaults. A light target
@@ -161,12 +162,13 @@ class World:
             placed = _place_pair(walk, base, taken, n - len(poses))
             if placed is None:
                 raise WorldError(self.source or self.name, None,
-                                 f"has {len(self.starts)} start cells and no room along its outer "
-                                 f"wall to place {n} robots")
+                                 f"has {count(len(self.starts), 'start cell')} and no room along its outer "
+                                 f"wall to place {count(n, 'robot')}")
             poses += placed
         if len(poses) < n:
             raise WorldError(self.source or self.name, None,
-                             f"has {len(self.starts)} start cells and no room along its outer wall to place {n} robots")
+                             f"has {count(len(self.starts), 'start cell')} and no room along its outer wall to place "
+                             f"{count(n, 'robot')}")
         return poses[:n]
 
 
