@@ -556,6 +556,9 @@ def _listen_once(args: argparse.Namespace) -> str:
     the file says where, and a ``--listen`` beside it is an error rather than ignored."""
     if args.zenoh_config and args.listen:
         raise ConfigError(f"--listen {args.listen} and --zenoh-config: give one (the config file says where to listen)")
+    if args.listen and args.listen.rsplit(":", 1)[-1] == "0":
+        # The system would pick the port, and neither the robots nor a monitor could be told it.
+        raise ConfigError(f"--listen {args.listen}: port 0 would be a port no robot can be told; give a free port")
     return args.listen or DEFAULT_LISTEN
 
 
