@@ -9,6 +9,7 @@ does not time this, the test prints the slowest exit it saw.
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -136,7 +137,7 @@ def test_a_second_signal_inside_the_first_ones_handler_does_not_hang_the_process
 def test_an_interrupted_sim_exits_with_128_plus_the_signal_and_says_so(sig):
     # One robot on a big map: several seconds of work, interrupted well before its end.
     proc = subprocess.Popen([sys.executable, "-m", "collective", "sim", "--transport", "local", "--world",
-                             "rooms:194:7:1", "--robots", "1", "--noise", "none"], stdout=subprocess.PIPE,
+                             "rooms:194:7:1", "--robots", "1", "--noise", "none", "--json"], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
         time.sleep(1.5)
@@ -147,4 +148,6 @@ def test_an_interrupted_sim_exits_with_128_plus_the_signal_and_says_so(sig):
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
     assert proc.returncode == 128 + sig, (proc.returncode, err[-500:])
-    assert "interrupted" in out + err, (out[-500:], err[-500:])
+    assert "interrupted at step" in err, err[-500:]
+    report = json.loads(out)  # the report of what was done so far, and nothing else
+    assert report["done"] == "interrupted" and report["steps"] > 0 and report["coverage"] < 1.0

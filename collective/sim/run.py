@@ -69,6 +69,8 @@ def run_sim(team: SimTeam, world_name: str, seed: int, max_steps: int, as_json: 
     if done == "interrupted":
         line = f"interrupted at step {result['steps']} of {count(result['robots'], 'robot')} on {world_name}"
         err.write(f"{line}{', ' + team.progress_line().strip() if team.progress_line().strip() else ''}\n")
+        if as_json:
+            out.write(json.dumps(result) + "\n")  # what was done so far, for whoever reads the pipe
         return result
     figures = ", ".join(f"{k} {_figure(v, k not in _RATIOS)}" for k, v in result.items()
                         if k not in RUN_KEYS and isinstance(v, (int, float)) and not isinstance(v, bool))
