@@ -292,6 +292,10 @@ def test_a_robot_started_by_hand_takes_its_body_from_the_world(tmp_path):
                 time.sleep(0.2)
                 text = (tmp_path / "r1.log").read_text()
         assert "the world says the body is" in text and "sonar_range_inches=96" in text, text
+        for p in (robot, world):  # services: asked to stop is how they are meant to end
+            os.killpg(p.pid, signal.SIGTERM)
+            assert p.wait(timeout=30) == 0
+        assert "r1: stopped (" in (tmp_path / "r1.log").read_text()
     finally:
         for p in (robot, world):
             if p is not None and p.poll() is None:
