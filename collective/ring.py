@@ -235,14 +235,16 @@ class Ring:
             self.stats.skipped += 1
             token = self.passing[0]
             self.passing = None
-            return [Log(f"skipping {robot}: it died holding or taking the token"),
+            return [Log(f"skipping {robot}: its liveliness lapsed while it held or took the token "
+                        "(dead, hung or cut off)"),
                     *self._hand_on(token, now, own_seq)]
         holder = self.newest[2]
         if holder and holder != self.me and holder not in self.alive and self.holding is None \
                 and self.passing is None and not self.away and self._live_position(now) == 0:
             # The newest token we know of is held by the dead: lost with them. The lowest
             # live robot need not wait out the loss timeout to be sure.
-            return self._issue(now, have, own_seq, f"{holder} died with the token")
+            return self._issue(now, have, own_seq,
+                               f"{holder}'s liveliness lapsed while it held the token (dead, hung or cut off)")
         return []
 
     def leave(self) -> None:

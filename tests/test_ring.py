@@ -191,7 +191,7 @@ def test_killing_the_holder_loses_the_token_and_the_lowest_live_robot_issues_a_n
     net.writing = True
     net.advance(0.05)  # far less than the loss timeout: the holder's death is news enough
     assert net.rings["r3"].newest[0] > epoch
-    assert any("r1 died with the token" in line for line in net.logs)
+    assert any("r1's liveliness lapsed while it held the token" in line for line in net.logs)
     net.advance(3.0)
     assert net.rings["r3"].stats.turns > 10 and net.rings["r4"].stats.turns > 10
     assert len(net.holders()) == 1
@@ -207,7 +207,7 @@ def test_a_successor_dying_while_taking_the_token_is_skipped_without_waiting():
     epoch = net.rings["r1"].newest[0]
     regenerated = net.rings["r1"].stats.regenerated + net.rings["r3"].stats.regenerated
     net.kill("r2")
-    assert any("skipping r2: it died" in line for line in net.logs)
+    assert any("skipping r2: its liveliness lapsed" in line for line in net.logs)
     net.advance(1.0)
     assert net.rings["r3"].newest[0] == epoch  # the same token went on: no loss, no new epoch
     assert net.rings["r1"].stats.regenerated + net.rings["r3"].stats.regenerated == regenerated
