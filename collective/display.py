@@ -16,6 +16,7 @@ from typing import Any, Collection
 import numpy as np
 
 from collective.task import Drawing, Task, TeamView
+from collective.text import failure
 
 log = logging.getLogger(__name__)
 
@@ -33,7 +34,7 @@ class Display:
         if hook in self._said:
             return
         self._said.add(hook)
-        what = why or f"{type(err).__name__}: {err}"
+        what = why or failure(err)
         log.error("task %s: its %s() failed, so it is left out: %s", self.task.name, hook, what,
                   exc_info=err if err is not None and not why else None)
 

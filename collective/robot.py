@@ -41,7 +41,7 @@ from collective.priority import BACKGROUND_NICE, lower_priority
 from collective.ring import IN_FLIGHT, Ring
 from collective.robot_config import PARENT_ENV, RobotConfig
 from collective.task import RobotSetup, Task
-from collective.text import count
+from collective.text import count, failure
 from collective.transport.bridge import INBOX_LIMIT, Inbox
 from collective.transport.codec import encode_entry
 from collective.transport.keys import TeamKeys, kind_of
@@ -402,9 +402,9 @@ class RobotNode:
                 self._cycling = False
                 failures += 1
                 if failures <= FAULT_AFTER:
-                    log.warning("%s: %s failure %d in a row: %s", self.config.robot, kind, failures, err)
+                    log.warning("%s: %s failure %d in a row: %s", self.config.robot, kind, failures, failure(err))
                 if failures == FAULT_AFTER:
-                    loop.call_soon_threadsafe(self._fault, link, kind, f"{type(err).__name__}: {err}")
+                    loop.call_soon_threadsafe(self._fault, link, kind, failure(err))
                 # Keep trying, slowly once faulted: a body behind a network (a simulated one,
                 # across a PAN dropout) or a stem power-cycled may come back.
                 self._stop.wait(0.1 if failures < FAULT_AFTER else 0.5)

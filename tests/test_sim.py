@@ -89,10 +89,13 @@ def test_max_steps_stops_an_unfinished_mission():
 def test_the_second_merge_rule_and_arbiter_also_map_the_office():
     r = mission("office", 2, "realistic", task_options={"merge": MergeRule.LATEST_OBSERVATION.value})
     assert r["coverage"] >= 0.97 and r["accuracy"] >= 0.95
-    team = LocalTeam.build(SimOptions(world("tabletop"), 2, 1, "none", arbiter="proportional"))
-    assert isinstance(team.robots[0].cycle.arbiter, Proportional)
-    r = team.report(team.run(), 0.0)
-    assert r["coverage"] >= 0.99
+    for name in ("tabletop", "office", "hall", "nested"):
+        # Under proportional arbitration a robot may not move as its way said (another
+        # behavior won a share): it must choose again, not fault (it did, off the tabletop).
+        team = LocalTeam.build(SimOptions(world(name), 2, 1, "none", arbiter="proportional"))
+        assert isinstance(team.robots[0].cycle.arbiter, Proportional)
+        r = team.report(team.run(), 0.0)
+        assert r["done"] in ("met", "explored") and not r.get("faulted") and r["coverage"] >= 0.99, (name, r)
 
 
 def test_the_board_explains_each_decision():

@@ -273,7 +273,11 @@ class ObjectRecognition:
         if self.standby:
             return self._stand_by(board)
         planner, view = self._planner(board), board.map.view
+        # A way whose next cell is not a step from here is no way: the robot did not move
+        # as the way said (another behavior's motion won a share, say, under proportional
+        # arbitration).
         if not self.path or self.target is None or not planner.is_stand(view, self.target, self._blocked(board)) \
+                or abs(self.path[0][0] - here[0]) + abs(self.path[0][1] - here[1]) != 1 \
                 or board.teammate_at(self.path[0]) is not None \
                 or view.get(*self.path[0]) != EMPTY or self._outbid(board):
             arrived = self.target is not None and here == self.target

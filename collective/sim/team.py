@@ -25,6 +25,7 @@ from collective.sim.world import World
 from collective.teamcopy import Shared
 from collective.task import RobotSetup, Task, TeamView
 from collective.tasks import DEFAULT_TASK, TaskError, load_task
+from collective.text import failure
 
 log = logging.getLogger(__name__)
 #: A cycle running this long (seconds) is stuck: a stop signal interrupts it (a simulated
@@ -233,11 +234,11 @@ class LocalTeam:
         if robot.failures == 0:
             log.error("%s: the task's cycle failed", robot.name, exc_info=err)
         robot.failures += 1
-        log.warning("%s: task failure %d in a row: %s", robot.name, robot.failures, err)
+        log.warning("%s: task failure %d in a row: %s", robot.name, robot.failures, failure(err))
         if robot.failures < FAULT_AFTER:
             return
-        log.warning("%s: task faulted, leaving the team: %s: %s", robot.name, type(err).__name__, err)
-        robot.fault = f"{type(err).__name__}: {err}"
+        robot.fault = failure(err)
+        log.warning("%s: task faulted, leaving the team: %s", robot.name, robot.fault)
         robot.board.blackboard.put("fault", robot.fault, "runtime")
         robot.board.publish()
         self._share(robot)
