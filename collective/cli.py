@@ -15,7 +15,7 @@ import signal
 import sys
 from pathlib import Path
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Callable
 
 from collective.arbiter import ARBITERS
 from collective.sim import BUNDLED
@@ -26,7 +26,7 @@ from collective.tasks import DEFAULT_TASK, TaskError, briefed, load_task
 from collective.text import count
 
 if TYPE_CHECKING:
-    from collective.task import Task
+    from collective.task import Option, Task
 
 # Only what the parser itself needs is imported above: Zenoh, numpy, the simulator and
 # the tasks load in the commands that use them, so `--help` and light commands start fast.
@@ -57,11 +57,21 @@ def _task_arguments(p: argparse.ArgumentParser, task: Task | None) -> None:
                                    help=f"{o.help} (default: {o.default})")
             else:
                 group.add_argument(flag, dest=dest, default=None, choices=o.choices or None,
-                                   type=None if o.choices else type(o.default),
+                                   type=None if o.choices else _option_type(o),
                                    metavar=None if o.choices else o.name.upper().replace("-", "_"),
                                    help=f"{o.help} (default: {o.default})")
         except argparse.ArgumentError:
             raise TaskError(f"task {task.name!r}: option {flag} clashes with one of the command's own") from None
+
+
+def _option_type(option: Option) -> Callable[[str], object]:
+    """An argparse type for a task option: its value, or an argparse error saying why not."""
+    def convert(value: str) -> object:
+        try:
+            return option.convert(value)
+        except ValueError as err:  # OptionError
+            raise argparse.ArgumentTypeError(str(err)) from None
+    return convert
 
 
 def _task_flag(p: argparse.ArgumentParser) -> None:

@@ -66,14 +66,21 @@ class OptionError(ValueError):
     """A task option that the task does not declare, or a value it cannot take."""
 
 
+#: What an option's value must be, by its default's type, in words.
+_KINDS: dict[type, str] = {bool: "true or false", int: "a whole number", float: "a number", str: "a string"}
+
+
 @dataclass(frozen=True)
 class Option:
-    """One task option. Its type is its default's; ``choices`` limits a string option."""
+    """One task option. Its type is its default's; ``choices`` limits a string option and
+    ``minimum`` a number (a value below it is refused where it is given, on the command
+    line or in a robot's TOML, before any robot starts)."""
 
     name: str
     default: OptionValue
     help: str = ""
     choices: tuple[str, ...] = ()
+    minimum: float | None = None
 
     def convert(self, value: object) -> OptionValue:
         """``value`` (a CLI string, or a TOML value) as this option's type; raises :class:`OptionError`."""
@@ -101,9 +108,11 @@ class Option:
                     raise ValueError(value)
                 out = value
         except (TypeError, ValueError):
-            raise OptionError(f"option {self.name}: {value!r} is not a {kind.__name__}") from None
+            raise OptionError(f"option {self.name}: {value!r} is not {_KINDS.get(kind, kind.__name__)}") from None
         if self.choices and out not in self.choices:
             raise OptionError(f"option {self.name}: {out!r} is not one of {', '.join(self.choices)}")
+        if self.minimum is not None and not isinstance(out, (bool, str)) and out < self.minimum:
+            raise OptionError(f"option {self.name}: {out!r} is less than {self.minimum:g}")
         return out
 
 

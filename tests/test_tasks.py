@@ -87,6 +87,19 @@ def test_an_option_a_task_does_not_declare_is_refused_naming_its_options():
         resolve_options(task.options, {"reach": True}, task.name)
     with pytest.raises(OptionError, match="sideways"):
         resolve_options(task.options, {"merge": "sideways"}, task.name)
+    search = load_task("search")
+    with pytest.raises(OptionError, match="option expect: -1 is less than 0"):
+        resolve_options(search.options, {"expect": -1}, search.name)
+    with pytest.raises(OptionError, match="option expect: 'many' is not a whole number"):
+        resolve_options(search.options, {"expect": "many"}, search.name)
+    assert resolve_options(search.options, {"expect": "3"}, search.name)["expect"] == 3
+
+
+def test_an_option_value_below_its_minimum_is_refused_before_any_robot_starts():
+    for transport in ("local", "zenoh"):  # over Zenoh it had been each robot process ending, exit 1
+        run = collective("sim", "--task", "search", "--transport", transport, "--expect", "-1", timeout=60)
+        assert run.returncode == 2 and run.stderr.count("\n") == 1, run.stderr
+        assert "argument --expect: option expect: -1 is less than 0" in run.stderr and not run.stdout
 
 
 def test_the_merge_option_offers_exactly_the_merge_rules():
@@ -311,7 +324,8 @@ def test_a_robot_toml_names_its_task_and_options_and_a_bad_one_is_a_one_line_err
     assert (config.task, config.task_options, config.arbiter) == ("mapping", {"merge": "latest"}, "proportional")
     for extra, message in (('\n[task]\nname = "mapping"\nreach = true\n', "no option reach"),
                            ('\n[task]\nname = "patrol"\n', "no task 'patrol'; known tasks"),
-                           ('\n[task]\nmerge = "sideways"\n', "bad.toml: [task] option merge: 'sideways' is not one")):
+                           ('\n[task]\nmerge = "sideways"\n', "bad.toml: [task] option merge: 'sideways' is not one"),
+                           ('\n[task]\nname = "search"\nexpect = -2\n', "bad.toml: [task] option expect: -2 is less")):
         bad = tmp_path / "bad.toml"
         bad.write_text(base + extra)
         run = collective("run", "--config", str(bad), timeout=60)

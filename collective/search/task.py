@@ -34,7 +34,7 @@ from collective.mapping.task import TASK as MAPPING
 from collective.search.behaviors import Avoid, Confirm, Explore, HomeIn
 from collective.search.board import SCHEMA, SearchBoard, chebyshev, tile_of
 from collective.search.sensing import LightSensing
-from collective.task import BaseTask, Drawing, Option, OptionError, RobotSetup, TaskRobot, TeamView
+from collective.task import BaseTask, Drawing, Option, RobotSetup, TaskRobot, TeamView
 
 Cell = tuple[int, int]
 
@@ -55,13 +55,12 @@ class SearchTask(BaseTask):
 
     name = "search"
     summary = "find the world's light targets: explore, home in on light, confirm (the authors' 2004 search)"
-    options = (Option("expect", 0, "how many targets the mission has (0: unknown, search everything reachable)"),
+    options = (Option("expect", 0, "how many targets the mission has (0: unknown, search everything reachable)",
+                      minimum=0),
                Option("reach", False, "a target counts only once a robot has stood on it"))
     schema = SCHEMA
 
     def build(self, setup: RobotSetup, body: Body, arbiter: Arbiter) -> TaskRobot:
-        if int(setup.options.get("expect", 0)) < 0:
-            raise OptionError(f"option expect: {setup.options['expect']} is not a number of targets")
         return TaskRobot(SearchBoard(setup), search_cycle(body, arbiter))
 
     def done(self, board: SearchBoard) -> str | None:
