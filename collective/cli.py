@@ -250,6 +250,7 @@ def _parser(task: Task | None) -> argparse.ArgumentParser:
     record.add_argument("--team", default="sim", type=team_name, help="the team to record (default: sim)")
     record.add_argument("--out", required=True, metavar="FILE", help="the recording to write")
     record.add_argument("--seconds", type=_positive, help="stop after this long (default: until Ctrl-C)")
+    record.add_argument("--force", action="store_true", help="replace FILE if it exists (else that is an error)")
     connection(record)
 
     replay = sub.add_parser("replay", help="publish a recording back",
@@ -466,7 +467,7 @@ def _sim(args: argparse.Namespace) -> int:
     from collective.sim.team import LocalTeam, SimOptions, solo_steps
     from collective.sim.world import load_world
 
-    if args.png:
+    if args.png is not None:
         _picture_file(args.png)
     world = load_world(args.world).with_targets(args.targets, args.seed)
     options = SimOptions(world, args.robots, args.seed, args.noise, args.max_steps, args.arbiter,
@@ -476,7 +477,7 @@ def _sim(args: argparse.Namespace) -> int:
     if transport == "local" and (args.kill or args.stop or args.restart):
         print("collective: error: faults need --transport zenoh (processes to kill)", file=sys.stderr)
         return 2
-    if transport == "local" and args.logs:
+    if transport == "local" and args.logs is not None:
         print("collective: error: --logs keeps the robot processes' logs: it needs --transport zenoh",
               file=sys.stderr)
         return 2
@@ -521,7 +522,7 @@ def _sim(args: argparse.Namespace) -> int:
         from collective.sim.zenoh_team import ZenohTeam
 
         team = ZenohTeam(options, listen, faults, team=args.team,
-                         workdir=_writable_dir(args.logs) if args.logs else None, zenoh_config=args.zenoh_config)
+                         workdir=_writable_dir(args.logs) if args.logs is not None else None, zenoh_config=args.zenoh_config)
     result = run_sim(team, world.name, args.seed, args.max_steps, args.json, args.png, stop=args.signals.event)
     # A robot process that ended on its own is a failed run, whatever its teammates did;
     # so is a team with nobody left to finish.
@@ -532,10 +533,10 @@ def _sim(args: argparse.Namespace) -> int:
 def _monitor(args: argparse.Namespace) -> int:
     from collective import monitor
 
-    if getattr(args, "png", None):
+    if getattr(args, "png", None) is not None:
         _picture_file(args.png)
-    if getattr(args, "out", None):
-        _writable_file(args.out, "--out")
+    if getattr(args, "out", None) is not None:
+        _writable_file(args.out, "--out", replace=args.force)
     if args.command == "map":
         return monitor.render_map(_existing(args.file), Path(args.png) if args.png else None, args.at,
                                   task=args.task_object)
@@ -548,8 +549,12 @@ def _monitor(args: argparse.Namespace) -> int:
     return monitor.replay(_existing(args.file), settings, args.speed, args.step)
 
 
-def _writable_file(path: str, what: str) -> str:
-    """``path`` if a file can be written there; a one-line error now, not after a whole run."""
+def _writable_file(path: str, what: str, replace: bool = True) -> str:
+    """``path`` if a file can be written there; a one-line error now, not after a whole run.
+    Without ``replace``, a file already there is an error too (a recording is data: it is
+    replaced only when asked, with ``--force``)."""
+    if not path:
+        raise ConfigError(f"{what}: give a file name")
     target = Path(path)
     parent = target.parent if str(target.parent) else Path(".")
     if target.is_dir():
@@ -558,6 +563,8 @@ def _writable_file(path: str, what: str) -> str:
         raise ConfigError(f"{what} {path}: no such directory {parent}")
     if not os.access(parent, os.W_OK) or (target.exists() and not os.access(target, os.W_OK)):
         raise ConfigError(f"{what} {path}: not writable")
+    if target.exists() and not replace:
+        raise ConfigError(f"{what} {path}: exists; give another name, or --force to replace it")
     return path
 
 
@@ -581,6 +588,8 @@ def _picture_file(path: str, what: str = "--png") -> str:
 
 def _writable_dir(path: str) -> str:
     """``path`` as a folder to write into (made if missing); a one-line error if it cannot be."""
+    if not path:
+        raise ConfigError("--logs: give a folder")
     try:
         Path(path).mkdir(parents=True, exist_ok=True)
     except OSError as err:

@@ -359,7 +359,8 @@ def test_monitors_started_before_the_team_waited_said_so_once_and_stopped_cleanl
 
 def test_export_turns_a_rec_file_into_the_same_mcap_channels(run, tmp_path):
     out = tmp_path / "exported.mcap"
-    done = collective("export", str(run["folder"] / "run.rec"), str(out))
+    out.write_bytes(b"an older export")
+    done = collective("export", str(run["folder"] / "run.rec"), str(out), "--force")  # replaced, as asked
     assert done.returncode == 0, done.stderr
     _, records = read(run["folder"] / "run.rec")
     count = sum(1 for _ in records)
@@ -418,7 +419,12 @@ def test_bad_files_are_one_line_errors(tmp_path):
                           (("export", str(tmp_path / "missing.rec"), str(tmp_path / "x.mcap")), "no such recording"),
                           (("map", str(other)), "not a collective recording"),
                           (("export", str(other), str(tmp_path / "no" / "x.mcap")), "no such directory"),
-                          (("plot", str(other)), "not a collective recording")):
+                          (("plot", str(other)), "not a collective recording"),
+                          (("export", str(other), str(other)), "is the recording being exported"),
+                          (("export", str(other), str(tmp_path / "x.rec")), "an MCAP file's name must end in .mcap"),
+                          (("export", str(junk), str(other)), "exists; give another name, or --force to replace it"),
+                          (("record", "--out", "", "--connect", free_endpoint()), "--out: give a file name"),
+                          (("record", "--out", str(junk), "--connect", free_endpoint()), "exists; give another name")):
         done = collective(*args)
         assert done.returncode == 2 and done.stderr.count("\n") == 1 and message in done.stderr, (args, done.stderr)
     with socket.socket() as taken:

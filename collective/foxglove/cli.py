@@ -16,7 +16,8 @@ def register(sub: argparse._SubParsersAction, connection: Callable[[argparse.Arg
                             description="Write a .rec recording as MCAP: every sample, the team map as "
                                         "foxglove.Grid, the robots as a scene, and plottable state.")
     export.add_argument("source", metavar="RUN.rec")
-    export.add_argument("out", metavar="RUN.mcap")
+    export.add_argument("out", metavar="RUN.mcap", help="the MCAP file to write (its name ends in .mcap)")
+    export.add_argument("--force", action="store_true", help="replace RUN.mcap if it exists (else that is an error)")
     export.set_defaults(func=_export)
 
     bridge = sub.add_parser("foxglove", help="serve a live team to the Foxglove app (WebSocket)",
@@ -42,8 +43,14 @@ def register(sub: argparse._SubParsersAction, connection: Callable[[argparse.Arg
 def _export(args: argparse.Namespace) -> int:
     from collective.cli import _existing, _writable_file
     from collective.foxglove.mcap_file import export
+    from collective.transport.config import ConfigError
 
-    count = export(_existing(args.source), Path(_writable_file(args.out, "output")))
+    source = _existing(args.source)
+    if Path(args.out).suffix.lower() != ".mcap":
+        raise ConfigError(f"output {args.out}: an MCAP file's name must end in .mcap")
+    if Path(args.out).exists() and Path(args.out).samefile(source):
+        raise ConfigError(f"output {args.out}: is the recording being exported")
+    count = export(source, Path(_writable_file(args.out, "output", replace=args.force)))
     print(f"{count} samples of {args.source} written to {args.out}")
     return 0
 
@@ -64,7 +71,7 @@ def _plot(args: argparse.Namespace) -> int:
     from collective.foxglove.plot import PlotError, draw, timeline
 
     path = _existing(args.file)
-    png = Path(_picture_file(args.png or str(path.with_suffix(".png"))))
+    png = Path(_picture_file(str(path.with_suffix(".png")) if args.png is None else args.png))
     try:
         print(draw(timeline(path), png, args.robot, path.name))
     except PlotError as err:
