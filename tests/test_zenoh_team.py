@@ -1,5 +1,6 @@
 """One process per robot over Zenoh on loopback, with real faults: SIGKILL, SIGSTOP, restarts."""
 
+import logging
 import os
 import signal
 import subprocess
@@ -283,6 +284,28 @@ def test_a_motion_answered_too_late_is_made_once_and_settled_before_the_next_rea
             body.forward("sideways")  # answered, with a refusal: not made, so nothing to settle
         assert body.settle() is None and physics.headings[0] is Heading.SOUTH
         server.close()
+
+
+def test_a_robot_the_world_does_not_serve_is_told_why_and_the_world_says_it_once(caplog):
+    from collective.transport.bodies import BodyRefused, BodyServer, RemoteBody
+    from collective.transport.config import ZenohSettings
+    from collective.transport.keys import TeamKeys
+    from collective.transport.link import open_session
+
+    world = load_world("office")
+    service = WorldService(world, world.starts[:1], ["r1"], NOISE["none"], 1)  # serves r1 only
+    endpoint = free_endpoint()
+    caplog.set_level(logging.INFO, logger="collective.transport.bodies")
+    with open_session(ZenohSettings(listen=[endpoint])) as server_session, \
+            open_session(ZenohSettings(connect=[endpoint])) as robot_session:
+        BodyServer(server_session, TeamKeys("t"), service.handle)
+        body = RemoteBody(robot_session, TeamKeys("t"), "r2", timeout=0.5)
+        with pytest.raises(BodyRefused, match="world refused spec: no simulated body 'r2'$"):
+            body.wait_for_world(patience=3)
+    said = [r.getMessage() for r in caplog.records if r.levelno >= logging.WARNING]
+    assert sum("is r2 among the robots that world serves?" in m for m in said) == 1, said
+    assert sum(m.startswith("world rejected collective/t/r2/body/spec") for m in said) == 1, said
+    assert not any("waiting for a world to serve" in m for m in said), said  # a world is there
 
 
 def test_a_robot_slower_than_its_teammates_is_no_straggler_while_it_keeps_moving():

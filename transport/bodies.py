@@ -22,6 +22,8 @@ from collective.transport.codec import ENCODING, CodecError, decode, encode
 from collective.transport.keys import KeySpaceError, TeamKeys
 
 log = logging.getLogger(__name__)
+#: How many requesters' last rejection a world remembers, to say each once.
+SAID_KEPT = 256
 
 #: How many times a motion is asked for before the body gives up (same id each time).
 MOTION_TRIES = 3
@@ -43,6 +45,9 @@ class BodyServer:
     def __init__(self, session: zenoh.Session, keys: TeamKeys, handler: Handler) -> None:
         self.keys, self._handler = keys, handler
         self.rejected = 0
+        # What was said of each requester: a robot the world does not serve asks again
+        # and again while it waits, and one warning says it (bounded: a rogue may ask as many).
+        self._said: dict[str, str] = {}
         self._queryable = session.declare_queryable(keys.body("*"), self._on_query)
 
     def _on_query(self, query: zenoh.Query) -> None:
@@ -57,7 +62,14 @@ class BodyServer:
             query.reply(str(query.selector.key_expr), encode(result), encoding=ENCODING)
         except (KeySpaceError, CodecError, ValueError, TypeError, KeyError) as err:
             self.rejected += 1
-            log.warning("world rejected %s: %s", query.selector, err)
+            asker = str(query.selector.key_expr).rsplit("/", 1)[0]
+            if self._said.get(asker) != str(err):
+                if len(self._said) >= SAID_KEPT:
+                    self._said.clear()
+                self._said[asker] = str(err)
+                log.warning("world rejected %s: %s (said once while it goes on)", query.selector, err)
+            else:
+                log.debug("world rejected %s: %s", query.selector, err)
             query.reply_err(encode({"error": str(err)}), encoding=ENCODING)
 
     def close(self) -> None:
@@ -98,7 +110,7 @@ class RemoteBody:
             if reply.ok is not None:
                 return decode(reply.ok.payload.to_bytes())
             if reply.err.encoding == ENCODING:  # the world's own word (Zenoh says "Timeout" as a string)
-                raise BodyRefused(f"world refused {op}: {reply.err.payload.to_bytes()!r}")
+                raise BodyRefused(f"world refused {op}: {_refusal(reply.err.payload.to_bytes())}")
             break
         raise BodyTimeout(f"no answer from the world to {op} within {self.timeout} s")
 
@@ -183,18 +195,23 @@ class RemoteBody:
         Raises :class:`BodyTimeout` after ``patience`` seconds (default: never); ``None``
         if ``stopping`` (an event) is set meanwhile."""
         start = time.monotonic()
-        said = False
+        said = ""
         while True:
             try:
                 return self.spec()
-            except BodyTimeout:
+            except BodyTimeout as err:
                 waited = time.monotonic() - start
                 if patience is not None and waited >= patience:
                     raise
-                if waited > 2.0 and not said:
+                if isinstance(err, BodyRefused) and said != str(err):
+                    # A world is there, and says why not (it serves other robots, say).
+                    said = str(err)
+                    log.warning("%s: %s (is %s among the robots that world serves?); waiting for one that does",
+                                self.robot, err, self.robot)
+                elif waited > 2.0 and not said:
+                    said = "waiting"
                     log.warning("%s: waiting for a world to serve its body (collective world --team %s)",
                                 self.robot, self.keys.team)
-                    said = True
                 if stopping is not None and stopping.wait(0.1):
                     return None
                 if stopping is None:
@@ -203,3 +220,12 @@ class RemoteBody:
     def spec(self) -> BodySpec:
         """What the world says this body is (cell size, sonar and light reach)."""
         return BodySpec.from_wire(self._ask("spec"))
+
+
+def _refusal(payload: bytes) -> str:
+    """What a world's refusal says (``{"error": ...}``), or its bytes if it is not that."""
+    try:
+        said = decode(payload)
+    except CodecError:
+        return repr(payload)
+    return str(said["error"]) if isinstance(said, dict) and "error" in said else repr(said)
