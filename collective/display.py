@@ -28,15 +28,19 @@ class Display:
     def __init__(self, task: Task, reserved: Collection[str] = ()) -> None:
         self.task = task
         self.reserved = frozenset(reserved)
-        self._said: set[str] = set()
+        self._said: set[tuple[str, str]] = set()
 
-    def _failed(self, hook: str, err: BaseException | None, why: str = "") -> None:
-        if hook in self._said:
+    def _failed(self, hook: str, err: BaseException | None, why: str = "", item: str = "") -> None:
+        """Say once that ``hook`` failed (or, with ``item``, that one thing it gave is left out)."""
+        if (hook, item) in self._said:
             return
-        self._said.add(hook)
+        self._said.add((hook, item))
         what = why or failure(err)
-        log.error("task %s: its %s() failed, so it is left out: %s", self.task.name, hook, what,
-                  exc_info=err if err is not None and not why else None)
+        if item:
+            log.error("task %s: %s from its %s() is left out: %s", self.task.name, item, hook, what)
+        else:
+            log.error("task %s: its %s() failed, so it is left out: %s", self.task.name, hook, what,
+                      exc_info=err if err is not None and not why else None)
 
     def progress(self, view: TeamView) -> str:
         """The task's progress line (``""`` if it fails)."""
@@ -63,12 +67,12 @@ class Display:
         out: dict[str, object] = {}
         for key, value in figures.items():
             if not isinstance(key, str) or key in self.reserved:
-                self._failed(f"figures:{key}", None, f"{key!r} is the report's own key (or not a str)")
+                self._failed("figures", None, f"{key!r} is the report's own key (or not a str)", f"figure {key!r}")
                 continue
             try:
                 json.dumps(value, allow_nan=True)
             except (TypeError, ValueError) as err:
-                self._failed(f"figures:{key}", None, f"figure {key!r} cannot go in a JSON report: {err}")
+                self._failed("figures", None, f"figure {key!r} cannot go in a JSON report: {err}", f"figure {key!r}")
                 continue
             out[key] = value
         return out

@@ -18,6 +18,8 @@ from typing import BinaryIO, Callable, Iterator
 
 import msgpack
 
+from collective.text import count
+
 log = logging.getLogger(__name__)
 FORMAT = "collective-recording"
 VERSION = 1
@@ -97,10 +99,13 @@ def read(path: str | Path) -> tuple[Header, Iterator[Record]]:
         head = next(unpacker)
     except StopIteration:
         f.close()
+        if path.stat().st_size:
+            raise RecordingError(f"{path}: cut short before its header ended, not a recording") from None
         raise RecordingError(f"{path}: empty, not a recording (a record that never started?)") from None
-    except (ValueError, msgpack.UnpackException) as err:
+    except (ValueError, msgpack.UnpackException):
         f.close()
-        raise RecordingError(f"{path}: not a collective recording ({type(err).__name__})") from None
+        raise RecordingError(f"{path}: not a collective recording (its first bytes are no recording's header)") \
+            from None
     if not isinstance(head, dict) or head.get("format") != FORMAT:
         f.close()
         raise RecordingError(f"{path}: not a collective recording")
@@ -121,7 +126,7 @@ def read(path: str | Path) -> tuple[Header, Iterator[Record]]:
                                     path, n)
                     return
                 except (ValueError, msgpack.UnpackException):
-                    log.warning("%s: damaged after %d records; stopping there", path, n)
+                    log.warning("%s: damaged after %s; stopping there", path, count(n, "record"))
                     return
                 if not (isinstance(item, list) and len(item) == 4 and isinstance(item[0], (int, float))
                         and item[1] in KINDS and isinstance(item[2], str) and isinstance(item[3], bytes)):

@@ -133,8 +133,8 @@ def summary(runs: Sequence[TeamRun]) -> list[str]:
         at = [r for r in runs if r.robots == n]
         seeds = sorted({r.seed for r in at})
         worlds = len({r.world for r in at})
-        over = f"{worlds} worlds" if len(seeds) == 1 else f"{worlds} worlds x {len(seeds)} seeds"
-        line = (f"mean over {over}, {n:2d} robots: steps*N {statistics.mean(r.ratio for r in at):.3f} "
+        over = count(worlds, "world") + ("" if len(seeds) == 1 else f" x {count(len(seeds), 'seed')}")
+        line = (f"mean over {over}, {count(n, 'robot'):>9s}: steps*N {statistics.mean(r.ratio for r in at):.3f} "
                 f"(worst {max(r.ratio for r in at):.2f}), travel overlap "
                 f"{statistics.mean(r.travel_overlap for r in at):.3f}, straggler "
                 f"{statistics.mean(r.straggler for r in at):.3f}, coverage {min(r.coverage for r in at):.3f} "

@@ -149,6 +149,16 @@ def test_a_file_that_is_not_a_recording_is_a_clear_error(tmp_path):
         run = collective(*args)
         assert run.returncode == 2 and run.stderr.count("\n") == 1, run.stderr
         assert "not a collective recording" in run.stderr or "no such recording" in run.stderr
+    garbled = tmp_path / "garbled.rec"
+    garbled.write_bytes(b"\xc1" * 64)  # a byte msgpack never uses
+    with pytest.raises(RecordingError, match="its first bytes are no recording's header\\)$"):
+        read(garbled)  # said in words, not as the parser's exception name
+    header = tmp_path / "header.rec"
+    Recorder(header, "sim").close()
+    cut = tmp_path / "cut.rec"
+    cut.write_bytes(header.read_bytes()[:10])
+    with pytest.raises(RecordingError, match="cut short before its header ended"):
+        read(cut)  # ten bytes are not an empty file
     empty = tmp_path / "empty.rec"
     empty.write_bytes(b"")
     for args, said in ((("replay", str(empty)), "empty, not a recording"), (("map", str(tmp_path)), "a folder, not")):

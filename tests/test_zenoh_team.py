@@ -176,6 +176,8 @@ def test_fault_specs_are_checked():
     for bad in ("r2", "r2@x", "r9@3", "r2@0", "r2@3:sometimes", "r2@3:holds=r7"):
         with pytest.raises(FaultError):
             Fault.parse("kill", bad, ["r1", "r2"])
+    with pytest.raises(FaultError, match="no robot 'r7' in a team of r1, r2$"):
+        Fault.parse("kill", "r2@3:holds=r7", ["r1", "r2"])  # the robot is what is wrong, not the word
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL], ids=["sigterm", "sigkill"])

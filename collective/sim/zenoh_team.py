@@ -90,7 +90,9 @@ class Fault:
             raise FaultError(f"--{action} {spec!r}: no robot {robot!r} in a team of {', '.join(robots)}")
         when = when or "step"
         other = when.removeprefix("holds=")
-        if when not in ("step", "holding", "idle", "passed") and not (when.startswith("holds=") and other in robots):
+        if when.startswith("holds=") and other not in robots:
+            raise FaultError(f"--{action} {spec!r}: no robot {other!r} in a team of {', '.join(robots)}")
+        if when not in ("step", "holding", "idle", "passed") and not when.startswith("holds="):
             raise FaultError(f"--{action} {spec!r}: {when!r} is not holding, idle, passed or holds=<robot>")
         return cls(action, robot, int(step), when)
 
