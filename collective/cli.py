@@ -542,11 +542,18 @@ def _monitor(args: argparse.Namespace) -> int:
                                   task=args.task_object)
     settings = monitor.settings_for(args.connect, args.zenoh_config)
     if args.command == "watch":
-        return monitor.watch(args.team, settings, args.rate, args.seconds, Path(args.png) if args.png else None,
-                             task=args.task_object)
+        return monitor.watch(args.team, settings, args.rate, args.seconds, _graceful(args),
+                             Path(args.png) if args.png else None, task=args.task_object)
     if args.command == "record":
-        return monitor.record(args.team, Path(args.out), settings, args.seconds, task=args.task_object)
-    return monitor.replay(_existing(args.file), settings, args.speed, args.step)
+        return monitor.record(args.team, Path(args.out), settings, args.seconds, _graceful(args),
+                              task=args.task_object)
+    return monitor.replay(_existing(args.file), settings, args.speed, args.step, _graceful(args))
+
+
+def _graceful(args: argparse.Namespace) -> Stop:
+    """The process's stop, told to let the command finish its step and clean up."""
+    args.signals.graceful = True
+    return args.signals
 
 
 def _writable_file(path: str, what: str, replace: bool = True) -> str:

@@ -10,7 +10,6 @@ when its file ends in ``.mcap``; ``map`` and ``replay`` read both kinds.
 from __future__ import annotations
 
 import logging
-import signal
 import sys
 import threading
 import time
@@ -20,6 +19,7 @@ from typing import Any, TextIO
 
 from collective.observer import TeamObserver
 from collective.render import terminal_size, to_png, to_text
+from collective.stopping import Stop
 from collective.text import count
 from collective.transport.config import ZenohSettings
 
@@ -34,28 +34,20 @@ def settings_for(connect: list[str] | None, config: str | None) -> ZenohSettings
     return ZenohSettings(mode="client", connect=connect or [DEFAULT_ENDPOINT], config_file=config)
 
 
-def stop_on_signals() -> threading.Event:
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
-    return stop
-
-
 # -- record ------------------------------------------------------------------------------
-def record(team: str, out: Path, settings: ZenohSettings, seconds: float | None, err: TextIO = sys.stderr,
-           task: Any = None) -> int:
+def record(team: str, out: Path, settings: ZenohSettings, seconds: float | None, stop: Stop,
+           err: TextIO = sys.stderr, task: Any = None) -> int:
     """Record everything under ``collective/<team>/**`` until interrupted (or ``seconds``),
     as MCAP if ``out`` ends in ``.mcap``. Joining late, it starts from what the team holds."""
     from collective.foxglove.mcap_file import McapRecorder
     from collective.recording import Recorder
     from collective.transport.monitoring import joined
 
-    stop = stop_on_signals()
     deadline = None if seconds is None else time.monotonic() + seconds
     recorder = McapRecorder(out, team, task=task) if out.suffix == ".mcap" else Recorder(out, team)
     live = err.isatty()
     try:
-        with joined(settings, team, lambda k, key, p: recorder.write(k, key, p), stop, err, deadline) as up:
+        with joined(settings, team, recorder.write, stop.event, err, deadline) as up:
             if up:
                 err.write(f"recording team {team} to {out}; Ctrl-C to stop\n")
                 last, shown = time.monotonic(), 0
@@ -76,21 +68,21 @@ def record(team: str, out: Path, settings: ZenohSettings, seconds: float | None,
 
 
 # -- replay ------------------------------------------------------------------------------
-def replay(path: Path, settings: ZenohSettings, speed: float, step: bool,
+def replay(path: Path, settings: ZenohSettings, speed: float, step: bool, stop: Stop,
            stdin: TextIO = sys.stdin, err: TextIO = sys.stderr) -> int:
     """Publish a recording's samples back, at ``speed`` times the original pace or one
-    Enter at a time; liveliness changes are not replayed (they were other sessions')."""
+    Enter at a time; liveliness changes are not replayed (they were other sessions').
+    Interrupted, it says how far it got and returns 128 plus the signal, as ``sim`` does."""
     from collective.foxglove.mcap_file import read_recording
     from collective.transport.link import open_session
     from collective.transport.monitoring import replay_sample, wait_for_peer
 
     header, records = read_recording(path)
-    stop = stop_on_signals()
     sent = 0
     with open_session(settings) as session:
-        if not wait_for_peer(session, stop):
+        if not wait_for_peer(session, stop.event):
             if stop.is_set():
-                return 0
+                return stop.code()
             err.write("collective: error: replay: nobody to replay to (no peer or router reached)\n")
             return 2
         start = time.monotonic()
@@ -112,7 +104,10 @@ def replay(path: Path, settings: ZenohSettings, speed: float, step: bool,
             replay_sample(session, r.kind, r.key, r.payload)
             sent += 1
         stop.wait(0.2)  # let the last puts leave before the session closes
-    err.write(f"replayed {sent} samples of team {header.team} from {path}\n")
+    if stop.is_set():
+        err.write(f"interrupted after {count(sent, 'sample')} of team {header.team} from {path}\n")
+        return stop.code()
+    err.write(f"replayed {count(sent, 'sample')} of team {header.team} from {path}\n")
     return 0
 
 
@@ -181,15 +176,14 @@ def view_text(observer: TeamObserver, fit: tuple[int, int] | None = None) -> str
     return "\n".join(lines)
 
 
-def watch(team: str, settings: ZenohSettings, rate: float, seconds: float | None, png: Path | None = None,
-          out: TextIO = sys.stdout, task: Any = None) -> int:
+def watch(team: str, settings: ZenohSettings, rate: float, seconds: float | None, stop: Stop,
+          png: Path | None = None, out: TextIO = sys.stdout, task: Any = None) -> int:
     """Redraw the team's state ``rate`` times a second, in place, until interrupted; with
     ``png``, the picture of the map as it was at the end is written there too. Joining
     late (even after the mission), it starts from what the team holds. Into a file or a
     pipe (not a terminal) it writes the state once, as it was at the end."""
     from collective.transport.monitoring import joined
 
-    stop = stop_on_signals()
     observer = TeamObserver(team, task=task)
     lock = threading.Lock()
 
@@ -198,7 +192,7 @@ def watch(team: str, settings: ZenohSettings, rate: float, seconds: float | None
             observer.take(key, payload, kind)
 
     deadline = None if seconds is None else time.monotonic() + seconds
-    with joined(settings, team, sink, stop, sys.stderr, deadline) as up:
+    with joined(settings, team, sink, stop.event, sys.stderr, deadline) as up:
         if not up:
             return 0
         live = out.isatty()

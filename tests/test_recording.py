@@ -2,6 +2,7 @@
 
 import logging
 import os
+import signal
 import subprocess
 import sys
 import threading
@@ -74,6 +75,27 @@ def test_replay_delivers_every_sample_in_order_with_the_same_payload(recorded):
         fresh.close()
     assert got == expected
     assert f"replayed {len(expected)} samples" in run.stderr
+
+
+def test_an_interrupted_replay_says_how_far_it_got_and_exits_128_plus_the_signal(recorded):
+    path, _ = recorded
+    endpoint = free_endpoint()
+    fresh = zenoh.open(ZenohSettings(listen=[endpoint]).to_config())
+    try:  # a hundredth of the recorded pace: far from its end when the signal comes
+        replay = subprocess.Popen([sys.executable, "-m", "collective", "replay", str(path), "--connect", endpoint,
+                                   "--speed", "0.01"], stderr=subprocess.PIPE, text=True, start_new_session=True)
+        try:
+            time.sleep(3)
+            os.killpg(replay.pid, signal.SIGTERM)
+            _, err = replay.communicate(timeout=30)
+        finally:
+            if replay.poll() is None:
+                os.killpg(replay.pid, signal.SIGKILL)
+                replay.wait()
+    finally:
+        fresh.close()
+    assert replay.returncode == 128 + signal.SIGTERM, err
+    assert "interrupted after " in err and f"of team sim from {path}" in err, err
 
 
 def test_the_map_of_a_recording_is_the_teams_final_board_pixel_for_pixel(recorded, tmp_path):

@@ -19,7 +19,7 @@ from foxglove.websocket import ChannelView, Client, ServerListener
 
 from collective.foxglove.channels import TeamChannels
 from collective.foxglove.sink import ChannelSink
-from collective.monitor import stop_on_signals
+from collective.stopping import Stop
 from collective.task import Task
 from collective.transport.config import ZenohSettings
 from collective.transport.monitoring import joined
@@ -45,11 +45,10 @@ class _Newcomers(ServerListener):
         return topics
 
 
-def serve(team: str, settings: ZenohSettings, host: str, port: int, seconds: float | None = None,
+def serve(team: str, settings: ZenohSettings, host: str, port: int, stop: Stop, seconds: float | None = None,
           err: TextIO = sys.stderr, task: Task | None = None) -> int:
     """Serve the team on ``ws://host:port`` until interrupted (or ``seconds``); 2 if the
     server cannot start there."""
-    stop = stop_on_signals()
     deadline = None if seconds is None else time.monotonic() + seconds
     context = foxglove.Context()
     newcomers = _Newcomers()
@@ -71,7 +70,7 @@ def serve(team: str, settings: ZenohSettings, host: str, port: int, seconds: flo
             sink.log_all(channels.take(time.time() - channels.started, kind, key, payload))
 
     try:
-        with joined(settings, team, take, stop, err, deadline) as up:
+        with joined(settings, team, take, stop.event, err, deadline) as up:
             if up:
                 err.write(f"bridging team {team}\n")
                 err.flush()

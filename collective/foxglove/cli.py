@@ -56,14 +56,15 @@ def _export(args: argparse.Namespace) -> int:
 
 
 def _bridge(args: argparse.Namespace) -> int:
+    from collective.cli import _graceful
     from collective.foxglove.bridge import serve
     from collective.monitor import settings_for
 
     if not 0 <= args.port <= 65535:
         print(f"collective: error: --port {args.port} is not a port", file=sys.stderr)
         return 2
-    return serve(args.team, settings_for(args.connect, args.zenoh_config), args.host, args.port, args.seconds,
-                 task=args.task_object)
+    return serve(args.team, settings_for(args.connect, args.zenoh_config), args.host, args.port, _graceful(args),
+                 args.seconds, task=args.task_object)
 
 
 def _plot(args: argparse.Namespace) -> int:
