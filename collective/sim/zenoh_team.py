@@ -269,11 +269,12 @@ class ZenohTeam:
         with self._lock:
             due = []
             # Two faults due at once on one robot (stop at step 21, and stop when it holds
-            # the token, with both true): the second finds it stopped, and never happens.
-            struck = {("stop", r) for r in self.stopped} | {("kill", r) for r in self.dead}
+            # the token, with both true): the second finds it stopped, and never happens;
+            # nor does any fault on a robot killed (a restart brings back only the living).
+            struck = {("stop", r) for r in self.stopped}
             for fault in list(self._pending):
                 at = (steps or {}).get(fault.counted, self.world.cycles[fault.counted] + 1)
-                if (fault.action, fault.robot) in struck:
+                if (fault.action, fault.robot) in struck or fault.robot in self.dead:
                     continue
                 if (steps is None or fault.counted in steps) and fault.due(at, taker, passer):
                     self._pending.remove(fault)
@@ -310,8 +311,9 @@ class ZenohTeam:
             proc.send_signal(signal.SIGSTOP)
             self.stopped.add(fault.robot)
             return
-        proc.kill()
+        proc.kill()  # a stopped process too: SIGKILL needs no SIGCONT
         proc.wait(timeout=10)
+        self.stopped.discard(fault.robot)
         if fault.action == "kill":
             self.dead.add(fault.robot)
         else:
