@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from collective.observer import TeamObserver
-from collective.render import terminal_size, to_png, to_text
+from collective.render import save_png, terminal_size, to_text
 from collective.stopping import Stop
 from collective.text import count
 from collective.transport.config import ZenohSettings
@@ -152,8 +152,8 @@ def render_map(path: Path, png: Path | None, at: float | None, out: TextIO = sys
         out.write(f"no robot had been heard by {at:g} s: {span}\n")
     elif at is not None and moment.last is not None and at > moment.last:
         out.write(f"drawn as the recording ended: {span}\n")
-    if png is not None:
-        out.write(f"map written to {to_png(picture, png)}\n")
+    if png is not None and not save_png(picture, png, out, sys.stderr):
+        return 1
     return 0
 
 
@@ -214,5 +214,6 @@ def watch(team: str, settings: ZenohSettings, rate: float, seconds: float | None
     if png is not None:
         with lock:
             picture = observer.picture(f"team {team}, live: {count(len(observer.robots), 'robot')}")
-        out.write(f"map written to {to_png(picture, png)}\n")
+        if not save_png(picture, png, out, sys.stderr):
+            return 1
     return 0

@@ -112,7 +112,11 @@ def read(path: str | Path) -> tuple[Header, Iterator[Record]]:
     if head.get("version") != VERSION:
         f.close()
         raise RecordingError(f"{path}: recording version {head.get('version')!r}, this reads {VERSION}")
-    header = Header(str(head.get("team", "")), float(head.get("started", 0.0)))
+    try:
+        header = Header(str(head.get("team", "")), float(head.get("started", 0.0)))
+    except (TypeError, ValueError):
+        f.close()
+        raise RecordingError(f"{path}: its header is damaged (started {head.get('started')!r})") from None
 
     def records() -> Iterator[Record]:
         n = 0

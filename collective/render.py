@@ -97,6 +97,18 @@ def axis_aligned(track: list[Cell]) -> list[Cell]:
     return out
 
 
+def save_png(picture: MapPicture, path: str | Path, out: TextIO, err: TextIO) -> bool:
+    """Write the map's PNG and say where on ``out``; if the disk refuses (checked before a
+    run, it can still change its mind), say why on ``err`` in one line. Returns whether
+    it was written."""
+    try:
+        out.write(f"map written to {to_png(picture, Path(path))}\n")
+    except OSError as e:
+        err.write(f"collective: error: could not write the map to {path}: {e.strerror or e}\n")
+        return False
+    return True
+
+
 def to_png(picture: MapPicture, path: str | Path, scale: int = 16) -> Path:
     """Write the map as a PNG with a legend below it; returns the path written."""
     h, w = picture.cells.shape

@@ -125,11 +125,11 @@ def test_travel_overlap_rises_when_two_robots_drive_the_same_corridor():
     corridor = parse_world("#########\n#>.....<#\n#########\n", "corridor", "corridor")
     apart = Timeline(corridor, corridor.starts, ["r1", "r2"])
     same = Timeline(corridor, corridor.starts, ["r1", "r2"])
-    for step, x in enumerate(range(1, 4), 1):  # r1 drives east, short of the middle
+    for at, x in enumerate(range(1, 4), 1):  # r1 drives east, short of the middle
         for timeline in (apart, same):
-            timeline.stood("r1", (x, 1, Heading.EAST), step)
-        apart.stood("r2", (8 - x, 1, Heading.WEST), step)  # r2 its own half
-        same.stood("r2", (x, 1, Heading.EAST), step + 1)  # r2 right behind r1
+            timeline.stood("r1", (x, 1, Heading.EAST), at)
+        apart.stood("r2", (8 - x, 1, Heading.WEST), at)  # r2 its own half
+        same.stood("r2", (x, 1, Heading.EAST), at + 1)  # r2 right behind r1
     assert apart.figures()["travel_overlap"] == 0.0
     assert same.figures()["travel_overlap"] == 0.5
     # And in a whole run: a team mapping the same hall drives over each other's cells.

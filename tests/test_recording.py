@@ -181,6 +181,11 @@ def test_a_file_that_is_not_a_recording_is_a_clear_error(tmp_path):
     cut.write_bytes(header.read_bytes()[:10])
     with pytest.raises(RecordingError, match="cut short before its header ended"):
         read(cut)  # ten bytes are not an empty file
+    damaged = tmp_path / "damaged.rec"
+    damaged.write_bytes(msgpack.packb({"format": "collective-recording", "version": 1, "team": "sim",
+                                       "started": "yesterday"}))
+    with pytest.raises(RecordingError, match="its header is damaged"):
+        read(damaged)
     empty = tmp_path / "empty.rec"
     empty.write_bytes(b"")
     for args, said in ((("replay", str(empty)), "empty, not a recording"), (("map", str(tmp_path)), "a folder, not")):

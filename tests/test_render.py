@@ -4,7 +4,7 @@ import numpy as np
 
 from collective.grid import EMPTY, FULL, UNKNOWN
 from collective.heading import Heading
-from collective.render import MapPicture, to_text
+from collective.render import MapPicture, save_png, to_text
 
 
 def test_a_map_bigger_than_the_terminal_is_shrunk_by_blocks_keeping_robots_and_walls():
@@ -20,3 +20,15 @@ def test_a_map_bigger_than_the_terminal_is_shrunk_by_blocks_keeping_robots_and_w
     assert small[-1].endswith(">")  # the robot is drawn, in the unknown corner's block
     assert small[15][:16] == "." * 16 and small[15][17:].strip() == ""  # free, then unknown
     assert to_text(picture, (100, 60)) == to_text(picture)  # it fits already: unchanged
+
+
+def test_a_picture_the_disk_refuses_is_one_line_on_stderr_and_the_run_goes_on(tmp_path):
+    import io
+
+    picture = MapPicture(np.zeros((2, 3), dtype=np.int8))
+    out, err = io.StringIO(), io.StringIO()
+    assert not save_png(picture, tmp_path / "gone" / "map.png", out, err)  # its folder went away
+    assert not out.getvalue() and err.getvalue().count("\n") == 1
+    assert err.getvalue().startswith(f"collective: error: could not write the map to {tmp_path / 'gone' / 'map.png'}")
+    assert save_png(picture, tmp_path / "map.png", out, err)
+    assert out.getvalue() == f"map written to {tmp_path / 'map.png'}\n"

@@ -18,6 +18,7 @@ import zenoh
 
 from collective.body import BodyError, BodySpec, MoveResult
 from collective.heading import SIDES, Heading
+from collective.text import failure
 from collective.transport.codec import ENCODING, CodecError, decode, encode
 from collective.transport.keys import KeySpaceError, TeamKeys
 
@@ -60,17 +61,21 @@ class BodyServer:
                 raise CodecError("body request must be a map")
             result = self._handler(robot, op, args)
             query.reply(str(query.selector.key_expr), encode(result), encoding=ENCODING)
-        except (KeySpaceError, CodecError, ValueError, TypeError, KeyError) as err:
+        except Exception as err:  # anything at all: the robot must hear a refusal, not a silence
+            why = str(err)
+            if not isinstance(err, (KeySpaceError, CodecError, ValueError, TypeError, KeyError)):
+                log.exception("world failed on %s", query.selector)  # a bug of the world's: its traceback
+                why = failure(err)
             self.rejected += 1
             asker = str(query.selector.key_expr).rsplit("/", 1)[0]
-            if self._said.get(asker) != str(err):
+            if self._said.get(asker) != why:
                 if len(self._said) >= SAID_KEPT:
                     self._said.clear()
-                self._said[asker] = str(err)
-                log.warning("world rejected %s: %s (said once while it goes on)", query.selector, err)
+                self._said[asker] = why
+                log.warning("world rejected %s: %s (said once while it goes on)", query.selector, why)
             else:
-                log.debug("world rejected %s: %s", query.selector, err)
-            query.reply_err(encode({"error": str(err)}), encoding=ENCODING)
+                log.debug("world rejected %s: %s", query.selector, why)
+            query.reply_err(encode({"error": why}), encoding=ENCODING)
 
     def close(self) -> None:
         self._queryable.undeclare()

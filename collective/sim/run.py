@@ -6,10 +6,9 @@ import json
 import sys
 import threading
 import time
-from pathlib import Path
 from typing import Callable, Protocol, TextIO
 
-from collective.render import MapPicture, terminal_size, to_png, to_text
+from collective.render import MapPicture, save_png, terminal_size, to_text
 from collective.sim.report import RUN_KEYS
 from collective.text import count
 
@@ -89,10 +88,7 @@ def run_sim(team: SimTeam, world_name: str, seed: int, max_steps: int, as_json: 
     for fault in result.get("faults_not_done", []):  # type: ignore[union-attr]
         err.write(f"warning: a fault never happened: {fault}\n")
     if png:
-        try:
-            human.write(f"map written to {to_png(drawing, Path(png))}\n")
-        except OSError as e:  # checked before the run; the disk can still change its mind
-            err.write(f"collective: error: could not write the map to {png}: {e.strerror}\n")
+        save_png(drawing, png, human, err)
     if as_json:
         out.write(json.dumps(result) + "\n")
     return result

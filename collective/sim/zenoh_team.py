@@ -212,7 +212,6 @@ class ZenohTeam:
     # -- processes ----------------------------------------------------------------------
     def _config(self, name: str) -> Path:
         x, y, h = self.starts[self.names.index(name)]
-        world = self.options.world
         # The body's spec is not written: the robot asks the world, as one started by hand does.
         config = RobotConfig(name, self.keys.team, self.names, (x, y, h),
                              self._robot_zenoh(name),
@@ -235,13 +234,13 @@ class ZenohTeam:
 
     def _spawn(self, name: str) -> None:
         # A fresh interpreter per robot (never fork a process holding a Zenoh session).
-        logfile = open(self.workdir / f"{name}.log", "ab")
-        self.procs[name] = subprocess.Popen(
-            [sys.executable, "-m", "collective", *(["-v"] if log.isEnabledFor(logging.INFO) else []),
-             "run", "--config", str(self._config(name))],
-            stdout=logfile, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-            env={**os.environ, PARENT_ENV: str(os.getpid())})
-        logfile.close()
+        config = self._config(name)
+        with open(self.workdir / f"{name}.log", "ab") as logfile:  # the child keeps its own copy
+            self.procs[name] = subprocess.Popen(
+                [sys.executable, "-m", "collective", *(["-v"] if log.isEnabledFor(logging.INFO) else []),
+                 "run", "--config", str(config)],
+                stdout=logfile, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                env={**os.environ, PARENT_ENV: str(os.getpid())})
 
     def _on_cycle(self, robot: str, step: int) -> None:
         """Called by the world before it answers ``robot``'s ``step``-th sensing: the
