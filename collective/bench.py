@@ -27,6 +27,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from collective.arbiter import Cycle
+from collective.sim import robot_names
 from collective.sim.team import LocalTeam, SimOptions
 from collective.sim.world import World
 from collective.text import count
@@ -309,7 +310,7 @@ def bench_ring_size(robots: int, seconds: float = 2.0, idle_hold: float = 0.0,
         # A ring needs two survivors to be seen turning: kill the last robot, then hang the
         # one before it, while two or more are left.
         kill_ms = hang_ms = float("nan")
-        survivors = [f"r{i + 1}" for i in range(robots - 1)]
+        survivors = robot_names(robots - 1)
         if len(survivors) >= 2:
             killed_at = team.inject_now("kill", f"r{robots}")
             kill_ms = _rotation_after(team, killed_at, survivors)

@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Callable
 
 from collective.arbiter import ARBITERS
-from collective.sim import BUNDLED
+from collective.sim import BUNDLED, robot_names
 from collective.sim.models import NOISE
 from collective.stopping import Stop
 from collective.transport.config import ConfigError
@@ -32,6 +32,8 @@ if TYPE_CHECKING:
 # the tasks load in the commands that use them, so `--help` and light commands start fast.
 #: Where a world process (``sim``, ``world``) listens unless told.
 DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
+#: The faults ``sim`` injects into robot processes, and what each does.
+FAULT_FLAGS = {"kill": "SIGKILL", "stop": "SIGSTOP (a hung robot)", "restart": "SIGKILL and start again"}
 #: Commands (and ``bench`` subcommands) whose options depend on the task.
 TASK_COMMANDS = {("sim",), ("world",), ("bench", "sim"), ("bench", "speedup")}
 
@@ -177,8 +179,7 @@ def _parser(task: Task | None) -> argparse.ArgumentParser:
                      help="the world process joins with this zenoh JSON5 (e.g. `collective certs`' "
                           "world/zenoh.json5); robot rN with the sibling rN/zenoh.json5 if there is one")
     sim.add_argument("--team", default="sim", type=team_name, help="the team's name (default: sim)")
-    for action, what in (("kill", "SIGKILL"), ("stop", "SIGSTOP (a hung robot)"),
-                         ("restart", "SIGKILL and start again")):
+    for action, what in FAULT_FLAGS.items():
         sim.add_argument(f"--{action}", action="append", default=[], metavar="R@STEP",
                          help=f"{what} robot R's process at its step STEP (repeatable)")
     sim.add_argument("--targets", type=int, default=0, metavar="K",
@@ -495,9 +496,9 @@ def _sim(args: argparse.Namespace) -> int:
     if args.kill or args.stop or args.restart:  # checked before the one-robot run, not after it
         from collective.sim.zenoh_team import Fault
 
-        names = [f"r{i + 1}" for i in range(args.robots)]
+        names = robot_names(args.robots)
         faults = [Fault.parse(action, spec, names)
-                  for action in ("kill", "stop", "restart") for spec in getattr(args, action)]
+                  for action in FAULT_FLAGS for spec in getattr(args, action)]
     args.signals.graceful = True
     options.solo_steps = args.solo_steps
     if args.solo:
@@ -634,7 +635,7 @@ def _world(args: argparse.Namespace) -> int:
 
     world = load_world(args.world).with_targets(args.targets, args.seed)
     starts = world.with_robots(args.robots, args.seed)
-    names = [f"r{i + 1}" for i in range(len(starts))]
+    names = robot_names(len(starts))
     service = WorldService(world, starts, names, NOISE[args.noise], args.seed)
     listen = _listen_once(args)
     settings = ZenohSettings(config_file=args.zenoh_config) if args.zenoh_config else ZenohSettings(listen=[listen])

@@ -245,10 +245,10 @@ class RobotNode:
               f"{time.monotonic() - self.started:.1f} s", flush=True)
         st = m.ring.stats
         log.info("%s: %d cycles in %.1f s, %d turns, %d hops sent, %d skipped, %d tokens issued, %d dropped, "
-                 "%d rejected, %d forged, %d samples dropped, %d bytes published", self.config.robot,
-                 self.counters.cycles, time.monotonic() - self.started, st.turns, m.stats.hops, st.skipped,
-                 st.regenerated, st.dropped, m.intake.rejected, m.stats.forged, self._inbox.dropped,
-                 m.stats.published_bytes)
+                 "%d rejected, %d forged, %d samples dropped, %d bytes published, %d bytes of tokens sent",
+                 self.config.robot, self.counters.cycles, time.monotonic() - self.started, st.turns, m.stats.hops,
+                 st.skipped, st.regenerated, st.dropped, m.intake.rejected, m.stats.forged, self._inbox.dropped,
+                 m.stats.published_bytes, m.stats.ring_bytes)
 
     def _answer(self, selector: str) -> list[tuple[str, bytes]]:
         """The board queryable (on Zenoh's thread): nothing until the robot is up."""

@@ -437,9 +437,3 @@ class TeamMap:
         for _, block in sorted(layers, key=lambda tb: -tb[0]):  # each fills only what those before it left
             if block is not None:
                 np.copyto(out, block, where=(out == UNKNOWN) & (block != UNKNOWN))
-
-    def layer_known(self, owner: str) -> int:
-        """How many cells ``owner``'s layer knows (0 for a robot not heard from)."""
-        layer = self.layers.get(owner)
-        return 0 if layer is None else layer.known_count()
-

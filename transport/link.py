@@ -94,7 +94,6 @@ class TeamLink:
         self._sink = sink  # e.g. an Inbox's push: called on Zenoh's threads
         self._stamps = stamps
         self._declared: list[object] = []
-        self.bytes_sent = 0
         watch = set(watch)
         # With ``direct`` the sink is called on the Zenoh thread that received the sample
         # (a sink that only appends to a queue, like a robot's): by default zenoh-python
@@ -153,7 +152,6 @@ class TeamLink:
 
     # -- sends ----------------------------------------------------------------------------
     def put(self, key: str, payload: bytes) -> None:
-        self.bytes_sent += len(payload)
         self.session.put(key, payload, encoding=ENCODING)
 
     def publish(self, entries: Iterable[Entry]) -> int:

@@ -29,10 +29,6 @@ class NoiseModel:
     light_bias_sd: float = 0.0        # spread of the photocells' fixed biases
     light_glint_z: float = 0.0        # a light noise draw beyond this many sd is a glint (0: none)
 
-    @property
-    def exact(self) -> bool:
-        return self == NOISE["none"]
-
 
 NOISE: dict[str, NoiseModel] = {
     "none": NoiseModel(),

@@ -18,6 +18,7 @@ from collective.body import FAULT_AFTER, Body, BodySpec
 from collective.display import Display
 from collective.heading import Heading
 from collective.render import MapPicture
+from collective.sim import robot_names
 from collective.sim.body import team_bodies
 from collective.sim.models import NOISE
 from collective.sim.report import RESERVED_KEYS, Timeline, build_report, picture
@@ -137,7 +138,7 @@ class LocalTeam:
         task, values = options.load()
         world = options.world
         starts = world.with_robots(options.robots, options.seed)
-        names = [f"r{i + 1}" for i in range(len(starts))]
+        names = robot_names(len(starts))
         if bodies is None:
             _, sim = team_bodies(world, starts, names, NOISE[options.noise], options.seed)
             bodies = [(b, b.spec()) for b in sim]

@@ -34,6 +34,7 @@ from collective.priority import lower_priority
 from collective.render import MapPicture
 from collective.ring import IDLE_HOLD, Taken, Token
 from collective.robot_config import PARENT_ENV, RobotConfig, robot_toml
+from collective.sim import robot_names
 from collective.sim.models import NOISE
 from collective.sim.report import RESERVED_KEYS, Timeline, build_report, picture
 from collective.sim.service import WorldService
@@ -46,7 +47,6 @@ from collective.transport.keys import TeamKeys
 from collective.transport.link import Sample, TeamLink, open_session
 
 log = logging.getLogger(__name__)
-FAULTS = ("kill", "stop", "restart")
 #: Wall-clock guard for a whole run, on top of --max-steps.
 RUN_TIMEOUT = 600.0
 #: How long the robots get to begin before the world says it has heard from none; and
@@ -164,14 +164,14 @@ class ZenohTeam:
         # with it and robot rN with its sibling rN/zenoh.json5 where there is one: a TLS
         # team with access control, each process under its own identity.
         self.zenoh_config = zenoh_config
-        self.task, self.task_values = options.load()
+        self.task, _ = options.load()
         self.display = Display(self.task, RESERVED_KEYS)
         self.idle_hold = idle_hold
         self._before_robots = before_robots  # e.g. a recorder that must not miss the start
         self.keys = TeamKeys(team)
         world = options.world
         self.starts = world.with_robots(options.robots, options.seed)
-        self.names = [f"r{i + 1}" for i in range(len(self.starts))]
+        self.names = robot_names(len(self.starts))
         if workdir is None:
             sweep_stale_workdirs()
         self._tmp = tempfile.TemporaryDirectory(prefix=WORKDIR_PREFIX) if workdir is None else None

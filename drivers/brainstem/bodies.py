@@ -19,6 +19,7 @@ from collective.drivers.brainstem.emulator import EmulatorConfig, team_stems
 from collective.drivers.brainstem.errors import BrainStemError
 from collective.drivers.brainstem.link import Link
 from collective.drivers.brainstem.ptyserver import PtyServer
+from collective.sim import robot_names
 from collective.sim.body import Physics
 from collective.sim.models import NoiseModel
 
@@ -102,7 +103,7 @@ def brainstem_team(options: object, calibration: Calibration | None = None) -> I
     assert isinstance(options, SimOptions)
     world = options.world
     starts = world.with_robots(options.robots, options.seed)
-    names = [f"r{i + 1}" for i in range(len(starts))]
+    names = robot_names(len(starts))
     physics, _ = team_bodies(world, starts, names, NOISE[options.noise], options.seed)
     spec = emulated_spec(physics)
     with emulated_bodies(physics, NOISE[options.noise], options.seed, calibration) as bodies:

@@ -240,7 +240,6 @@ class EmulatedStem:
         self.link_up = True
         self.heartbeats_sent = 0
         self.heartbeats_answered = 0
-        self.bumped = False
         #: Bytes that reached the stem's line (heard or not), for a virtual clock's handshake.
         self.bytes_received = 0
         #: Host packets heard, heartbeat echoes not counted (what ``Faults.mute_after`` counts).
@@ -536,7 +535,6 @@ class EmulatedStem:
             target = step(p.cells[i], way)
             if p.world.is_blocked(*target) or p.occupied(target, i):
                 ahead = math.copysign(half - self.config.drive.bumper_inches, ahead)
-                self.bumped = True
                 break
             p.move(i, target)
             ahead -= math.copysign(p.world.cell_inches, ahead)

@@ -85,7 +85,6 @@ class PtyServer:
         os.set_blocking(self._wake_w, False)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="brainstem-pty", daemon=True)
-        self.dropped_bytes = 0
 
     def start(self) -> PtyServer:
         """Start serving; returns self."""
@@ -158,6 +157,5 @@ class PtyServer:
         except BlockingIOError:
             written = 0
         if written < len(data):
-            self.dropped_bytes += len(data) - written
             log.debug("pty full: dropped %d bytes", len(data) - written)
         return written

@@ -204,9 +204,3 @@ def merged_board(world: World) -> Blackboard:
     board = Blackboard("world")
     board.merge(world.intake.entries(world.link.fetch(world.keys.board("*"), 2.0), "merged board"))
     return board
-
-
-def describe(world: World, paths: Sequence[str] = ("mode", "done", "pose", "status", "winner", "met")) -> str:
-    """What each robot says of itself (for failure messages)."""
-    board = merged_board(world)
-    return "; ".join(f"{r}: " + ", ".join(f"{p}={board.read(p, owner=r)!r}" for p in paths) for r in world.names)
