@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import os
 import signal
 import sys
@@ -83,10 +84,14 @@ def _task_flag(p: argparse.ArgumentParser) -> None:
 
 
 def _number(text: str) -> float:
+    """A flag's number: finite (``--rate inf`` would redraw in a busy loop)."""
     try:
-        return float(text)
+        value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be a finite number, got {text!r}")
+    return value
 
 
 def team_name(text: str) -> str:
@@ -557,12 +562,15 @@ def _graceful(args: argparse.Namespace) -> Stop:
     return args.signals
 
 
-def _writable_file(path: str, what: str, replace: bool = True) -> str:
+def _writable_file(path: str, what: str, replace: bool = True, suffix: str = "", kind: str = "") -> str:
     """``path`` if a file can be written there; a one-line error now, not after a whole run.
     Without ``replace``, a file already there is an error too (a recording is data: it is
-    replaced only when asked, with ``--force``)."""
+    replaced only when asked, with ``--force``); with ``suffix``, a name that does not end
+    in it is (``kind`` says what such a file is)."""
     if not path:
         raise ConfigError(f"{what}: give a file name")
+    if suffix and Path(path).suffix.lower() != suffix:
+        raise ConfigError(f"{what} {path}: {kind}'s name must end in {suffix}")
     target = Path(path)
     parent = target.parent if str(target.parent) else Path(".")
     if target.is_dir():
@@ -589,9 +597,7 @@ def _listen_once(args: argparse.Namespace) -> str:
 
 def _picture_file(path: str, what: str = "--png") -> str:
     """``path`` if a PNG can be written there: a one-line error now, not after a whole run."""
-    if Path(path).suffix.lower() != ".png":
-        raise ConfigError(f"{what} {path}: a picture's name must end in .png")
-    return _writable_file(path, what)
+    return _writable_file(path, what, suffix=".png", kind="a picture")
 
 
 def _writable_dir(path: str) -> str:

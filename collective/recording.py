@@ -68,18 +68,18 @@ class Recorder:
         with self._lock:
             self._file.write(record)
             self.count += 1
-            if time.monotonic() - self._last_flush >= FLUSH_EVERY:
-                self.flush_locked()
+            self._flush_if_due()
 
-    def flush_locked(self) -> None:
-        self._file.flush()
-        self._last_flush = time.monotonic()
+    def _flush_if_due(self) -> None:
+        """Flush once a second at most (call with the lock held)."""
+        if time.monotonic() - self._last_flush >= FLUSH_EVERY:
+            self._file.flush()
+            self._last_flush = time.monotonic()
 
     def tick(self) -> None:
         """Flush if a second has passed (call it now and then when samples are rare)."""
         with self._lock:
-            if time.monotonic() - self._last_flush >= FLUSH_EVERY:
-                self.flush_locked()
+            self._flush_if_due()
 
     def close(self) -> None:
         with self._lock:

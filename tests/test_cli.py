@@ -92,6 +92,8 @@ def test_flags_that_cannot_work_together_or_a_picture_not_named_png_are_refused_
         (("sim", "--team", "Lab"), "argument --team: team 'Lab' must match"),
         (("watch", "--team", "a/b"), "argument --team: team 'a/b' must match"),
         (("foxglove", "--team", ""), "argument --team: team '' must match"),
+        (("watch", "--rate", "inf"), "argument --rate: must be a finite number, got 'inf'"),
+        (("export", str(Path(__file__)), ""), "output: give a file name"),
     ]
     for args, said in cases:
         run = collective(*args)

@@ -46,11 +46,9 @@ def _export(args: argparse.Namespace) -> int:
     from collective.transport.config import ConfigError
 
     source = _existing(args.source)
-    if Path(args.out).suffix.lower() != ".mcap":
-        raise ConfigError(f"output {args.out}: an MCAP file's name must end in .mcap")
     if Path(args.out).exists() and Path(args.out).samefile(source):
         raise ConfigError(f"output {args.out}: is the recording being exported")
-    count = export(source, Path(_writable_file(args.out, "output", replace=args.force)))
+    count = export(source, Path(_writable_file(args.out, "output", args.force, ".mcap", "an MCAP file")))
     print(f"{count} samples of {args.source} written to {args.out}")
     return 0
 
