@@ -313,6 +313,7 @@ class Blackboard:
 
     # -- versions, snapshot, delta -------------------------------------------------------
     def version_vector(self) -> VersionVector:
+        """What this board has seen: each owner's highest sequence (a copy)."""
         return dict(self._vv)
 
     def digests(self) -> dict[str, int]:

@@ -31,6 +31,7 @@ class AsyncChanges:
         return await self._queue.get()
 
     def pending(self) -> int:
+        """How many changes wait in the queue."""
         return self._queue.qsize()
 
     def close(self) -> None:

@@ -19,8 +19,9 @@ log = logging.getLogger(__name__)
 
 @contextlib.contextmanager
 def open_body(config: RobotConfig, session: Any, stopping: Any = None) -> Iterator[Body]:
-    """The body ``config`` names, given back (drives stopped) on every way out; waiting
-    for a world gives up when ``stopping`` (an event) is set."""
+    """The body ``config`` names, for the ``with``'s length: a BrainStem is given back with
+    its drives stopped on every way out; a simulated body stays the world's (the robot
+    stops it as it leaves). Waiting for a world gives up when ``stopping`` (an event) is set."""
     if config.body == "brainstem":
         from collective.drivers.brainstem.bodies import brainstem_body
 

@@ -307,6 +307,7 @@ def config_text(config: dict, title: str) -> str:
 
 
 def write_zenoh_config(path: Path, config: dict, title: str) -> Path:
+    """Write ``config`` as a commented JSON5 file headed by ``title``; returns the path."""
     path = Path(path)
     path.write_text(config_text(config, title))
     return path

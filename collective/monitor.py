@@ -137,6 +137,8 @@ def map_of(path: Path, at: float | None, task: Any = None) -> Moment:
 
 
 def render_map(path: Path, png: Path | None, at: float | None, out: TextIO = sys.stdout, task: Any = None) -> int:
+    """``collective map``: the map a recording knew at ``at`` seconds (its end: ``None``), as text
+    on ``out`` and, with ``png``, a picture; says when the moment lies outside the samples."""
     moment = map_of(path, at, task)
     observer = moment.observer
     when = "its end" if at is None else f"{at:g} s"

@@ -44,6 +44,8 @@ class Record:
 
 @dataclass(frozen=True)
 class Header:
+    """What a recording says of itself: whose team, and when it started (wall clock, seconds)."""
+
     team: str
     started: float
 
@@ -64,6 +66,7 @@ class Recorder:
         self._file.flush()
 
     def write(self, kind: str, key: str, payload: bytes) -> None:
+        """Append one sample (``kind``: put, delete, alive or gone), stamped with the time since the start."""
         record = msgpack.packb([round(self._clock() - self.started, 6), kind, key, payload], use_bin_type=True)
         with self._lock:
             self._file.write(record)
@@ -82,6 +85,7 @@ class Recorder:
             self._flush_if_due()
 
     def close(self) -> None:
+        """Close the file (what was written is kept)."""
         with self._lock:
             self._file.close()
 

@@ -66,7 +66,9 @@ class Stop:
             callback()
 
     def is_set(self) -> bool:
+        """Whether a signal has come."""
         return self.event.is_set()
 
     def wait(self, timeout: float | None = None) -> bool:
+        """Wait up to ``timeout`` seconds (``None``: for ever) for a signal; whether one came."""
         return self.event.wait(timeout)

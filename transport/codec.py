@@ -23,10 +23,12 @@ class CodecError(ValueError):
 
 
 def encode(value: Any) -> bytes:
+    """``value`` as msgpack, bytes as bytes (the key space's encoding)."""
     return msgpack.packb(value, use_bin_type=True)
 
 
 def decode(payload: bytes) -> Any:
+    """A payload from the key space; raises :class:`CodecError` for one too big or not msgpack."""
     if len(payload) > MAX_PAYLOAD:
         raise CodecError(f"payload of {len(payload)} bytes is over the {MAX_PAYLOAD}-byte limit")
     try:
@@ -36,6 +38,7 @@ def decode(payload: bytes) -> Any:
 
 
 def encode_entry(entry: Entry) -> bytes:
+    """An entry's wire form (README, "Blackboard"), encoded."""
     return encode(entry.to_wire())
 
 

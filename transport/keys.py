@@ -21,6 +21,7 @@ class KeySpaceError(ValueError):
 
 
 def check_id(kind: str, value: str) -> str:
+    """``value`` if it is a robot or team id (``kind`` says which), else :class:`KeySpaceError`."""
     if not ID_PATTERN.fullmatch(value):
         raise KeySpaceError(f"{kind} {value!r} must match {ID_PATTERN.pattern}")
     return value

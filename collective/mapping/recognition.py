@@ -482,6 +482,8 @@ def _fresh_wall_side(board: MappingBoard) -> str | None:
 
 
 def turn_toward(heading: Heading, here: Cell, nxt: Cell) -> str:
+    """The motion that takes a robot at ``here`` facing ``heading`` toward ``nxt``, a cell beside
+    it: forward when it faces it, else the quarter turn nearer to it."""
     dx, dy = nxt[0] - here[0], nxt[1] - here[1]
     want = next(h for h in Heading if (h.dx, h.dy) == (dx, dy))
     if want is heading:

@@ -132,6 +132,7 @@ class Estimate:
 
 
 def chebyshev(a: Cell, b: Cell) -> int:
+    """How many king's moves apart ``a`` and ``b`` are: sightings this close are one light."""
     return max(abs(a[0] - b[0]), abs(a[1] - b[1]))
 
 

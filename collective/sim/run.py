@@ -67,7 +67,8 @@ def run_sim(team: SimTeam, world_name: str, seed: int, max_steps: int, as_json: 
     result = team.report(done, time.perf_counter() - start)
     if done == "interrupted":
         line = f"interrupted at step {result['steps']} of {count(result['robots'], 'robot')} on {world_name}"
-        err.write(f"{line}{', ' + team.progress_line().strip() if team.progress_line().strip() else ''}\n")
+        shown = team.progress_line().strip()
+        err.write(f"{line}{', ' + shown if shown else ''}\n")
         if as_json:
             out.write(json.dumps(result) + "\n")  # what was done so far, for whoever reads the pipe
         return result

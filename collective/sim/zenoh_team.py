@@ -572,9 +572,11 @@ class ZenohTeam:
             return self.watcher.view(self.options.world, self.starts)
 
     def team_steps(self) -> int:
+        """The team's makespan so far: the cycles of the robot that has made the most."""
         return max(self.world.cycles.values(), default=0)
 
     def progress_line(self) -> str:
+        """The task's progress line for the team as the world sees it now."""
         return self.display.progress(self.view())
 
     def _live_view(self) -> TeamView | None:
@@ -593,6 +595,7 @@ class ZenohTeam:
         return TeamView(view.members, view.entries, alive_world, survivors)
 
     def picture(self, title: str = "") -> MapPicture:
+        """The team's map as the world sees it now, with each robot's pose and track."""
         view = self.view()
         with self._lock:
             views = {n: v for n, v in self.watcher.robots.items() if n in self.names}
@@ -625,6 +628,7 @@ class ZenohTeam:
         return "the mission ended first"
 
     def report(self, done: str, wall_s: float) -> dict[str, object]:
+        """The run's report (README, "The report"), with the faults, survivors and rejections."""
         steps = [self._whole_cycles(n) for n in self.names]
         self._close_timeline()
         result = build_report(self.options.world, self.options.seed, self.starts, steps, done, self.rotations,
