@@ -61,14 +61,39 @@ def open_session(settings: ZenohSettings) -> Iterator[zenoh.Session]:
     try:
         session = zenoh.open(settings.to_config())
     except zenoh.ZError as err:
-        said = zenoh_message(str(err))
-        if "create a new" in said and "listener" in said:
-            said += " (is that port taken, by another sim, world or router? --listen picks another)"
-        raise TransportError(f"zenoh could not start (check --listen/--connect and the config): {said}") from None
+        raise start_error(err) from None
     try:
         yield session
     finally:
         session.close()
+
+
+def start_error(err: zenoh.ZError) -> TransportError:
+    """Zenoh's failure to open a session, said in one line a person can act on."""
+    said = zenoh_message(str(err))
+    if "create a new" in said and "listener" in said:
+        said += " (is that port taken, by another sim, world or router? --listen picks another)"
+    return TransportError(f"zenoh could not start (check --listen/--connect and the config): {said}")
+
+
+def sample_kind(sample: zenoh.Sample, liveliness: bool = False) -> str:
+    """What a sample says: ``put`` or ``delete``; of a liveliness token, ``alive`` or ``gone``."""
+    if sample.kind == zenoh.SampleKind.DELETE:
+        return "gone" if liveliness else "delete"
+    return "alive" if liveliness else "put"
+
+
+def fetch_all(session: zenoh.Session, selector: str, timeout: float) -> list[tuple[str, bytes, str]]:
+    """Every reply of the queryables for ``selector``, as (key, payload, who answered: its
+    attachment, ``""`` if unsaid). No consolidation: each robot's copy of an entry comes
+    back, and the receiver's merge keeps the newest (Zenoh's default keeps one per key)."""
+    replies = []
+    for reply in session.get(selector, timeout=timeout, consolidation=zenoh.ConsolidationMode.NONE):
+        if reply.ok is not None:
+            who = reply.ok.attachment
+            replies.append((str(reply.ok.key_expr), reply.ok.payload.to_bytes(),
+                            who.to_bytes().decode(errors="replace") if who is not None else ""))
+    return replies
 
 
 @dataclass(frozen=True)
@@ -134,13 +159,11 @@ class TeamLink:
 
     # -- from Zenoh's threads -------------------------------------------------------------
     def _on_sample(self, sample: zenoh.Sample) -> None:
-        kind = "delete" if sample.kind == zenoh.SampleKind.DELETE else "put"
         stamp = sample.timestamp.get_time().timestamp() if self._stamps and sample.timestamp is not None else None
-        self._sink(Sample(str(sample.key_expr), sample.payload.to_bytes(), kind, stamp))
+        self._sink(Sample(str(sample.key_expr), sample.payload.to_bytes(), sample_kind(sample), stamp))
 
     def _on_liveliness(self, sample: zenoh.Sample) -> None:
-        kind = "gone" if sample.kind == zenoh.SampleKind.DELETE else "alive"
-        self._sink(Sample(str(sample.key_expr), b"", kind))
+        self._sink(Sample(str(sample.key_expr), b"", sample_kind(sample, liveliness=True)))
 
     def _on_query(self, query: zenoh.Query) -> None:
         try:
@@ -170,22 +193,12 @@ class TeamLink:
             self.put(self.keys.log(self.robot), encode({"msg": message, **detail}))
 
     def fetch(self, selector: str, timeout: float = 1.0) -> list[tuple[str, bytes]]:
-        """Everything the team's queryables answer for ``selector`` (blocking).
-
-        No consolidation: each robot's copy of an entry comes back, and the receiver's
-        merge keeps the newest (Zenoh's default would keep one reply per key).
-        """
+        """Everything the team's queryables answer for ``selector`` (blocking; see :func:`fetch_all`)."""
         return [(key, payload) for key, payload, _ in self.fetch_from(selector, timeout)]
 
     def fetch_from(self, selector: str, timeout: float = 1.0) -> list[tuple[str, bytes, str]]:
         """Like :meth:`fetch`, with who answered each reply (its attachment; ``""`` if unsaid)."""
-        replies = []
-        for reply in self.session.get(selector, timeout=timeout, consolidation=zenoh.ConsolidationMode.NONE):
-            if reply.ok is not None:
-                who = reply.ok.attachment
-                replies.append((str(reply.ok.key_expr), reply.ok.payload.to_bytes(),
-                                who.to_bytes().decode(errors="replace") if who is not None else ""))
-        return replies
+        return fetch_all(self.session, selector, timeout)
 
     def close(self) -> None:
         """Undeclare everything (the session itself is closed by its owner)."""

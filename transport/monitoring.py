@@ -15,9 +15,9 @@ from typing import Callable, Iterator, TextIO
 import zenoh
 
 from collective.transport.codec import ENCODING
-from collective.transport.config import ZenohSettings, zenoh_message
+from collective.transport.config import ZenohSettings
 from collective.transport.keys import TeamKeys
-from collective.transport.link import TransportError
+from collective.transport.link import fetch_all, sample_kind, start_error
 
 #: ``sink(kind, key, payload)``: kind is ``put``, ``delete``, ``alive`` or ``gone``.
 Sink = Callable[[str, str, bytes], None]
@@ -35,7 +35,7 @@ def open_when_reachable(settings: ZenohSettings, stop: threading.Event, err: Tex
             return zenoh.open(config)
         except zenoh.ZError as error:
             if "Unable to connect" not in str(error):
-                raise TransportError(f"zenoh could not start: {zenoh_message(str(error))}") from None
+                raise start_error(error) from None
         if not waiting:
             where = ", ".join(json.loads(config.get_json("connect/endpoints"))) or settings.config_file
             err.write(f"waiting for the team at {where} (nothing answers there yet); Ctrl-C to stop\n")
@@ -49,10 +49,10 @@ def hear_team(session: zenoh.Session, keys: TeamKeys, sink: Sink) -> list:
     """Every sample of the team and its liveliness changes, as ``sink(kind, key, payload)``;
     returns the declarations (undeclare them, or close the session)."""
     def on_sample(s: zenoh.Sample) -> None:
-        sink("delete" if s.kind == zenoh.SampleKind.DELETE else "put", str(s.key_expr), s.payload.to_bytes())
+        sink(sample_kind(s), str(s.key_expr), s.payload.to_bytes())
 
     def on_alive(s: zenoh.Sample) -> None:
-        sink("gone" if s.kind == zenoh.SampleKind.DELETE else "alive", str(s.key_expr), b"")
+        sink(sample_kind(s, liveliness=True), str(s.key_expr), b"")
 
     return [session.declare_subscriber(keys.everything(), on_sample),
             session.liveliness().declare_subscriber(keys.alive(), on_alive, history=True)]
@@ -61,12 +61,10 @@ def hear_team(session: zenoh.Session, keys: TeamKeys, sink: Sink) -> list:
 def ask_team(session: zenoh.Session, keys: TeamKeys, sink: Sink, timeout: float = 2.0) -> int:
     """What the team's queryables hold now, handed to ``sink`` as puts (a monitor that joins
     late starts from the whole board, not from the next change); returns how many."""
-    n = 0
-    for reply in session.get(keys.board("*"), timeout=timeout, consolidation=zenoh.ConsolidationMode.NONE):
-        if reply.ok is not None:
-            sink("put", str(reply.ok.key_expr), reply.ok.payload.to_bytes())
-            n += 1
-    return n
+    replies = fetch_all(session, keys.board("*"), timeout)
+    for key, payload, _ in replies:
+        sink("put", key, payload)
+    return len(replies)
 
 
 def wait_for_peer(session: zenoh.Session, stop: threading.Event, timeout: float = 10.0) -> bool:
