@@ -194,12 +194,16 @@ class Blackboard:
     """One robot's blackboard: its own entries and its copies of the team's."""
 
     def __init__(self, owner: str, clock: Callable[[], float] = time.time,
-                 validator: Validator | None = None) -> None:
+                 validator: Validator | None = None, declared: Callable[[str], str | None] | None = None) -> None:
+        """``validator`` judges teammates' entries before they are stored; ``declared`` says
+        why a path may not be written here (``None``: it may), asked the first time this
+        board writes the path (a path no teammate would take is refused where it is put)."""
         if not ID_PATTERN.fullmatch(owner):
             raise EntryError(f"robot id {owner!r} must match {ID_PATTERN.pattern}")
         self.owner = owner
         self._clock = clock
         self._validator = validator
+        self._declared = declared
         self._seq = 0
         # Per owner, entries by path in write order (a rewrite moves to the end), so a
         # delta reads backwards from the newest and stops at the first old one.
@@ -220,6 +224,9 @@ class Blackboard:
         """Place a value under ``path``, replacing what was there (thesis 3.4)."""
         if path not in self._valid_paths:
             check_path(path)
+            why = self._declared(path) if self._declared is not None else None
+            if why is not None:
+                raise EntryError(f"{path}: {why}")
             self._valid_paths.add(path)
         check_value(path, value)
         return self._write(path, value, writer, deleted=False)

@@ -46,7 +46,7 @@ class TaskBoard:
         self.members = list(setup.members)
         self.clock = setup.clock or time.time
         self.schema = core_schema(bound) + schema
-        self.blackboard = Blackboard(setup.robot, self.clock, self.check)
+        self.blackboard = Blackboard(setup.robot, self.clock, self.check, self._undeclared)
         #: What this robot knows of its team's poses and walks (shared by the process's
         #: boards when it hosts the team, which then feeds it: this board does not).
         self.team = team if team is not None else team_copy(setup.shared, TeamCopy)
@@ -74,6 +74,13 @@ class TaskBoard:
                 self.recover(e)
         x, y, h = setup.start
         self.set_pose(x, y, h)
+
+    def _undeclared(self, path: str) -> str | None:
+        """Why this robot may not write ``path``: no path of the schema covers it, so every
+        teammate would refuse it."""
+        if self.schema.owner(path) is None:
+            return "no path of this task's schema covers it (declare it in the task's schema)"
+        return None
 
     # -- hooks for a task's board --------------------------------------------------------------
     def check(self, e: Entry) -> str | None:

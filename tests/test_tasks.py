@@ -364,7 +364,9 @@ def test_a_task_whose_figures_and_drawing_are_wrong_still_runs_and_reports(trans
 
 
 #: Rendezvous whose r3, from its 4th cycle, writes a value msgpack cannot carry (a set).
-SET_TASK = BUGGY_TASK.replace('raise ValueError("trip wire")', 'board.blackboard.put("odd", {1, 2}, "trip")')
+SET_TASK = BUGGY_TASK.replace('raise ValueError("trip wire")', 'board.blackboard.put("command", {1, 2}, "trip")')
+#: Rendezvous whose r3, from its 4th cycle, writes a path its schema does not declare.
+UNDECLARED_TASK = BUGGY_TASK.replace('raise ValueError("trip wire")', 'board.blackboard.put("debug/where", 1, "trip")')
 
 
 @pytest.mark.parametrize("transport", ["local", "zenoh"])
@@ -372,8 +374,17 @@ def test_a_value_the_network_cannot_carry_is_refused_where_it_is_put(transport, 
     task_module("set_task", SET_TASK)
     _, report = hall_run("set_task:TASK", transport, 3)
     assert report["done"] == "met" and report["survivors"] == ["r1", "r2"], report
-    assert report["faulted"]["r3"].startswith("EntryError: odd: a board value must be"), report
+    assert report["faulted"]["r3"].startswith("EntryError: command: a board value must be"), report
     assert report["faulted"]["r3"].endswith("can not serialize 'set' object") and "exited" not in report, report
+
+
+def test_a_path_the_schema_does_not_declare_is_refused_where_it_is_put(task_module):
+    # Before, the writer kept it, and only its teammates refused it, counted at the end.
+    task_module("undeclared_task", UNDECLARED_TASK)
+    _, report = hall_run("undeclared_task:TASK", "local", 3)
+    assert report["done"] == "met" and report["survivors"] == ["r1", "r2"] and "rejected" not in report, report
+    assert report["faulted"]["r3"] == ("EntryError: debug/where: no path of this task's schema covers it "
+                                       "(declare it in the task's schema)"), report
 
 
 #: Rendezvous whose r2 blocks for ever in its second cycle.
