@@ -72,15 +72,17 @@ _KINDS: dict[type, str] = {bool: "true or false", int: "a whole number", float: 
 
 @dataclass(frozen=True)
 class Option:
-    """One task option. Its type is its default's; ``choices`` limits a string option and
-    ``minimum`` a number (a value below it is refused where it is given, on the command
-    line or in a robot's TOML, before any robot starts)."""
+    """One task option. Its type is its default's; ``choices`` limits a string option,
+    ``minimum`` a number, and ``check`` anything (it says why a value will not do, or
+    ``None``): a value they refuse is refused where it is given, on the command line or
+    in a robot's TOML, before any robot starts."""
 
     name: str
     default: OptionValue
     help: str = ""
     choices: tuple[str, ...] = ()
     minimum: float | None = None
+    check: Callable[[Any], str | None] | None = None
 
     def convert(self, value: object) -> OptionValue:
         """``value`` (a CLI string, or a TOML value) as this option's type; raises :class:`OptionError`."""
@@ -113,6 +115,9 @@ class Option:
             raise OptionError(f"option {self.name}: {out!r} is not one of {', '.join(self.choices)}")
         if self.minimum is not None and not isinstance(out, (bool, str)) and out < self.minimum:
             raise OptionError(f"option {self.name}: {out!r} is less than {self.minimum:g}")
+        why = self.check(out) if self.check is not None else None
+        if why is not None:
+            raise OptionError(f"option {self.name}: {out!r}: {why}")
         return out
 
 
@@ -295,6 +300,9 @@ class TeamView:
     #: The simulated world (:class:`collective.sim.world.World`), for ground truth, or ``None``.
     world: Any = None
     starts: list[Pose] = field(default_factory=list)
+    #: The task's options the team runs with, defaults included (``{}`` when not known: a
+    #: recording, a team watched from outside).
+    options: dict[str, Any] = field(default_factory=dict)
 
     def own(self, robot: str, prefix: str = "") -> list[Entry]:
         """``robot``'s live (not deleted) entries whose path starts with ``prefix``."""
@@ -308,14 +316,15 @@ class TeamView:
 
     @classmethod
     def of(cls, members: list[str], entries: Iterable[Entry], world: Any = None,
-           starts: Sequence[Pose] = ()) -> TeamView:
+           starts: Sequence[Pose] = (), options: dict[str, Any] | None = None) -> TeamView:
         """A view from any pile of entries (a merged board's snapshot, a recording's)."""
         by_owner: dict[str, dict[str, Entry]] = {}
         for e in entries:
             held = by_owner.setdefault(e.owner, {})
             if e.path not in held or held[e.path].seq < e.seq:
                 held[e.path] = e
-        return cls(list(members), {o: list(h.values()) for o, h in by_owner.items()}, world, list(starts))
+        return cls(list(members), {o: list(h.values()) for o, h in by_owner.items()}, world, list(starts),
+                   dict(options or {}))
 
 
 @dataclass

@@ -95,6 +95,51 @@ def test_an_option_a_task_does_not_declare_is_refused_naming_its_options():
     assert resolve_options(search.options, {"expect": "3"}, search.name)["expect"] == 3
 
 
+def test_an_option_s_own_check_refuses_a_value_naming_why():
+    from collective.task import Option
+
+    def waypoints(text: str) -> str | None:
+        return None if all(len(p.split(",")) == 2 for p in text.split(";")) else "not x,y;x,y;..."
+
+    option = Option("waypoints", "1,1", "cells to visit", check=waypoints)
+    assert option.convert("3,4;5,6") == "3,4;5,6"
+    with pytest.raises(OptionError, match="option waypoints: '1,1;x': not x,y;x,y;...$"):
+        option.convert("1,1;x")
+
+
+#: Rendezvous whose build() fails: its option's value cannot be used.
+BAD_BUILD_TASK = """
+import rendezvous_task as rt
+
+
+class BadBuild(rt.Rendezvous):
+    name = "badbuild"
+
+    def build(self, setup, body, arbiter):
+        raise ValueError("not enough values to unpack (expected 2, got 1)")
+
+
+TASK = BadBuild()
+"""
+
+
+def test_a_build_that_fails_is_one_line_before_any_robot_process_starts(task_module):
+    task_module("badbuild_task", BAD_BUILD_TASK)
+    for transport in ("local", "zenoh"):  # over Zenoh it had been every robot process ending, exit 1
+        run = collective("sim", "--task", "badbuild_task:TASK", "--transport", transport, "--world", "hall",
+                         "--noise", "none", timeout=60)
+        assert run.returncode == 2 and not run.stdout, (transport, run.stderr[-2000:])
+        said = run.stderr.strip().splitlines()
+        assert said[-1] == ("collective: error: task badbuild: build() failed for r1: "
+                            "ValueError: not enough values to unpack (expected 2, got 1)"), (transport, said[-3:])
+        assert run.stderr.count("Traceback") == 1 and "robot r1 ended" not in run.stderr, run.stderr[-2000:]
+
+
+def test_the_report_s_view_holds_the_task_s_options_defaults_included():
+    team = LocalTeam.build(SimOptions(load_world("hall"), 2, 1, "none", task="search", task_options={"expect": 2}))
+    assert team.view().options == {"expect": 2, "reach": False}
+
+
 def test_an_option_value_below_its_minimum_is_refused_before_any_robot_starts():
     for transport in ("local", "zenoh"):  # over Zenoh it had been each robot process ending, exit 1
         run = collective("sim", "--task", "search", "--transport", transport, "--expect", "-1", timeout=60)

@@ -114,6 +114,8 @@ class LocalTeam:
     shared: Shared = field(default_factory=Shared)
     #: Teammates' entries the boards refused (their schema's checker said no), and the latest why.
     rejected: tuple[int, str] = (0, "")
+    #: The task's options, defaults included (the report's and the pictures' view shows them).
+    task_options: dict[str, object] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self.display = Display(self.task, RESERVED_KEYS)
@@ -142,7 +144,7 @@ class LocalTeam:
         if bodies is None:
             _, sim = team_bodies(world, starts, names, NOISE[options.noise], options.seed)
             bodies = [(b, b.spec()) for b in sim]
-        team = cls(options, task, starts=starts, timeline=Timeline(world, starts, names))
+        team = cls(options, task, starts=starts, timeline=Timeline(world, starts, names), task_options=values)
         for name, start, (body, spec) in zip(names, starts, bodies):
             team.robots.append(build_robot(task, values, options.arbiter, name, names, start, body, spec, clock,
                                            team.shared))
@@ -279,7 +281,7 @@ class LocalTeam:
         """Every robot's own entries, as its own board holds them."""
         names = [r.name for r in self.robots]
         entries = {r.name: r.board.blackboard.delta({}, owners=[r.name]) for r in self.robots}
-        return TeamView(names, entries, self.options.world, self.starts)
+        return TeamView(names, entries, self.options.world, self.starts, self.task_options)
 
     def team_steps(self) -> int:
         return max((r.steps for r in self.robots), default=0)

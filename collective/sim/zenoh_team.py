@@ -38,7 +38,8 @@ from collective.sim import robot_names
 from collective.sim.models import NOISE
 from collective.sim.report import RESERVED_KEYS, Timeline, build_report, picture
 from collective.sim.service import WorldService
-from collective.sim.team import SimOptions
+from collective.sim.body import team_bodies
+from collective.sim.team import SimOptions, build_robot
 from collective.sim.world import World
 from collective.task import CORE_SCHEMA, TeamView
 from collective.transport.bodies import BodyServer
@@ -164,7 +165,7 @@ class ZenohTeam:
         # with it and robot rN with its sibling rN/zenoh.json5 where there is one: a TLS
         # team with access control, each process under its own identity.
         self.zenoh_config = zenoh_config
-        self.task, _ = options.load()
+        self.task, self.task_options = options.load()
         self.display = Display(self.task, RESERVED_KEYS)
         self.idle_hold = idle_hold
         self._before_robots = before_robots  # e.g. a recorder that must not miss the start
@@ -210,6 +211,15 @@ class ZenohTeam:
         self._stalled: set[str] = set()
 
     # -- processes ----------------------------------------------------------------------
+    def _check_builds(self) -> None:
+        """Build every robot's task here first, on simulated bodies: a task whose ``build()``
+        fails (a bad option value, a bug) is then one line before any process starts
+        (:class:`~collective.tasks.TaskError`), as in a local run, not every robot ending."""
+        opts = self.options
+        _, bodies = team_bodies(opts.world, self.starts, self.names, NOISE[opts.noise], opts.seed)
+        for name, start, body in zip(self.names, self.starts, bodies):
+            build_robot(self.task, self.task_options, opts.arbiter, name, self.names, start, body, body.spec())
+
     def _config(self, name: str) -> Path:
         x, y, h = self.starts[self.names.index(name)]
         # The body's spec is not written: the robot asks the world, as one started by hand does.
@@ -397,6 +407,7 @@ class ZenohTeam:
         set, it ends at once ("interrupted"), skipping the collection."""
         self._stop = stop or threading.Event()
         opts = self.options
+        self._check_builds()
         self._intake = Intake(self.keys, self.names)
         # A router: it forwards between robots that have not (yet) linked to each other
         # directly, so a late gossip never splits the team's view of who is alive.
@@ -546,7 +557,7 @@ class ZenohTeam:
         board = self._blank_board()
         self._query_boards(board)
         self._board = board
-        return TeamView.of(self.names, board.snapshot(), self.options.world, self.starts)
+        return TeamView.of(self.names, board.snapshot(), self.options.world, self.starts, self.task_options)
 
     def _shutdown(self) -> None:
         """Stop every robot process: SIGTERM, and SIGKILL for any still up after its grace."""
@@ -592,7 +603,7 @@ class ZenohTeam:
             return None
         alive_world = World(world.name, blocked, survivors, world.cell_inches, world.sonar_range_ft)
         view = self.view()
-        return TeamView(view.members, view.entries, alive_world, survivors)
+        return TeamView(view.members, view.entries, alive_world, survivors, view.options)
 
     def picture(self, title: str = "") -> MapPicture:
         """The team's map as the world sees it now, with each robot's pose and track."""
