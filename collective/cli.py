@@ -589,10 +589,18 @@ def _listen_once(args: argparse.Namespace) -> str:
     the file says where, and a ``--listen`` beside it is an error rather than ignored."""
     if args.zenoh_config and args.listen:
         raise ConfigError(f"--listen {args.listen} and --zenoh-config: give one (the config file says where to listen)")
-    if args.listen and args.listen.rsplit(":", 1)[-1] == "0":
-        # The system would pick the port, and neither the robots nor a monitor could be told it.
-        raise ConfigError(f"--listen {args.listen}: port 0 would be a port no robot can be told; give a free port")
+    if args.listen:
+        _told_port(args.listen)
     return args.listen or DEFAULT_LISTEN
+
+
+def _told_port(endpoint: str) -> str:
+    """``endpoint`` unless its port is 0: the system would pick one, and neither the robots
+    nor a monitor could be told it."""
+    port = endpoint.split("#", 1)[0].rsplit(":", 1)[-1]
+    if port.isdigit() and int(port) == 0:
+        raise ConfigError(f"--listen {endpoint}: port 0 would be a port no robot can be told; give a free port")
+    return endpoint
 
 
 def _picture_file(path: str, what: str = "--png") -> str:
@@ -655,7 +663,7 @@ def _router(args: argparse.Namespace) -> int:
     from collective.transport.config import ZenohSettings
     from collective.transport.link import open_session
 
-    listen = args.listen or ["tcp/0.0.0.0:7447"]
+    listen = [_told_port(e) for e in args.listen or ["tcp/0.0.0.0:7447"]]
     settings = ZenohSettings(mode="router", listen=listen, config_file=args.config)
     with open_session(settings) as session:
         return _serve_until_interrupted(f"zenoh router {session.zid()} on {settings.where()}", args.signals)

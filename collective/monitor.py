@@ -10,6 +10,7 @@ when its file ends in ``.mcap``; ``map`` and ``replay`` read both kinds.
 from __future__ import annotations
 
 import logging
+import select
 import sys
 import threading
 import time
@@ -44,7 +45,7 @@ def record(team: str, out: Path, settings: ZenohSettings, seconds: float | None,
     from collective.transport.monitoring import joined
 
     deadline = None if seconds is None else time.monotonic() + seconds
-    recorder = McapRecorder(out, team, task=task) if out.suffix == ".mcap" else Recorder(out, team)
+    recorder = McapRecorder(out, team, task=task) if out.suffix.lower() == ".mcap" else Recorder(out, team)
     live = err.isatty()
     try:
         with joined(settings, team, recorder.write, stop.event, err, deadline) as up:
@@ -94,7 +95,10 @@ def replay(path: Path, settings: ZenohSettings, speed: float, step: bool, stop: 
             if step:
                 err.write(f"[{r.t:8.3f}] {r.kind} {r.key} ({len(r.payload)} bytes) — Enter for the next ")
                 err.flush()
-                if not stdin.readline():
+                line = _next_line(stdin, stop)
+                if line is None:
+                    break  # a signal came while it waited for Enter
+                if not line:
                     err.write("(end of input)\n")
                     break
             elif speed > 0:
@@ -109,6 +113,19 @@ def replay(path: Path, settings: ZenohSettings, speed: float, step: bool, stop: 
         return stop.code()
     err.write(f"replayed {count(sent, 'sample')} of team {header.team} from {path}\n")
     return 0
+
+
+def _next_line(stdin: TextIO, stop: Stop) -> str | None:
+    """The next line of ``stdin`` (``""`` at its end), or ``None`` once a signal comes: a
+    plain ``readline`` would wait through Ctrl-C, which only sets ``stop``."""
+    try:
+        fd = stdin.fileno()
+    except (AttributeError, OSError, ValueError):  # no descriptor (a test's stream): it cannot block
+        return stdin.readline()
+    while not stop.is_set():
+        if select.select([fd], [], [], 0.2)[0]:
+            return stdin.readline()
+    return None
 
 
 # -- map -----------------------------------------------------------------------------------

@@ -139,9 +139,12 @@ class TeamObserver:
             view.fault = v
 
     # -- the team as its task sees it -------------------------------------------------------------
-    def view(self, world: object = None, starts: list[Pose] | None = None) -> TeamView:
+    def view(self, world: object = None, starts: list[Pose] | None = None,
+             options: dict[str, object] | None = None) -> TeamView:
+        """The team as heard so far (with the world, starts and task options when the
+        caller knows them: a simulation's world process does)."""
         members = self.members or sorted(self.robots)
-        return TeamView.of(members, self.board.snapshot(), world, starts or [])
+        return TeamView.of(members, self.board.snapshot(), world, starts or [], options)
 
     def drawing(self) -> Drawing:
         return self.display.draw(self.view())

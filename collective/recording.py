@@ -10,6 +10,7 @@ most the last second; a file cut in the middle of a record reads up to the cut.
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time
 from dataclasses import dataclass
@@ -116,11 +117,12 @@ def read(path: str | Path) -> tuple[Header, Iterator[Record]]:
     if head.get("version") != VERSION:
         f.close()
         raise RecordingError(f"{path}: recording version {head.get('version')!r}, this reads {VERSION}")
-    try:
-        header = Header(str(head.get("team", "")), float(head.get("started", 0.0)))
-    except (TypeError, ValueError):
+    started = head.get("started", 0.0)
+    if not isinstance(started, (int, float)) or isinstance(started, bool) or not math.isfinite(started) \
+            or not 0 <= started < 1e11:
         f.close()
-        raise RecordingError(f"{path}: its header is damaged (started {head.get('started')!r})") from None
+        raise RecordingError(f"{path}: its header is damaged (started {started!r})")
+    header = Header(str(head.get("team", "")), float(started))
 
     def records() -> Iterator[Record]:
         n = 0

@@ -88,6 +88,8 @@ def test_flags_that_cannot_work_together_or_a_picture_not_named_png_are_refused_
         (("sim", "--transport", "local", "--listen", "tcp/127.0.0.1:7"), "--listen is for the Zenoh transport"),
         (("sim", "--listen", "tcp/127.0.0.1:0"), "port 0 would be a port no robot can be told"),
         (("world", "--listen", "tcp/127.0.0.1:0"), "port 0 would be a port no robot can be told"),
+        (("sim", "--listen", "tcp/127.0.0.1:00#iface=lo"), "port 0 would be a port no robot can be told"),
+        (("router", "--listen", "tcp/127.0.0.1:0"), "port 0 would be a port no robot can be told"),
         (("sim", "--transport", "local", "--zenoh-config", "z.json5"), "--zenoh-config is for the Zenoh"),
         (("sim", "--team", "Lab"), "argument --team: team 'Lab' must match"),
         (("watch", "--team", "a/b"), "argument --team: team 'a/b' must match"),

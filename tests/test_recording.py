@@ -186,6 +186,11 @@ def test_a_file_that_is_not_a_recording_is_a_clear_error(tmp_path):
                                        "started": "yesterday"}))
     with pytest.raises(RecordingError, match="its header is damaged"):
         read(damaged)
+    for started in (float("nan"), float("inf"), 1e300):  # a time, but none a clock gives
+        damaged.write_bytes(msgpack.packb({"format": "collective-recording", "version": 1, "team": "sim",
+                                           "started": started}))
+        with pytest.raises(RecordingError, match="its header is damaged"):
+            read(damaged)
     empty = tmp_path / "empty.rec"
     empty.write_bytes(b"")
     for args, said in ((("replay", str(empty)), "empty, not a recording"), (("map", str(tmp_path)), "a folder, not")):

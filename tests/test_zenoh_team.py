@@ -117,13 +117,17 @@ def test_a_hung_robot_is_skipped_and_the_others_finish():
 def test_a_hung_robot_restarted_is_back_in_the_team_and_a_killed_one_stays_dead():
     # r2 hangs at its step 10 and is restarted when r1 takes the token at its own step 40
     # or later (r2's steps no longer move; r1 and r3 still pass the token); r4 is killed,
-    # and its stop, due long after by r1's steps, never happens.
+    # and neither its restart, due at the same step, nor its stop, due long after by r1's
+    # steps, happens.
     team, r = mission("office", 4, faults=(Fault("stop", "r2", 10), Fault("restart", "r2", 40, "holds=r1"),
-                                           Fault("kill", "r4", 15), Fault("stop", "r4", 80, "holds=r1")))
+                                           Fault("kill", "r4", 15), Fault("restart", "r4", 15),
+                                           Fault("stop", "r4", 80, "holds=r1")))
     assert r["done"] in ("met", "explored") and r["survivors"] == ["r1", "r2", "r3"], r
     assert "r2" not in r.get("faulted", {}) and r["robot_steps"][1] > 10, r
     assert sorted((f["fault"], f["robot"]) for f in r["faults"]) == [("kill", "r4"), ("restart", "r2"), ("stop", "r2")]
-    assert r["faults_not_done"] == ["stop r4@80:holds=r1 (r4 was killed at its step 15 first)"], r
+    # the restart due with the kill does not bring r4 back
+    assert sorted(r["faults_not_done"]) == ["restart r4@15 (r4 was killed at its step 15 first)",
+                                            "stop r4@80:holds=r1 (r4 was killed at its step 15 first)"], r
 
 
 def test_a_restarted_robot_recovers_its_state_and_rejoins_the_ring():

@@ -62,16 +62,16 @@ class BodyServer:
             result = self._handler(robot, op, args)
             query.reply(str(query.selector.key_expr), encode(result), encoding=ENCODING)
         except Exception as err:  # anything at all: the robot must hear a refusal, not a silence
-            why = str(err)
-            if not isinstance(err, (KeySpaceError, CodecError, ValueError, TypeError, KeyError)):
-                log.exception("world failed on %s", query.selector)  # a bug of the world's: its traceback
-                why = failure(err)
+            bug = not isinstance(err, (KeySpaceError, CodecError, ValueError, TypeError, KeyError))
+            why = failure(err) if bug else str(err)
             self.rejected += 1
             asker = str(query.selector.key_expr).rsplit("/", 1)[0]
             if self._said.get(asker) != why:
                 if len(self._said) >= SAID_KEPT:
                     self._said.clear()
                 self._said[asker] = why
+                if bug:  # the world's own: its traceback, once too
+                    log.error("world failed on %s", query.selector, exc_info=err)
                 log.warning("world rejected %s: %s (said once while it goes on)", query.selector, why)
             else:
                 log.debug("world rejected %s: %s", query.selector, why)

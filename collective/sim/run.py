@@ -80,7 +80,8 @@ def run_sim(team: SimTeam, world_name: str, seed: int, max_steps: int, as_json: 
                 f"{count(result['steps'], 'step')}, "
                 f"{figures + ', ' if figures else ''}{result['wall_s']:.2f} s\n")
     for fault in result.get("faults", []):  # type: ignore[union-attr]
-        human.write(f"fault: {fault['fault']} {fault['robot']} at its step {fault['step']}\n")
+        whose = "its" if not str(fault["when"]).startswith("holds=") else f"{str(fault['when'])[6:]}'s"
+        human.write(f"fault: {fault['fault']} {fault['robot']} at {whose} step {fault['step']}\n")
     if rejected := result.get("rejected"):
         err.write(f"warning: {rejected['count']} entries or samples were rejected (the latest: "  # type: ignore[index]
                   f"{rejected['latest']}): a malformed sample, or an entry the task's schema refuses\n")  # type: ignore[index]

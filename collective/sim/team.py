@@ -88,7 +88,7 @@ def build_robot(task: Task, options: dict[str, object], arbiter: str, name: str,
         built = task.build(setup, body, ARBITERS[arbiter]())
     except Exception as err:  # the task's code: its author wants the traceback, the user one line
         log.error("%s: the task's build() failed", name, exc_info=err)
-        raise TaskError(f"task {task.name}: build() failed for {name}: {type(err).__name__}: {err}") from None
+        raise TaskError(f"task {task.name}: build() failed for {name}: {failure(err)}") from None
     return SimRobot(name, built.board, built.cycle, body)
 
 

@@ -186,6 +186,10 @@ class ZenohTeam:
         self.exited: dict[str, str] = {}
         self.dead: set[str] = set()
         self.stopped: set[str] = set()
+        # What the faults chosen so far will leave each robot: killed, or hung. Kept under
+        # the lock as faults are chosen (two threads may choose; injecting takes a while).
+        self._doomed: set[str] = set()
+        self._hung: set[str] = set()
         self.rotations = 0
         self.ring = RingWatch()
         # What the key space shows, as it happens.
@@ -277,18 +281,22 @@ class ZenohTeam:
         """Inject every pending fault that is due (at a step, or as the token moves)."""
         with self._lock:
             due = []
-            # Two faults due at once on one robot (stop at step 21, and stop when it holds
-            # the token, with both true): the second finds it stopped, and never happens;
-            # nor does any fault on a robot killed (a restart brings back only the living).
-            struck = {("stop", r) for r in self.stopped}
+            # Two stops due at once on one robot (at step 21, and when it holds the token,
+            # both true): the second finds it stopped, and never happens. Nothing lands on
+            # a robot once its kill is chosen (a restart brings back only the living).
             for fault in list(self._pending):
                 at = (steps or {}).get(fault.counted, self.world.cycles[fault.counted] + 1)
-                if (fault.action, fault.robot) in struck or fault.robot in self.dead:
+                if fault.robot in self._doomed or (fault.action == "stop" and fault.robot in self._hung):
                     continue
                 if (steps is None or fault.counted in steps) and fault.due(at, taker, passer):
                     self._pending.remove(fault)
                     due.append((fault, at))
-                    struck.add((fault.action, fault.robot))
+                    if fault.action == "kill":
+                        self._doomed.add(fault.robot)
+                    elif fault.action == "stop":
+                        self._hung.add(fault.robot)
+                    else:
+                        self._hung.discard(fault.robot)  # restarted: it runs again
         for fault, at in due:
             self._inject(fault, at)
 
@@ -580,7 +588,7 @@ class ZenohTeam:
         if self.final is not None:
             return self.final
         with self._lock:
-            return self.watcher.view(self.options.world, self.starts)
+            return self.watcher.view(self.options.world, self.starts, self.task_options)
 
     def team_steps(self) -> int:
         """The team's makespan so far: the cycles of the robot that has made the most."""
