@@ -290,15 +290,17 @@ class ZenohTeam:
                     continue
                 if (steps is None or fault.counted in steps) and fault.due(at, taker, passer):
                     self._pending.remove(fault)
-                    due.append((fault, at))
+                    # The cycles it has begun, read now: injecting takes a while, and a
+                    # sensing asked again meanwhile would count as one more.
+                    due.append((fault, at, self.world.cycles[fault.robot]))
                     if fault.action == "kill":
                         self._doomed.add(fault.robot)
                     elif fault.action == "stop":
                         self._hung.add(fault.robot)
                     else:
                         self._hung.discard(fault.robot)  # restarted: it runs again
-        for fault, at in due:
-            self._inject(fault, at)
+        for fault, at, begun in due:
+            self._inject(fault, at, begun)
 
     def inject_now(self, action: str, robot: str) -> float:
         """Do ``action`` to ``robot`` now (benchmarks); returns the monotonic time it was done."""
@@ -317,13 +319,14 @@ class ZenohTeam:
             out[name] = kb / 1024
         return out
 
-    def _inject(self, fault: Fault, step: int) -> None:
+    def _inject(self, fault: Fault, step: int, begun: int | None = None) -> None:
+        """Do ``fault`` (at ``step``); ``begun``: the robot's cycles begun when it was chosen."""
         proc = self.procs[fault.robot]
         with self._lock:
             self.fault_log.append({"robot": fault.robot, "fault": fault.action, "step": step,
                                    "when": fault.when, "t_s": round(time.monotonic() - self._t0, 3)})
             # The cycles it had begun: the world still answers the sensing a fault lands on.
-            self._cycles_at_fault[fault.robot] = self.world.cycles[fault.robot]
+            self._cycles_at_fault[fault.robot] = self.world.cycles[fault.robot] if begun is None else begun
         if fault.action == "stop":
             proc.send_signal(signal.SIGSTOP)
             self.stopped.add(fault.robot)
