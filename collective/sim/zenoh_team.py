@@ -418,7 +418,6 @@ class ZenohTeam:
         set, it ends at once ("interrupted"), skipping the collection."""
         self._stop = stop or threading.Event()
         opts = self.options
-        self._check_builds()
         self._intake = Intake(self.keys, self.names)
         # A router: it forwards between robots that have not (yet) linked to each other
         # directly, so a late gossip never splits the team's view of who is alive.
@@ -437,6 +436,7 @@ class ZenohTeam:
                     self._t0 = time.monotonic()
                     for name in self.names:
                         self._spawn(name)
+                    self._check_builds()  # while the robots start: a failure shuts them down
                     self.started.set()
                     while True:
                         done = self._wait(world, progress, hold)
