@@ -5,6 +5,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -115,17 +116,26 @@ def test_a_hung_robot_is_skipped_and_the_others_finish():
 
 
 def test_a_hung_robot_restarted_is_back_in_the_team_and_a_killed_one_stays_dead():
-    # r2 hangs at its step 10 and is restarted when r1 takes the token at its own step 40
-    # or later (r2's steps no longer move; r1 and r3 still pass the token); r4 is killed,
-    # and neither its restart, due at the same step, nor its stop, due long after by r1's
-    # steps, happens.
-    team, r = mission("office", 4, faults=(Fault("stop", "r2", 10), Fault("restart", "r2", 40, "holds=r1"),
-                                           Fault("kill", "r4", 15), Fault("restart", "r4", 15),
-                                           Fault("stop", "r4", 80, "holds=r1")))
+    # r2 hangs at its step 10 and is restarted once it is seen hung (its steps no longer
+    # move, so no step of its own can say when); r4 is killed, and neither its restart,
+    # due at the same step, nor its stop, due long after by r1's steps, happens.
+    team = ZenohTeam(SimOptions(load_world("office"), 4, 1, "none", max_steps=3000), free_endpoint(),
+                     [Fault("stop", "r2", 10), Fault("kill", "r4", 15), Fault("restart", "r4", 15),
+                      Fault("stop", "r4", 80, "holds=r1")])
+    ended: list[str] = []
+    runner = threading.Thread(target=lambda: ended.append(team.run()))
+    runner.start()
+    deadline = time.monotonic() + 120
+    while "r2" not in team.stopped and runner.is_alive() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert "r2" in team.stopped, team.fault_log
+    team.inject_now("restart", "r2")
+    runner.join(timeout=300)
+    assert not runner.is_alive() and ended, "the mission did not end"
+    r = team.report(ended[0], 0.0)
     assert r["done"] in ("met", "explored") and r["survivors"] == ["r1", "r2", "r3"], r
     assert "r2" not in r.get("faulted", {}) and r["robot_steps"][1] > 10, r
     assert sorted((f["fault"], f["robot"]) for f in r["faults"]) == [("kill", "r4"), ("restart", "r2"), ("stop", "r2")]
-    # the restart due with the kill does not bring r4 back
     assert sorted(r["faults_not_done"]) == ["restart r4@15 (r4 was killed at its step 15 first)",
                                             "stop r4@80:holds=r1 (r4 was killed at its step 15 first)"], r
 
