@@ -26,6 +26,7 @@ from collective.sim.zenoh_team import ZenohTeam, free_endpoint
 MOVINGAI = Path(os.environ["COLLECTIVE_MOVINGAI"])  # found by conftest.py
 from collective.transport.config import ZenohSettings
 from collective.transport.keys import TeamKeys
+from team_harness import signalled
 
 
 def collective(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:
@@ -82,19 +83,10 @@ def test_an_interrupted_replay_says_how_far_it_got_and_exits_128_plus_the_signal
     endpoint = free_endpoint()
     fresh = zenoh.open(ZenohSettings(listen=[endpoint]).to_config())
     try:  # a hundredth of the recorded pace: far from its end when the signal comes
-        replay = subprocess.Popen([sys.executable, "-m", "collective", "replay", str(path), "--connect", endpoint,
-                                   "--speed", "0.01"], stderr=subprocess.PIPE, text=True, start_new_session=True)
-        try:
-            time.sleep(3)
-            os.killpg(replay.pid, signal.SIGTERM)
-            _, err = replay.communicate(timeout=30)
-        finally:
-            if replay.poll() is None:
-                os.killpg(replay.pid, signal.SIGKILL)
-                replay.wait()
+        code, _, err = signalled(["replay", str(path), "--connect", endpoint, "--speed", "0.01"], 3)
     finally:
         fresh.close()
-    assert replay.returncode == 128 + signal.SIGTERM, err
+    assert code == 128 + signal.SIGTERM, err
     assert "interrupted after " in err and f"of team sim from {path}" in err, err
 
 

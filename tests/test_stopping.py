@@ -19,6 +19,7 @@ import time
 import pytest
 
 from collective.sim.zenoh_team import free_endpoint
+from team_harness import signalled
 
 #: What the test allows; the README's promise (and what a quiet machine shows) is 2 s.
 BOUND_S = 4.0
@@ -136,18 +137,9 @@ def test_a_second_signal_inside_the_first_ones_handler_does_not_hang_the_process
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_an_interrupted_sim_exits_with_128_plus_the_signal_and_says_so(sig):
     # One robot on a big map: several seconds of work, interrupted well before its end.
-    proc = subprocess.Popen([sys.executable, "-m", "collective", "sim", "--transport", "local", "--world",
-                             "rooms:194:7:1", "--robots", "1", "--noise", "none", "--json"], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
-    try:
-        time.sleep(1.5)
-        os.killpg(proc.pid, sig)
-        out, err = proc.communicate(timeout=BOUND_S * 4)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
-    assert proc.returncode == 128 + sig, (proc.returncode, err[-500:])
+    code, out, err = signalled(["sim", "--transport", "local", "--world", "rooms:194:7:1", "--robots", "1",
+                                "--noise", "none", "--json"], 1.5, sig, timeout=BOUND_S * 4)
+    assert code == 128 + sig, (code, err[-500:])
     assert "interrupted at step" in err, err[-500:]
     report = json.loads(out)  # the report of what was done so far, and nothing else
     assert report["done"] == "interrupted" and report["steps"] > 0 and report["coverage"] < 1.0

@@ -25,6 +25,7 @@ from collective.sim.world import load_world
 from collective.sim.zenoh_team import Fault, ZenohTeam, free_endpoint
 from collective.task import OptionError, resolve_options
 from collective.tasks import TaskError, known_tasks, load_task
+from team_harness import signalled
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "examples" / "rendezvous"
@@ -465,18 +466,9 @@ def test_a_stop_signal_interrupts_a_local_cycle_that_never_returns(task_module):
     from collective.sim.team import STUCK_AFTER
 
     task_module("hang_task", HANG_TASK)
-    proc = subprocess.Popen([sys.executable, "-m", "collective", "sim", "--task", "hang_task:TASK", "--transport",
-                             "local", "--world", "office", "--noise", "none"], stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
-    try:
-        time.sleep(STUCK_AFTER + 1.5)
-        os.killpg(proc.pid, signal.SIGINT)
-        _, err = proc.communicate(timeout=30)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
-    assert proc.returncode == 130, err[-2000:]
+    code, _, err = signalled(["sim", "--task", "hang_task:TASK", "--transport", "local", "--world", "office",
+                              "--noise", "none"], STUCK_AFTER + 1.5, signal.SIGINT)
+    assert code == 130, err[-2000:]
     assert "r2's cycle has run for" in err and "interrupting it" in err, err[-2000:]
 
 
