@@ -64,8 +64,7 @@ class SimFigures:
     control_cycle_us_p90: float
 
     def lines(self) -> list[str]:
-        robots = f"{self.robots} robot{'' if self.robots == 1 else 's'}"
-        return [f"world {self.world}, task {self.task}, {robots}, noise none, {self.runs} runs",
+        return [f"world {self.world}, task {self.task}, {count(self.robots, 'robot')}, noise none, {self.runs} runs",
                 f"simulator: {self.cycles_per_second:,.0f} robot-cycles/s ({self.robot_cycles} cycles)",
                 f"control cycle (board + arbitration + behaviors, sensing excluded): "
                 f"median {self.control_cycle_us_median:.1f} us, p90 {self.control_cycle_us_p90:.1f} us"]

@@ -358,9 +358,8 @@ def _dispatch(args: argparse.Namespace) -> int:
         from collective.body import BodyError
         from collective.task import OptionError
 
-        args.signals.graceful = True
         try:
-            return run_robot(config, args.signals)
+            return run_robot(config, _graceful(args))
         except OptionError as err:  # the task's options come from the file's [task] table
             raise OptionError(f"{args.config}: [task] {err}") from None
         except TaskError as err:  # so does its name, unless --task gave it
@@ -504,7 +503,7 @@ def _sim(args: argparse.Namespace) -> int:
         names = robot_names(args.robots)
         faults = [Fault.parse(action, spec, names)
                   for action in FAULT_FLAGS for spec in getattr(args, action)]
-    args.signals.graceful = True
+    _graceful(args)
     options.solo_steps = args.solo_steps
     if args.solo:
         options.solo_steps, how = solo_steps(options, args.signals.event)
@@ -527,8 +526,8 @@ def _sim(args: argparse.Namespace) -> int:
     else:
         from collective.sim.zenoh_team import ZenohTeam
 
-        team = ZenohTeam(options, listen, faults, team=args.team,
-                         workdir=_writable_dir(args.logs) if args.logs is not None else None, zenoh_config=args.zenoh_config)
+        team = ZenohTeam(options, listen, faults, team=args.team, zenoh_config=args.zenoh_config,
+                         workdir=_writable_dir(args.logs) if args.logs is not None else None)
     result = run_sim(team, world.name, args.seed, args.max_steps, args.json, args.png, stop=args.signals.event)
     # A robot process that ended on its own is a failed run, whatever its teammates did;
     # so is a team with nobody left to finish.

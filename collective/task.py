@@ -135,6 +135,8 @@ def resolve_options(declared: Sequence[Option], given: Mapping[str, object], tas
 
 
 # -- the board's schema ----------------------------------------------------------------------
+#: Why an entry on a path no declaration covers is refused.
+UNDECLARED = "no path of this task's schema covers it"
 Checker = Callable[[Any], "str | None"]
 #: How many looked-up paths a schema remembers.
 SCHEMA_MEMO = 4096
@@ -187,7 +189,7 @@ class Schema:
         """Why ``entry`` must not be stored, or ``None``. Tombstones pass when the path is declared."""
         declared = self.owner(entry.path)
         if declared is None:
-            return f"{entry.owner}/{entry.path}: no path of this task's schema covers it"
+            return f"{entry.owner}/{entry.path}: {UNDECLARED}"
         if entry.deleted or declared.check is None:
             return None
         why = declared.check(entry.value)

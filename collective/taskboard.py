@@ -18,7 +18,7 @@ from typing import Any, Mapping
 
 from collective.blackboard import Blackboard, Entry
 from collective.heading import Heading
-from collective.task import TRACK_CHUNK, Cell, Pose, RobotSetup, Schema, core_schema
+from collective.task import TRACK_CHUNK, UNDECLARED, Cell, Pose, RobotSetup, Schema, core_schema
 from collective.teamcopy import TeamCopy, team_copy, track_cells
 
 log = logging.getLogger(__name__)
@@ -79,7 +79,7 @@ class TaskBoard:
         """Why this robot may not write ``path``: no path of the schema covers it, so every
         teammate would refuse it."""
         if self.schema.owner(path) is None:
-            return "no path of this task's schema covers it (declare it in the task's schema)"
+            return f"{UNDECLARED} (declare it in the task's schema)"
         return None
 
     # -- hooks for a task's board --------------------------------------------------------------
