@@ -14,6 +14,7 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 
 import pytest
@@ -33,28 +34,43 @@ def _group_gone(pgid: int) -> bool:
     return False
 
 
-def strike(args: list[str], at: float, stdin: int | None = subprocess.DEVNULL) -> tuple[float, bool]:
-    """Start ``collective ARGS``, SIGTERM its group ``at`` seconds later; (exit seconds, children left)."""
-    proc = subprocess.Popen([sys.executable, "-m", "collective", *args], stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL, stdin=stdin, start_new_session=True)
-    try:
-        time.sleep(at)
-        t0 = time.monotonic()
+def strike(args: list[str], at: float, stdin: int | None = subprocess.DEVNULL) -> tuple[float, bool, str]:
+    """Start ``collective ARGS``, SIGTERM its group ``at`` seconds later; (exit seconds,
+    children left, and, when it did not exit in time, every thread's traceback from its
+    stderr: the group gets SIGABRT, which Python's fault handler answers with them)."""
+    with tempfile.TemporaryFile() as err:
+        proc = subprocess.Popen([sys.executable, "-m", "collective", *args], stdout=subprocess.DEVNULL,
+                                stderr=err, stdin=stdin, start_new_session=True,
+                                env={**os.environ, "PYTHONFAULTHANDLER": "1"})
         try:
-            os.killpg(proc.pid, signal.SIGTERM)
-        except ProcessLookupError:
-            return 0.0, False  # it had finished already: nothing to stop
-        deadline = t0 + BOUND_S
-        while proc.poll() is None and time.monotonic() < deadline:
-            time.sleep(0.01)
-        took = time.monotonic() - t0 if proc.poll() is not None else float("inf")
-        while not _group_gone(proc.pid) and time.monotonic() < deadline + 1:
-            time.sleep(0.02)  # children SIGTERMed with the group may take a moment more
-        return took, not _group_gone(proc.pid)
-    finally:
-        if not _group_gone(proc.pid):
-            os.killpg(proc.pid, signal.SIGKILL)
-        proc.wait()
+            time.sleep(at)
+            t0 = time.monotonic()
+            try:
+                os.killpg(proc.pid, signal.SIGTERM)
+            except ProcessLookupError:
+                return 0.0, False, ""  # it had finished already: nothing to stop
+            deadline = t0 + BOUND_S
+            while proc.poll() is None and time.monotonic() < deadline:
+                time.sleep(0.01)
+            took = time.monotonic() - t0 if proc.poll() is not None else float("inf")
+            while not _group_gone(proc.pid) and time.monotonic() < deadline + 1:
+                time.sleep(0.02)  # children SIGTERMed with the group may take a moment more
+            left = not _group_gone(proc.pid)
+            if took == float("inf") or left:
+                os.killpg(proc.pid, signal.SIGABRT)
+                time.sleep(1.0)
+            err.seek(0)
+            return took, left, err.read().decode(errors="replace")[-6000:] if took == float("inf") or left else ""
+        finally:
+            if not _group_gone(proc.pid):
+                os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+
+
+def _late(results: list[tuple[float, float, bool, str]]) -> str:
+    """The strikes that did not end in time, with what their processes were doing."""
+    return "\n".join(f"SIGTERM at {at:.2f} s: exit {took:.2f} s, children left {left}\n{tail}"
+                     for at, took, left, tail in results if took >= BOUND_S or left)
 
 
 def test_sim_stops_within_its_bound_at_twenty_moments_around_the_end():
@@ -66,10 +82,9 @@ def test_sim_stops_within_its_bound_at_twenty_moments_around_the_end():
     assert ref.returncode == 0, ref.stderr
     moments = [total * (0.55 + 0.55 * i / 19) for i in range(20)]  # the last tenth, the collection, the report
     results = [(at, *strike([*args, "--listen", free_endpoint()], at)) for at in moments]
-    slowest = max(took for _, took, _ in results)
+    slowest = max(took for _, took, _, _ in results)
     print(f"sim run {total:.2f} s; slowest exit after SIGTERM {slowest:.2f} s over {len(results)} moments")
-    assert all(took < BOUND_S for _, took, _ in results), results
-    assert not any(left for _, _, left in results), results
+    assert not _late(results), _late(results)
 
 
 @pytest.mark.parametrize("command", ["world", "router", "emulate", "run", "run-brainstem"])
@@ -98,8 +113,8 @@ def test_serving_commands_stop_on_sigterm(command, tmp_path):
         args = ["run", "--config", str(toml)]
     try:
         for at in (0.3, 1.5, 3.0):
-            took, left = strike(args, at)
-            assert took < BOUND_S and not left, (command, at, took, left)
+            took, left, tail = strike(args, at)
+            assert took < BOUND_S and not left, (command, at, took, left, tail)
     finally:
         for p in procs:
             os.killpg(p.pid, signal.SIGKILL)
