@@ -27,6 +27,7 @@ from collective.task import TeamView
 from collective.teambench import bench_world
 
 import numpy as np
+import pytest
 
 PILLAR_ROOM = """\
 ##########
@@ -291,18 +292,48 @@ def test_a_robot_standing_by_drifts_along_the_way_its_look_left_then_holds_still
     assert rec.standby and rec._action == "wait"
 
 
-def test_in_a_team_of_sixteen_only_every_fourth_robot_starts_on_the_perimeter():
+def test_in_a_team_of_sixteen_every_fourth_robot_and_those_in_corridors_start_on_the_perimeter(monkeypatch):
     """Split sixteen ways the outer wall would hold the whole team at the map's edge: a
-    quarter of the robots start following it, the rest head for the unknown at once. A
-    team of eight all start on the perimeter, as the thesis's robots did."""
-    world = bench_world("rooms:64:7:1")
-    for size, on_wall in ((16, {"r1", "r5", "r9", "r13"}), (8, {f"r{i}" for i in range(1, 9)})):
-        team = LocalTeam.build(SimOptions(world, size, 1, "none", max_steps=10))
+    quarter of the robots start following it, and so does a robot that starts in a
+    corridor (in a maze, following walls is the exploration); the rest head for the
+    unknown at once. A team of eight all start on the perimeter, as the thesis's robots did."""
+    corridor: dict[str, bool] = {}
+    real = recognition.in_corridor
+
+    def recorded(board):
+        corridor[board.robot] = real(board)
+        return corridor[board.robot]
+
+    monkeypatch.setattr(recognition, "in_corridor", recorded)
+    fourth = {"r1", "r5", "r9", "r13"}
+    for world in ("rooms:64:7:1", "maze:64:3:1"):
+        corridor.clear()
+        team = LocalTeam.build(SimOptions(bench_world(world), 16, 1, "none", max_steps=10))
         team.step()
         modes = {r.name: r.board.blackboard.read("mode") for r in team.robots}
-        assert {r for r, m in modes.items() if m == "perimeter"} == on_wall
-        assert all(m == "explore" for r, m in modes.items() if r not in on_wall)
+        in_corridors = {r for r, yes in corridor.items() if yes}
+        assert in_corridors and not in_corridors <= fourth, world  # the rule is at work here
+        assert {r for r, m in modes.items() if m == "perimeter"} == fourth | in_corridors
+        assert all(m == "explore" for r, m in modes.items() if r not in fourth | in_corridors)
         assert all(r.board.blackboard.read("status") == "mapping" for r in team.robots)
+    team = LocalTeam.build(SimOptions(bench_world("rooms:64:7:1"), 8, 1, "none", max_steps=10))
+    team.step()
+    assert all(r.board.blackboard.read("mode") == "perimeter" for r in team.robots)
+
+
+@pytest.mark.parametrize("readings, corridor", [
+    ({"left": 24, "right": 24, "front": None, "back": 56}, True),   # 3 cells across, open ahead
+    ({"left": 24, "right": 24, "front": 40, "back": 24}, True),     # 3 across, 4 along
+    ({"left": 24, "right": 24, "front": 24, "back": 24}, False),    # a 3x3 room is no corridor
+    ({"left": 24, "right": 40, "front": None, "back": None}, False),  # 4 across: a hall
+    ({"left": None, "right": 8, "front": 24, "back": 8}, True),     # 2 across the other way
+    ({"left": None, "right": None, "front": None, "back": None}, False),
+])
+def test_a_corridor_is_at_most_three_cells_across_and_four_along(readings, corridor):
+    board = MappingBoard(MappingConfig("r1", ["r1"], (0, 0, Heading.NORTH), bound=100))
+    for side, inches in readings.items():
+        board.blackboard.put(f"sonar/{side}", inches, "sensing")
+    assert recognition.in_corridor(board) is corridor
 
 
 def test_the_robots_starting_a_pass_alternate_hands_by_their_place_among_themselves():

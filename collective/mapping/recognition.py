@@ -63,6 +63,16 @@ MAX_TURNS_IN_PLACE = 4
 #: lost 6% with every second one).
 PERIMETER_SHARED_FROM = 16
 PERIMETER_EVERY = 4
+#: A robot that starts in a corridor (:func:`in_corridor`) follows walls first whatever
+#: its place: where the walls are a maze's, the wall-followers between them walk into
+#: every branch early, and an explorer leaves a long branch for last. With
+#: ``collective bench team --noise none`` on the set of docs/scaling.md (seeds 1-10),
+#: sixteen robots took 1,302 steps on ``maze:64:3:1`` against 1,407 without the rule
+#: (1,392 before coordinated exploration), and 4,202 against 4,638 over seeds 11-40
+#: (4,204 then); the mean over the set rose from 1.240 to 1.256 of one robot's steps x N,
+#: most of it on ``room-32-32-4.map``, whose three-cell rooms and doors read as corridors.
+CORRIDOR_WIDTH = 3
+CORRIDOR_LENGTH = 4
 OTHER = {"left": "right", "right": "left"}
 
 
@@ -135,7 +145,7 @@ class ObjectRecognition:
     def attention(self, board: MappingBoard) -> float:
         self.cycles += 1
         if not self.mode:
-            if perimeter_place(board.config.team, board.robot) is None:
+            if perimeter_place(board.config.team, board.robot) is None and not in_corridor(board):
                 board.blackboard.put("status", "mapping", self.name)
                 self._set_mode(board, "explore")
             else:
@@ -462,6 +472,25 @@ def perimeter_place(team: list[str], robot: str) -> int | None:
     if len(team) < PERIMETER_SHARED_FROM:
         return i
     return None if i % PERIMETER_EVERY else i // PERIMETER_EVERY
+
+
+def _span(board: MappingBoard, one: str, other: str) -> int | None:
+    """The cells between the walls the sonars on ``one`` side and the ``other`` echo from,
+    the robot's own included (``None``: one of them heard no echo)."""
+    near_one, near_other = board.echo_cells(one)[0], board.echo_cells(other)[0]
+    return near_one + near_other - 1 if near_one and near_other else None
+
+
+def in_corridor(board: MappingBoard) -> bool:
+    """Whether this cycle's sonars put the robot in a corridor: at most
+    :data:`CORRIDOR_WIDTH` cells between the walls one way, and at least
+    :data:`CORRIDOR_LENGTH` (or no wall in range) the other way. A room that small is no
+    corridor."""
+    for across, along in ((("left", "right"), ("front", "back")), (("front", "back"), ("left", "right"))):
+        width, length = _span(board, *across), _span(board, *along)
+        if width is not None and width <= CORRIDOR_WIDTH and (length is None or length >= CORRIDOR_LENGTH):
+            return True
+    return False
 
 
 def _working_teammate_beside(board: MappingBoard) -> bool:
