@@ -9,6 +9,7 @@ measure (``bench``). ``collective COMMAND --help`` tells more.
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import math
 import os
@@ -509,6 +510,10 @@ def _sim(args: argparse.Namespace) -> int:
         options.solo_steps, how = solo_steps(options, args.signals.event)
         if how == "interrupted":
             print(f"interrupted during the one-robot run, at its step {options.solo_steps}", file=sys.stderr)
+            if args.json:  # the team never started: a report that says so, for whoever reads the pipe
+                print(json.dumps({"world": world.name, "task": options.task, "robots": args.robots, "seed": args.seed,
+                                  "done": "interrupted", "steps": 0, "robot_steps": [0] * args.robots,
+                                  "solo_steps": options.solo_steps}))
             return args.signals.code()
         print(f"one robot: {how} after {count(options.solo_steps, 'step')}"
               f"{' (so steps_x_n is an upper bound)' if how == 'max_steps' else ''}", file=sys.stderr)
@@ -517,9 +522,9 @@ def _sim(args: argparse.Namespace) -> int:
 
         with brainstem_team(options) as team:
             args.signals.on_stop(team.interrupt_stuck)
-            result = run_sim(team, world.name, args.seed, args.max_steps, args.json, args.png,  # type: ignore[arg-type]
-                             stop=args.signals.event)
-        return args.signals.code() if result["done"] == "interrupted" else 0
+            result, written = run_sim(team, world.name, args.seed, args.max_steps, args.json,  # type: ignore[arg-type]
+                                      args.png, stop=args.signals.event)
+        return args.signals.code() if result["done"] == "interrupted" else 0 if written else 1
     if transport == "local":
         team = LocalTeam.build(options)
         args.signals.on_stop(team.interrupt_stuck)
@@ -528,10 +533,11 @@ def _sim(args: argparse.Namespace) -> int:
 
         team = ZenohTeam(options, listen, faults, team=args.team, zenoh_config=args.zenoh_config,
                          workdir=_writable_dir(args.logs) if args.logs is not None else None)
-    result = run_sim(team, world.name, args.seed, args.max_steps, args.json, args.png, stop=args.signals.event)
+    result, written = run_sim(team, world.name, args.seed, args.max_steps, args.json, args.png,
+                              stop=args.signals.event)
     # A robot process that ended on its own is a failed run, whatever its teammates did;
-    # so is a team with nobody left to finish.
-    failed = result.get("exited") or result["done"] == "no_survivors"
+    # so is a team with nobody left to finish, and a picture asked for and not written.
+    failed = result.get("exited") or result["done"] == "no_survivors" or not written
     return args.signals.code() if result["done"] == "interrupted" else 1 if failed else 0
 
 

@@ -107,3 +107,19 @@ def test_the_board_explains_each_decision():
     # and what each robot knows reaches its teammate through the merge
     other = team.robots[1].board.blackboard
     assert other.read("pose", owner="r1") == bb.read("pose")
+
+
+def test_a_map_the_disk_refuses_after_the_run_is_said_and_counted_against_it(tmp_path):
+    """The path is checked before a run, but the disk can still refuse it after: the run
+    says why in one line and reports the picture as not written (the command exits 1)."""
+    import io
+
+    from collective.sim.run import run_sim
+
+    for png, written in ((tmp_path / "gone" / "map.png", False), (tmp_path / "map.png", True)):
+        team = LocalTeam.build(SimOptions(load_world("tabletop"), 1, 1, "none", max_steps=400))
+        out, err = io.StringIO(), io.StringIO()
+        result, ok = run_sim(team, "tabletop", 1, 400, False, str(png), out, err)
+        assert ok is written and png.exists() is written
+        assert result["steps"] > 0 and "1 robot" in out.getvalue()  # the summary is there either way
+        assert ("could not write the map to" in err.getvalue()) is not written

@@ -158,3 +158,13 @@ def test_an_interrupted_sim_exits_with_128_plus_the_signal_and_says_so(sig):
     assert "interrupted at step" in err, err[-500:]
     report = json.loads(out)  # the report of what was done so far, and nothing else
     assert report["done"] == "interrupted" and report["steps"] > 0 and report["coverage"] < 1.0
+
+
+def test_a_sim_interrupted_during_its_one_robot_run_prints_a_report_saying_the_team_never_started():
+    code, out, err = signalled(["sim", "--transport", "local", "--world", "rooms:194:7:1", "--robots", "2",
+                                "--noise", "none", "--solo", "--json"], 1.5, timeout=BOUND_S * 4)
+    assert code == 128 + signal.SIGTERM, (code, err[-500:])
+    assert "interrupted during the one-robot run" in err, err[-500:]
+    report = json.loads(out)
+    assert report["done"] == "interrupted" and report["steps"] == 0 and report["robot_steps"] == [0, 0]
+    assert 0 < report["solo_steps"] < 15000 and report["world"] == "rooms-194-7-s1"

@@ -36,10 +36,11 @@ class SimTeam(Protocol):
 
 def run_sim(team: SimTeam, world_name: str, seed: int, max_steps: int, as_json: bool, png: str | None,
             out: TextIO = sys.stdout, err: TextIO = sys.stderr,
-            stop: threading.Event | None = None) -> dict[str, object]:
+            stop: threading.Event | None = None) -> tuple[dict[str, object], bool]:
     """Run the team, showing progress on ``err`` (a live map on a terminal), then the result:
     the picture and a summary on ``out``, or, ``as_json``, on ``err``, with ``out`` holding
-    only the report (``collective sim --json | jq .steps``)."""
+    only the report (``collective sim --json | jq .steps``). Returns the report and whether
+    the PNG asked for was written (the disk can refuse it after the run)."""
     live = err.isatty() and not as_json
     human = err if as_json else out
     every = 1 if live else max(1, max_steps // 200)
@@ -71,7 +72,7 @@ def run_sim(team: SimTeam, world_name: str, seed: int, max_steps: int, as_json: 
         err.write(f"{line}{', ' + shown if shown else ''}\n")
         if as_json:
             out.write(json.dumps(result) + "\n")  # what was done so far, for whoever reads the pipe
-        return result
+        return result, True
     figures = ", ".join(f"{k} {_figure(v, k not in _RATIOS)}" for k, v in result.items()
                         if k not in RUN_KEYS and isinstance(v, (int, float)) and not isinstance(v, bool))
     drawing = team.picture(f"{world_name}: {result['task']}, {count(result['robots'], 'robot')}, seed {seed}")
@@ -89,11 +90,10 @@ def run_sim(team: SimTeam, world_name: str, seed: int, max_steps: int, as_json: 
         err.write(f"warning: {robot} faulted and left the mission: {why}\n")
     for fault in result.get("faults_not_done", []):  # type: ignore[union-attr]
         err.write(f"warning: a fault never happened: {fault}\n")
-    if png:
-        save_png(drawing, png, human, err)
+    written = save_png(drawing, png, human, err) if png else True
     if as_json:
         out.write(json.dumps(result) + "\n")
-    return result
+    return result, written
 
 
 #: Figures that are ratios, not shares: shown as numbers even between 0 and 1.
