@@ -119,14 +119,23 @@ def _not_negative(text: str) -> float:
     return value
 
 
-def _at_least_one(text: str) -> int:
+def _at_least(least: int, text: str) -> int:
     try:
         value = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be at least 1, got {text}")
+    if value < least:
+        raise argparse.ArgumentTypeError(f"must be at least {least}, got {text}")
     return value
+
+
+def _at_least_one(text: str) -> int:
+    return _at_least(1, text)
+
+
+def _a_ring(text: str) -> int:
+    """A team size a ring can be timed for: two robots or more (one has no hop)."""
+    return _at_least(2, text)
 
 
 def task_options_given(args: argparse.Namespace, task: Task) -> dict[str, object]:
@@ -314,7 +323,7 @@ def _parser(task: Task | None) -> argparse.ArgumentParser:
                         help="place K light targets per seed where a world has none")
     _task_arguments(bspeed, task)
     bring = bench_sub.add_parser("ring", help="token ring latency, rotation, recovery, bytes per hop, RSS")
-    bring.add_argument("--robots", type=_at_least_one, action="append",
+    bring.add_argument("--robots", type=_a_ring, action="append",
                        help="team sizes to measure (repeatable; default 2, 4, 8, 16)")
     bring.add_argument("--seconds", type=_positive, default=2.0, help="how long to watch each ring")
     bring.add_argument("--world", default="rooms:128:7:1",
@@ -581,7 +590,8 @@ def _writable_file(path: str, what: str, replace: bool = True, suffix: str = "",
     if target.is_dir():
         raise ConfigError(f"{what} {path}: is a directory")
     if not parent.is_dir():
-        raise ConfigError(f"{what} {path}: no such directory {parent}")
+        raise ConfigError(f"{what} {path}: {parent} is not a directory" if parent.exists()
+                          else f"{what} {path}: no such directory {parent}")
     if not os.access(parent, os.W_OK) or (target.exists() and not os.access(target, os.W_OK)):
         raise ConfigError(f"{what} {path}: not writable")
     if target.exists() and not replace:
@@ -693,14 +703,15 @@ def _bench(args: argparse.Namespace) -> int:
         from collective.bench import machine_line, scaling_lines, step_costs
 
         world = load_world(args.world).with_targets(args.targets, 1)
+        small, large = load_world(args.small), load_world(args.large)  # a bad name fails now, not halfway
         options = briefed(args.task_object, world, task_options_given(args, args.task_object))
         sizes = args.robots or [1, 4, 16]
         print(machine_line(), flush=True)
         costs = step_costs([(world, n) for n in sizes], args.rounds, task=args.task, task_options=options)
         print(f"processor time per robot-step, task {args.task}, noise none, local transport, median of "
-              f"{args.rounds} missions", flush=True)
+              f"{count(args.rounds, 'mission')}", flush=True)
         print("\n".join(scaling_lines(costs, "team size")), flush=True)
-        maps = step_costs([(load_world(args.small), args.map_robots), (load_world(args.large), args.map_robots)],
+        maps = step_costs([(small, args.map_robots), (large, args.map_robots)],
                           args.rounds, task=args.task, task_options=options)
         print("\n".join(scaling_lines(maps, "map size")), flush=True)
         figures = bench_sim(world, sizes[0], args.seconds, task=args.task, task_options=options)
@@ -708,8 +719,8 @@ def _bench(args: argparse.Namespace) -> int:
         return 0
     from collective.bench import machine_line
 
-    print(machine_line(), flush=True)
     busy = load_world(args.world)
+    print(machine_line(), flush=True)
     print(f"token ring over Zenoh on loopback (one process per robot): idle (each boxed in), then mapping "
           f"{busy.name}", flush=True)
     for n in args.robots or [2, 4, 8, 16]:

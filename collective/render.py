@@ -18,6 +18,7 @@ from PIL import Image, ImageDraw, ImageFont
 
 from collective.grid import EMPTY, FULL, UNKNOWN
 from collective.heading import Heading
+from collective.text import in_name_order
 
 Cell = tuple[int, int]
 #: How to get the plotting extra (matplotlib), as the commands that plot say it.
@@ -113,7 +114,7 @@ def to_png(picture: MapPicture, path: str | Path, scale: int = 16) -> Path:
     """Write the map as a PNG with a legend below it; returns the path written."""
     h, w = picture.cells.shape
     font = ImageFont.load_default()
-    names = sorted(picture.poses.keys() | picture.tracks.keys())
+    names = in_name_order(picture.poses.keys() | picture.tracks.keys())
     legend = [("unknown", COLOURS[UNKNOWN]), ("empty", COLOURS[EMPTY]), ("full", COLOURS[FULL])]
     legend += [(label, MARK_COLOURS[i % len(MARK_COLOURS)]) for i, label in enumerate(picture.marks)]
     legend += [(f"{n} track", ROBOT_COLOURS[i % len(ROBOT_COLOURS)]) for i, n in enumerate(names)]

@@ -1,8 +1,11 @@
-"""Words for people: counts with the right plural, and failures said in one line."""
+"""Words for people: counts with the right plural, names in counting order, and failures
+said in one line."""
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
+from typing import Iterable
 
 
 def count(n: object, what: str) -> str:
@@ -23,3 +26,8 @@ def failure(err: BaseException) -> str:
         return type(err).__name__
     code = tb.tb_frame.f_code
     return f"{type(err).__name__} at {Path(code.co_filename).name}:{tb.tb_lineno} in {code.co_name}"
+
+
+def in_name_order(names: Iterable[str]) -> list[str]:
+    """``names`` sorted as people count them: r2 before r10 (numbers in a name by value)."""
+    return sorted(names, key=lambda n: [int(part) if part.isdigit() else part for part in re.split(r"(\d+)", n)])

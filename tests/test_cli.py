@@ -96,6 +96,10 @@ def test_flags_that_cannot_work_together_or_a_picture_not_named_png_are_refused_
         (("foxglove", "--team", ""), "argument --team: team '' must match"),
         (("watch", "--rate", "inf"), "argument --rate: must be a finite number, got 'inf'"),
         (("export", str(Path(__file__)), ""), "output: give a file name"),
+        (("sim", "--png", f"{__file__}/map.png"), f"{__file__} is not a directory"),
+        (("bench", "sim", "--large", "nowhere"), "nowhere: no such world file"),  # before any mission
+        (("bench", "ring", "--world", "nowhere"), "nowhere: no such world file"),
+        (("bench", "ring", "--robots", "1"), "argument --robots: must be at least 2, got 1"),
     ]
     for args, said in cases:
         run = collective(*args)

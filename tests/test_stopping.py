@@ -168,3 +168,12 @@ def test_a_sim_interrupted_during_its_one_robot_run_prints_a_report_saying_the_t
     report = json.loads(out)
     assert report["done"] == "interrupted" and report["steps"] == 0 and report["robot_steps"] == [0, 0]
     assert 0 < report["solo_steps"] < 15000 and report["world"] == "rooms-194-7-s1"
+
+
+def test_an_interrupted_sim_shows_the_map_and_summary_of_what_was_done_and_writes_its_png(tmp_path):
+    png = tmp_path / "so_far.png"
+    code, out, err = signalled(["sim", "--transport", "local", "--world", "rooms:194:7:1", "--robots", "1",
+                                "--noise", "none", "--png", str(png)], 1.5, timeout=BOUND_S * 4)
+    assert code == 128 + signal.SIGTERM, (code, err[-500:])
+    assert "interrupted at step" in err and "interrupted after" in out, (out[-500:], err[-500:])
+    assert "#" in out and png.stat().st_size > 0  # the text map, and the picture

@@ -485,7 +485,9 @@ def in_corridor(board: MappingBoard) -> bool:
     """Whether this cycle's sonars put the robot in a corridor: at most
     :data:`CORRIDOR_WIDTH` cells between the walls one way, and at least
     :data:`CORRIDOR_LENGTH` (or no wall in range) the other way. A room that small is no
-    corridor."""
+    corridor. A teammate's body echoes as a wall does, and counts as one: robots start in
+    pairs side by side, and where a pair's place is narrow, both of it follow walls (not
+    counting teammates measured worse: docs/scaling.md)."""
     for across, along in ((("left", "right"), ("front", "back")), (("front", "back"), ("left", "right"))):
         width, length = _span(board, *across), _span(board, *along)
         if width is not None and width <= CORRIDOR_WIDTH and (length is None or length >= CORRIDOR_LENGTH):

@@ -218,7 +218,7 @@ def build_report(world: World, seed: int, starts: list[Pose], robot_steps: list[
     then the task's own figures."""
     p50, p99 = percentiles_ms(hops)
     timed = {} if timeline is None else timeline.figures()
-    if solo_steps is not None:
+    if solo_steps is not None and done != "interrupted":  # no ratio of a run cut short
         timed["steps_x_n"] = steps_x_n(max(robot_steps, default=0), len(starts), solo_steps)
     return {
         "world": world.name,

@@ -66,13 +66,10 @@ def run_sim(team: SimTeam, world_name: str, seed: int, max_steps: int, as_json: 
     start = time.perf_counter()
     done = team.run(progress, every, stop)
     result = team.report(done, time.perf_counter() - start)
-    if done == "interrupted":
+    if done == "interrupted":  # then the map, summary and report of what was done so far
         line = f"interrupted at step {result['steps']} of {count(result['robots'], 'robot')} on {world_name}"
         shown = team.progress_line().strip()
         err.write(f"{line}{', ' + shown if shown else ''}\n")
-        if as_json:
-            out.write(json.dumps(result) + "\n")  # what was done so far, for whoever reads the pipe
-        return result, True
     figures = ", ".join(f"{k} {_figure(v, k not in _RATIOS)}" for k, v in result.items()
                         if k not in RUN_KEYS and isinstance(v, (int, float)) and not isinstance(v, bool))
     drawing = team.picture(f"{world_name}: {result['task']}, {count(result['robots'], 'robot')}, seed {seed}")
