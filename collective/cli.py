@@ -515,6 +515,10 @@ def _sim(args: argparse.Namespace) -> int:
                   for action in FAULT_FLAGS for spec in getattr(args, action)]
     _graceful(args)
     options.solo_steps = args.solo_steps
+    if args.solo and transport != "local":
+        from collective.sim.zenoh_team import check_world_start
+
+        check_world_start(listen, args.zenoh_config)  # a taken port or a bad config now, not after the solo run
     if args.solo:
         options.solo_steps, how = solo_steps(options, args.signals.event)
         if how == "interrupted":

@@ -189,3 +189,19 @@ def test_the_live_map_fits_the_terminal_it_is_drawn_on_with_stdout_in_a_file(tmp
     for frame in frames:
         lines = frame.replace("\r", "").rstrip("\n").split("\n")
         assert len(lines) <= 15 and max(len(line) for line in lines) <= 40, (len(lines), lines)
+
+
+def test_a_taken_port_or_a_broken_zenoh_config_is_said_before_the_one_robot_run(tmp_path):
+    import socket
+
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        run = collective("sim", "--world", "rooms:128:7:1", "--solo", "--listen", f"tcp/127.0.0.1:{port}")
+    assert run.returncode == 2 and "is that port taken" in run.stderr, run.stderr
+    assert "one robot:" not in run.stderr, run.stderr  # said before the one-robot run, not after it
+    bad = tmp_path / "z.json5"
+    bad.write_text("{ mode: ")
+    run = collective("sim", "--world", "rooms:128:7:1", "--solo", "--zenoh-config", str(bad))
+    assert run.returncode == 2 and "one robot:" not in run.stderr and run.stderr.count("\n") == 1, run.stderr

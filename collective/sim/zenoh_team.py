@@ -153,6 +153,21 @@ class RingWatch:
             self.hops.append(now - t0)
 
 
+def world_settings(listen: str, zenoh_config: str | None = None) -> ZenohSettings:
+    """The world process's Zenoh: its config file, or a router on ``listen`` (a router
+    forwards between robots that have not yet linked to each other directly, so a late
+    gossip never splits the team's view of who is alive)."""
+    return ZenohSettings(config_file=zenoh_config) if zenoh_config else ZenohSettings(mode="router", listen=[listen])
+
+
+def check_world_start(listen: str, zenoh_config: str | None = None) -> None:
+    """Open and close the world's Zenoh session: a config that does not parse or a port
+    that is taken is said now (:class:`~transport.link.TransportError`), not after a
+    one-robot run (``sim --solo``)."""
+    with open_session(world_settings(listen, zenoh_config)):
+        pass
+
+
 class ZenohTeam:
     """``collective sim`` over Zenoh: run it with :meth:`run`, then ask for the report."""
 
@@ -419,10 +434,7 @@ class ZenohTeam:
         self._stop = stop or threading.Event()
         opts = self.options
         self._intake = Intake(self.keys, self.names)
-        # A router: it forwards between robots that have not (yet) linked to each other
-        # directly, so a late gossip never splits the team's view of who is alive.
-        settings = ZenohSettings(config_file=self.zenoh_config) if self.zenoh_config else \
-            ZenohSettings(mode="router", listen=[self.listen])
+        settings = world_settings(self.listen, self.zenoh_config)
         self._where = settings.where()
         with open_session(settings) as session:
             world = self.world = WorldService(opts.world, self.starts, self.names, NOISE[opts.noise], opts.seed,
