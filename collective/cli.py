@@ -478,6 +478,23 @@ def _said(err: Exception) -> tuple[str, int] | None:
 
 
 def _sim(args: argparse.Namespace) -> int:
+    try:
+        return _run_sim(args)
+    except KeyboardInterrupt:
+        # Only a signal before the team started raises (then the stop is not graceful yet).
+        if args.json:
+            _never_started(args, args.world)
+        raise
+
+
+def _never_started(args: argparse.Namespace, world: str, **more: object) -> None:
+    """``sim --json``'s report when a signal came before the team started, for whoever
+    reads the pipe."""
+    print(json.dumps({"world": world, "task": args.task, "robots": args.robots, "seed": args.seed,
+                      "done": "interrupted", "steps": 0, "robot_steps": [0] * args.robots, **more}), flush=True)
+
+
+def _run_sim(args: argparse.Namespace) -> int:
     from collective.sim.run import run_sim
     from collective.sim.team import LocalTeam, SimOptions, solo_steps
     from collective.sim.world import load_world
@@ -523,10 +540,8 @@ def _sim(args: argparse.Namespace) -> int:
         options.solo_steps, how = solo_steps(options, args.signals.event)
         if how == "interrupted":
             print(f"interrupted during the one-robot run, at its step {options.solo_steps}", file=sys.stderr)
-            if args.json:  # the team never started: a report that says so, for whoever reads the pipe
-                print(json.dumps({"world": world.name, "task": options.task, "robots": args.robots, "seed": args.seed,
-                                  "done": "interrupted", "steps": 0, "robot_steps": [0] * args.robots,
-                                  "solo_steps": options.solo_steps}))
+            if args.json:
+                _never_started(args, world.name, solo_steps=options.solo_steps)
             return args.signals.code()
         print(f"one robot: {how} after {count(options.solo_steps, 'step')}"
               f"{' (so steps_x_n is an upper bound)' if how == 'max_steps' else ''}", file=sys.stderr)

@@ -177,3 +177,14 @@ def test_an_interrupted_sim_shows_the_map_and_summary_of_what_was_done_and_write
     assert code == 128 + signal.SIGTERM, (code, err[-500:])
     assert "interrupted at step" in err and "interrupted after" in out, (out[-500:], err[-500:])
     assert "#" in out and png.stat().st_size > 0  # the text map, and the picture
+
+
+def test_a_sim_interrupted_while_its_world_is_made_prints_a_report_saying_the_team_never_started():
+    # A world this big takes many seconds to generate: the signal comes before any robot.
+    code, out, err = signalled(["sim", "--transport", "local", "--world", "rooms:1500:1:1", "--json"], 1.5,
+                               timeout=BOUND_S * 4)
+    assert code == 128 + signal.SIGTERM, (code, err[-500:])
+    report = json.loads(out)
+    assert report == {"world": "rooms:1500:1:1", "task": "mapping", "robots": 2, "seed": 1, "done": "interrupted",
+                      "steps": 0, "robot_steps": [0, 0]}
+    assert "Traceback" not in err, err[-500:]
