@@ -195,8 +195,12 @@ def run_bench(worlds: list[str] | None, sizes: list[int] | None, noise: str, see
     print(HEADER, flush=True)
     runs = bench_team(loaded, sorted(set(sizes or SIZES)), list(dict.fromkeys(seeds or [1])), noise,
                       on_run=lambda r: print(row(r), flush=True), on_skip=skipped)
+    if not runs:
+        print("collective: error: no world had room for any team size asked for: nothing to measure",
+              file=sys.stderr)
+        return 2
     print("\n".join(summary(runs)))
-    if png is not None and runs:
+    if png is not None:
         print(f"plot written to {plot(runs, Path(png))}")
     return 0
 

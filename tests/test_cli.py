@@ -120,6 +120,16 @@ def test_missing_and_malformed_worlds_exit_2_with_one_line(tmp_path):
     crowded.write_text("####\n#..#\n####\n")
     run = collective("sim", "--world", str(crowded), "--robots", "4")
     assert run.returncode == 2 and "no room along its outer wall to place 4 robots" in run.stderr
+    header = tmp_path / "bad.map"
+    header.write_text("type octile\nheight x\nwidth 4\nmap\n....\n")
+    for world, said in (("", "'': no world given: a bundled one (tabletop,"),
+                        ("rooms:", "rooms:: a generated map is rooms:SIDE:ROOM:SEED"),
+                        ("scatter:64:100:1", "scatter:64:100:1: has 0 start cells"),
+                        (str(header), f"{header}:2: 'height' must be a whole number, got 'x'")):
+        run = collective("sim", "--transport", "local", "--world", world)
+        assert run.returncode == 2 and said in run.stderr and run.stderr.count("\n") == 1, (world, run.stderr)
+    run = collective("bench", "team", "--world", "tabletop", "--robots", "100")
+    assert run.returncode == 2 and "nothing to measure" in run.stderr, run.stderr
 
 
 def test_bench_sim_prints_figures():

@@ -81,7 +81,8 @@ def test_empty_and_missing_world_files(tmp_path):
 @pytest.mark.parametrize("text, message", [
     ("type octile\nheight 2\nwidth 3\nmap\n...\n", "has 1 rows"),
     ("type octile\nheight 1\nwidth 3\nmap\n..\n", "wide"),
-    ("type octile\nheight x\nwidth 3\nmap\n...\n", "integer"),
+    ("type octile\nheight x\nwidth 3\nmap\n...\n", "m.map:2: 'height' must be a whole number"),
+    ("type octile\nheight 1\nmap\n...\n", "m.map:3: the header has no 'width' line"),
     ("type octile\nheight 1\nwidth 3\n", "no 'map' line"),
     ("type octile\nheight 1\nwidth 3\nmap\n.?.\n", "unexpected character"),
     ("hello world\n", "header line"),

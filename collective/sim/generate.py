@@ -166,8 +166,8 @@ def from_spec(spec: str) -> World | None:
     """The map a ``KIND:SIDE:SIZE:SEED`` spec (``rooms:64:7:1``) names, or ``None`` if
     ``spec`` is not one; raises :class:`WorldError` for a malformed one, before making
     anything (a map too big for a robot's map is refused, not built)."""
-    kind, _, rest = spec.partition(":")
-    if kind not in GENERATORS or not rest:
+    kind, colon, rest = spec.partition(":")
+    if kind not in GENERATORS or not colon:
         return None
     make, what, most = GENERATORS[kind]
     form = f"{kind}:SIDE:{what.upper()}:SEED"
@@ -181,9 +181,11 @@ def from_spec(spec: str) -> World | None:
     if not least <= size <= most:
         raise WorldError(spec, None, f"in {form}, {what.upper()} must be {least} to {most}, not {size}")
     try:
-        return make(side, size, seed)
+        made = make(side, size, seed)
     except ValueError as err:  # a side too small for the size
         raise WorldError(spec, None, str(err)) from None
+    made.source = spec  # what the user wrote, for the errors that name the world
+    return made
 
 
 GENERATORS.update(rooms=(rooms, "room", MAX_SIDE), maze=(maze, "corridor", MAX_SIDE),

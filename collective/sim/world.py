@@ -300,6 +300,9 @@ def _reach_table(blocked: np.ndarray, heading: Heading) -> np.ndarray:
 def load_world(name_or_path: str) -> World:
     """A bundled world by name, a `.world` / `.map` file by path, or a generated map by its
     spec (``rooms:64:7:1``, ``maze:128:2:1``: see :mod:`collective.sim.generate`)."""
+    if not name_or_path:
+        raise WorldError("''", None, f"no world given: a bundled one ({', '.join(BUNDLED)}), a .world or "
+                                             ".map file, or a generated map, KIND:SIDE:SIZE:SEED")
     if name_or_path in BUNDLED:
         text = resources.files("collective.sim").joinpath(f"worlds/{name_or_path}.world").read_text()
         return parse_world(text, name_or_path, name_or_path)
@@ -392,7 +395,7 @@ def parse_world(text: str, name: str, source: str) -> World:
 def parse_movingai(text: str, name: str, source: str) -> World:
     """Parse a MovingAI `.map` file; raises :class:`WorldError` naming the bad line."""
     lines = text.splitlines()
-    header: dict[str, str] = {}
+    header: dict[str, tuple[str, int]] = {}  # each header's value and line
     lineno = 0
     while lineno < len(lines):
         parts = lines[lineno].split()
@@ -402,13 +405,18 @@ def parse_movingai(text: str, name: str, source: str) -> World:
         if len(parts) != 2 or parts[0] not in ("type", "height", "width"):
             raise WorldError(source, lineno, f"expected a 'type', 'height', 'width' or 'map' header line, "
                                              f"got {lines[lineno - 1]!r}")
-        header[parts[0]] = parts[1]
+        header[parts[0]] = (parts[1], lineno)
     else:
         raise WorldError(source, None, "has no 'map' line before its rows")
-    try:
-        height, width = int(header["height"]), int(header["width"])
-    except (KeyError, ValueError):
-        raise WorldError(source, None, "header needs integer 'height' and 'width'") from None
+    sizes = []
+    for key in ("height", "width"):
+        if key not in header:
+            raise WorldError(source, lineno, f"the header has no '{key}' line before 'map'")
+        value, at = header[key]
+        if not value.isdigit():
+            raise WorldError(source, at, f"'{key}' must be a whole number, got {value!r}")
+        sizes.append(int(value))
+    height, width = sizes
     check_size(source, width, height)
     body = lines[lineno:lineno + height]
     if len(body) < height:

@@ -181,7 +181,7 @@ class Rendezvous(BaseTask):
 
     name = "rendezvous"
     summary = "agree on a meeting cell and drive there; re-agree when a robot dies"
-    options = (Option("patience", 2000, "cycles a robot tries before it gives up"),)
+    options = (Option("patience", 2000, "cycles a robot tries before it gives up", minimum=1),)
     schema = SCHEMA
 
     def build(self, setup: RobotSetup, body: Body, arbiter) -> TaskRobot:
