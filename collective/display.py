@@ -70,7 +70,7 @@ class Display:
                 self._failed("figures", None, f"{key!r} is the report's own key (or not a str)", f"figure {key!r}")
                 continue
             try:
-                json.dumps(value, allow_nan=True)
+                json.dumps(value, allow_nan=False)  # NaN and inf are no JSON: a reader would fail on them
             except (TypeError, ValueError) as err:
                 self._failed("figures", None, f"figure {key!r} cannot go in a JSON report: {err}", f"figure {key!r}")
                 continue

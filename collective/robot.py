@@ -40,7 +40,7 @@ from collective.member import Ask, Intake, Member, Output, Put, Say, ring_first
 from collective.priority import BACKGROUND_NICE, lower_priority
 from collective.ring import IN_FLIGHT, Ring
 from collective.robot_config import PARENT_ENV, RobotConfig
-from collective.task import RobotSetup, Task
+from collective.task import RobotSetup, Task, done_reason
 from collective.text import count, failure
 from collective.transport.bridge import INBOX_LIMIT, Inbox
 from collective.transport.codec import encode_entry
@@ -357,7 +357,7 @@ class RobotNode:
                     # the robot works again. Until then it still publishes what its board
                     # derives from what the team says (the map's corrections, say).
                     with self.lock:
-                        resumed = self.task.done(self.board) is None and self.board.blackboard.take("done", "runtime")
+                        resumed = done_reason(self.task, self.board) is None and self.board.blackboard.take("done", "runtime")
                         news = not resumed and self.board.publish() > 0
                         holding = self.member is not None and self.member.holding
                     if not resumed:
@@ -382,7 +382,7 @@ class RobotNode:
                     finally:
                         self.in_cycle = False
                     self.board.publish()
-                    reason = self.task.done(self.board)
+                    reason = done_reason(self.task, self.board)
                     if reason is not None:
                         self.board.blackboard.put("done", reason, "runtime")
                         print(f"{self.config.robot}: done ({reason}) after {count(self.counters.cycles + 1, 'cycle')}",

@@ -390,6 +390,16 @@ class Task(Protocol):
         ...
 
 
+def done_reason(task: Task, board: Any) -> str | None:
+    """``task.done(board)``, checked where it is asked: a reason that is not a word would be
+    refused by every teammate (the ``done`` entry is a string), so a robot that stopped on it
+    would leave its team waiting for ever; it is a failure of the task's cycle instead."""
+    reason = task.done(board)
+    if reason is not None and not (isinstance(reason, str) and reason):
+        raise TypeError(f"the task's done() returned {reason!r}: it must be a reason (a non-empty string) or None")
+    return reason
+
+
 class BaseTask:
     """Defaults for the optional parts of :class:`Task`."""
 

@@ -389,7 +389,7 @@ class Showy(Rendezvous):
     name = "showy"
 
     def figures(self, view):
-        return {**super().figures(view), "done": "hacked", "steps": -1, "odd": {1, 2}}
+        return {**super().figures(view), "done": "hacked", "steps": -1, "odd": {1, 2}, "nan": float("nan")}
 
     def draw(self, view):
         return Drawing(marks={"meeting cell": None})
@@ -403,10 +403,27 @@ TASK = Showy()
 def test_a_task_whose_figures_and_drawing_are_wrong_still_runs_and_reports(transport, task_module):
     task_module("showy_task", SHOWY_TASK)
     r, report = hall_run("showy_task:TASK", transport, 2)
-    assert report["done"] == "met" and report["steps"] > 0 and "odd" not in report, report
+    assert report["done"] == "met" and report["steps"] > 0 and "odd" not in report and "nan" not in report, report
     assert report["arrived"] == 2 and report["agreed"] is True, report  # the task's good figures stay
     assert r.stderr.count("'done' is the report's own key") == 1, r.stderr[-2000:]
     assert "figure 'odd' cannot go in a JSON report" in r.stderr and "its draw() failed" in r.stderr
+    assert "figure 'nan' cannot go in a JSON report" in r.stderr  # NaN is no JSON: a reader would choke
+
+
+#: Rendezvous whose r2's done() says 42, not a word, from its 3rd cycle on.
+NUMBER_DONE_TASK = BUGGY_TASK.replace('raise ValueError("trip wire")', 'pass').replace(
+    'return None if board.robot == "r3" else super().done(board)',
+    'return 42 if board.robot == "r2" and board.cycles >= 3 else super().done(board)')
+
+
+@pytest.mark.parametrize("transport", ["local", "zenoh"])
+def test_a_done_that_is_no_word_faults_its_robot_and_the_rest_finish(transport, task_module):
+    """Every teammate would refuse a ``done`` of 42, and wait for ever for a robot that had
+    stopped on it: it is a failure of the task's cycle where it is asked, instead."""
+    task_module("number_done_task", NUMBER_DONE_TASK)
+    r, report = hall_run("number_done_task:TASK", transport, 3, "--max-steps", "2000")
+    assert report["done"] == "met" and report["survivors"] == ["r1", "r3"], report
+    assert "TypeError: the task's done() returned 42" in report["faulted"]["r2"], report
 
 
 #: Rendezvous whose r3, from its 4th cycle, writes a value msgpack cannot carry (a set).

@@ -24,7 +24,7 @@ from collective.sim.models import NOISE
 from collective.sim.report import RESERVED_KEYS, Timeline, build_report, picture
 from collective.sim.world import World
 from collective.teamcopy import Shared
-from collective.task import RobotSetup, Task, TeamView
+from collective.task import RobotSetup, Task, TeamView, done_reason
 from collective.tasks import DEFAULT_TASK, TaskError, load_task
 from collective.text import failure
 
@@ -208,7 +208,7 @@ class LocalTeam:
                 finally:
                     self._cycle = None
                 robot.board.publish()
-                reason = self.task.done(robot.board)
+                reason = done_reason(self.task, robot.board)
             except Exception as err:  # a bug in the task: that robot is out, the rest go on
                 self._failed(robot, err)
                 continue
@@ -256,7 +256,7 @@ class LocalTeam:
 
     def _resumed(self, robot: SimRobot) -> bool:
         """A finished robot whose task takes its word back works again (as in a robot process)."""
-        if self.task.done(robot.board) is not None:
+        if done_reason(self.task, robot.board) is not None:
             return False
         robot.board.blackboard.take("done", "runtime")
         return True
