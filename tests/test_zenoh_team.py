@@ -199,7 +199,7 @@ def test_fault_specs_are_checked():
     # due once r2, at step 30 or later, hands the token on; not when it takes it, nor when r1 passes it
     assert passed.due(30, None, "r2") and not passed.due(29, None, "r2")
     assert not passed.due(30, "r2") and not passed.due(30, None, "r1")
-    for bad in ("r2", "r2@x", "r9@3", "r2@0", "r2@3:sometimes", "r2@3:holds=r7"):
+    for bad in ("r2", "r2@x", "r9@3", "r2@0", "r2@3:sometimes", "r2@3:holds=r7", "r2@\u0663", "@30"):
         with pytest.raises(FaultError):
             Fault.parse("kill", bad, ["r1", "r2"])
     with pytest.raises(FaultError, match="no robot 'r7' in a team of r1, r2$"):

@@ -22,6 +22,19 @@ class ConfigError(ValueError):
     """A Zenoh setting or config file is not usable."""
 
 
+#: Protocols whose address is a host and a port: zenoh would retry a bad one for ever, silently.
+_PORTED = ("tcp", "udp", "tls", "quic", "ws")
+
+
+def _port_ok(endpoint: str, least: int) -> bool:
+    """Whether ``endpoint``'s port (if its protocol has one) is a number ``least`` to 65535."""
+    protocol, _, address = endpoint.partition("/")
+    if protocol not in _PORTED:
+        return True
+    host, colon, port = re.split(r"[?#]", address, maxsplit=1)[0].rpartition(":")
+    return bool(colon and host and port.isascii() and port.isdigit() and least <= int(port) <= 65535)
+
+
 @dataclass
 class ZenohSettings:
     """How a process joins the team's Zenoh network."""
@@ -50,6 +63,9 @@ class ZenohSettings:
             for e in endpoints:
                 if not isinstance(e, str) or not ENDPOINT.fullmatch(e):
                     raise ConfigError(f"{kind} endpoint {e!r} is not <protocol>/<address>, e.g. tcp/127.0.0.1:7447")
+                if not _port_ok(e, least=1 if kind == "connect" else 0):
+                    raise ConfigError(f"{kind} endpoint {e!r} needs a port, <protocol>/<host>:<port> with a port "
+                                      f"{1 if kind == 'connect' else 0} to 65535, e.g. tcp/127.0.0.1:7447")
 
     @classmethod
     def from_dict(cls, table: dict) -> ZenohSettings:

@@ -85,7 +85,7 @@ class Fault:
         """``R@STEP`` or ``R@STEP:holding|idle|passed|holds=R2``."""
         where, _, when = spec.partition(":")
         robot, sep, step = where.partition("@")
-        if not sep or not step.isdigit() or int(step) < 1:
+        if not sep or not robot or not (step.isascii() and step.isdigit()) or int(step) < 1:
             raise FaultError(f"--{action} {spec!r}: expected ROBOT@STEP[:holding|:idle|:passed|:holds=R], e.g. r2@40")
         if robot not in robots:
             raise FaultError(f"--{action} {spec!r}: no robot {robot!r} in a team of {', '.join(robots)}")

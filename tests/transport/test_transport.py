@@ -171,3 +171,22 @@ def test_a_burst_from_another_thread_wakes_the_loop_once_or_a_few_times():
         return len(got), inbox.wakeups
     count, wakeups = asyncio.run(main())
     assert count == 5000 and wakeups < 50
+
+
+@pytest.mark.parametrize("kind, endpoint, ok", [
+    ("connect", "tcp/127.0.0.1:7447", True),
+    ("connect", "tcp/[::1]:7447#iface=lo", True),
+    ("connect", "unixsock-stream/tmp/team.sock", True),  # no port in that protocol's address
+    ("connect", "tcp/127.0.0.1:notaport", False),  # zenoh would retry it for ever, silently
+    ("connect", "tcp/127.0.0.1", False),
+    ("connect", "tcp/127.0.0.1:0", False),
+    ("connect", "tcp/127.0.0.1:70000", False),
+    ("connect", "tcp/127.0.0.1:\u0663", False),  # a digit, but not one a port is written in
+    ("listen", "tcp/127.0.0.1:0", True),  # the system picks one
+])
+def test_an_endpoint_s_port_is_checked_where_the_settings_are_made(kind, endpoint, ok):
+    if ok:
+        ZenohSettings(**{kind: [endpoint]})
+    else:
+        with pytest.raises(ConfigError, match=f"{kind} endpoint .* needs a port"):
+            ZenohSettings(**{kind: [endpoint]})
