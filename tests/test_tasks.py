@@ -253,9 +253,24 @@ def buggy_on_path(task_module):
     task_module("buggy_task", BUGGY_TASK)
 
 
+#: Rendezvous whose r2 raises in its first cycle only, then goes on.
+ONCE_TASK = BUGGY_TASK.replace('if self.robot == "r3" and self.cycles >= 4:', 'if self.robot == "r2" and self.cycles == 1:') \
+    .replace('return None if board.robot == "r3" else super().done(board)', 'return super().done(board)')
+
+
+@pytest.mark.parametrize("transport", ["local", "zenoh"])
+def test_a_cycle_that_fails_once_is_said_at_the_end_and_the_robot_goes_on(transport, task_module):
+    task_module("once_task", ONCE_TASK)
+    r, report = hall_run("once_task:TASK", transport, 2)
+    assert report["done"] == "met" and report["survivors"] == ["r1", "r2"] and "faulted" not in report, report
+    assert report["failed_cycles"] == {"r2": {"cycles": 1, "latest": "ValueError: trip wire"}}, report
+    assert "warning: r2's task failed in 1 cycle and went on: ValueError: trip wire" in r.stderr, r.stderr[-2000:]
+
+
 def test_a_task_that_raises_takes_its_robot_out_and_the_rest_finish_locally(buggy_on_path):
     r, report = hall_run("buggy_task:TASK", "local", 3)
     assert report["done"] == "met" and report["survivors"] == ["r1", "r2"], report
+    assert report["failed_cycles"] == {"r3": {"cycles": 3, "latest": "ValueError: trip wire"}}, report
     assert report["faulted"] == {"r3": "ValueError: trip wire"} and report["robot_steps"][2] == 3, report
     assert "warning: r3 faulted and left the mission: ValueError: trip wire" in r.stderr
     assert r.stderr.count("Traceback") == 1, r.stderr[-2000:]  # said once, with where it came from

@@ -203,7 +203,7 @@ def steps_x_n(team_steps: int, robots: int, solo_steps: int) -> float:
 #: What every report has; the rest (the timeline's figures and the task's) are shown on
 #: the summary line.
 RUN_KEYS = frozenset({"world", "task", "robots", "seed", "done", "steps", "robot_steps", "ring", "wall_s",
-                      "transport", "faults", "survivors", "faulted", "exited", "rejected", "faults_not_done",
+                      "transport", "faults", "survivors", "faulted", "failed_cycles", "exited", "rejected", "faults_not_done",
                       "lost_entries", "coverage_live"})
 #: Keys a task's figures may not take: the run's own and the timeline's.
 RESERVED_KEYS = RUN_KEYS | {"t90", "travel_overlap", "straggler", "steps_x_n"}

@@ -85,6 +85,10 @@ def run_sim(team: SimTeam, world_name: str, seed: int, max_steps: int, as_json: 
                   f"{rejected['latest']}): a malformed sample, or an entry the task's schema refuses\n")  # type: ignore[index]
     for robot, why in result.get("faulted", {}).items():  # type: ignore[union-attr]
         err.write(f"warning: {robot} faulted and left the mission: {why}\n")
+    for robot, failed in result.get("failed_cycles", {}).items():  # type: ignore[union-attr]
+        if robot not in result.get("faulted", {}):  # type: ignore[operator]
+            err.write(f"warning: {robot}'s task failed in {count(failed['cycles'], 'cycle')} and went on: "
+                      f"{failed['latest']}\n")
     for fault in result.get("faults_not_done", []):  # type: ignore[union-attr]
         err.write(f"warning: a fault never happened: {fault}\n")
     written = save_png(drawing, png, human, err) if png else True

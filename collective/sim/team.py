@@ -47,6 +47,9 @@ class SimRobot:
     failures: int = 0
     #: Why its cycles kept failing: it is out of the mission from then on.
     fault: str | None = None
+    #: Every cycle of it that failed, and the latest failure (the report's ``failed_cycles``).
+    failed_cycles: int = 0
+    last_failure: str = ""
 
     @property
     def done(self) -> bool:
@@ -237,6 +240,7 @@ class LocalTeam:
         if robot.failures == 0:
             log.error("%s: the task's cycle failed", robot.name, exc_info=err)
         robot.failures += 1
+        robot.failed_cycles, robot.last_failure = robot.failed_cycles + 1, failure(err)
         log.warning("%s: task failure %d in a row: %s", robot.name, robot.failures, failure(err))
         if robot.failures < FAULT_AFTER:
             return
@@ -300,6 +304,9 @@ class LocalTeam:
         result.update(transport="local", faults=[], survivors=self.running())
         if faulted := {r.name: r.fault for r in self.robots if r.fault is not None}:
             result["faulted"] = faulted
+        if failed := {r.name: {"cycles": r.failed_cycles, "latest": r.last_failure}
+                      for r in self.robots if r.failed_cycles}:
+            result["failed_cycles"] = failed
         if self.rejected[0]:
             result["rejected"] = {"count": self.rejected[0], "latest": self.rejected[1]}
         return result

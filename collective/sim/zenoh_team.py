@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import logging
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -23,7 +24,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
 from collective.blackboard import Blackboard, Entry
 from collective.display import Display
@@ -199,6 +200,8 @@ class ZenohTeam:
         self._cycles_at_fault: dict[str, int] = {}
         #: Robot processes that ended on their own, and why.
         self.exited: dict[str, str] = {}
+        #: Robots whose task's cycle failed, from their logs at the end (see failed_cycles).
+        self.failed_cycles: dict[str, dict[str, object]] = {}
         self.dead: set[str] = set()
         self.stopped: set[str] = set()
         # What the faults chosen so far will leave each robot: killed, or hung. Kept under
@@ -459,6 +462,7 @@ class ZenohTeam:
                             return "interrupted" if self._stop.is_set() else done
             finally:
                 self._shutdown()
+                self.failed_cycles = failed_cycles(self.workdir, self.names)
 
     def _wait(self, world: WorldService, progress: Callable[[ZenohTeam], None] | None,
               hold: threading.Event | None) -> str:
@@ -673,6 +677,8 @@ class ZenohTeam:
         result["survivors"] = self._running()
         if faulted := self.faulted():
             result["faulted"] = faulted
+        if self.failed_cycles:
+            result["failed_cycles"] = self.failed_cycles
         if self.exited:
             result["exited"] = dict(self.exited)
         if self.rejected:
@@ -688,6 +694,26 @@ class ZenohTeam:
             if "coverage" in figures:
                 result["coverage_live"] = figures["coverage"]
         return result
+
+
+#: The line a robot process logs for each cycle of a streak of failures (collective.robot).
+_FAILED = re.compile(r": task failure \d+ in a row: (.*)$")
+
+
+def failed_cycles(workdir: Path, names: Sequence[str]) -> dict[str, dict[str, object]]:
+    """Per robot whose task's cycle failed, how many cycles did (at least: a faulted robot
+    stops saying so) and the latest failure, from the robots' logs, read before their
+    temporary folder goes (the report's ``failed_cycles``)."""
+    out: dict[str, dict[str, object]] = {}
+    for name in names:
+        try:
+            text = (workdir / f"{name}.log").read_text(errors="replace")
+        except OSError:
+            continue
+        said = [m.group(1) for line in text.splitlines() if (m := _FAILED.search(line))]
+        if said:
+            out[name] = {"cycles": len(said), "latest": said[-1]}
+    return out
 
 
 #: A run's temporary folder (robot configs and logs, unless --logs keeps them), and the
