@@ -271,7 +271,7 @@ def test_a_task_that_raises_takes_its_robot_out_and_the_rest_finish_locally(bugg
     r, report = hall_run("buggy_task:TASK", "local", 3)
     assert report["done"] == "met" and report["survivors"] == ["r1", "r2"], report
     assert report["failed_cycles"] == {"r3": {"cycles": 3, "latest": "ValueError: trip wire"}}, report
-    assert report["faulted"] == {"r3": "ValueError: trip wire"} and report["robot_steps"][2] == 3, report
+    assert report["faulted"] == {"r3": "ValueError: trip wire"} and report["robot_steps"][2] == 6, report  # 3 good cycles, 3 failed
     assert "warning: r3 faulted and left the mission: ValueError: trip wire" in r.stderr
     assert r.stderr.count("Traceback") == 1, r.stderr[-2000:]  # said once, with where it came from
 

@@ -201,10 +201,11 @@ class LocalTeam:
             if robot.fault is not None:
                 continue
             t0 = time.perf_counter()
+            began = False
             try:
                 if robot.done and not self._resumed(robot):
                     continue
-                active = True
+                active = began = True
                 self._cycle = (robot.name, time.monotonic())
                 try:
                     robot.cycle.run(robot.board)
@@ -213,6 +214,8 @@ class LocalTeam:
                 robot.board.publish()
                 reason = done_reason(self.task, robot.board)
             except Exception as err:  # a bug in the task: that robot is out, the rest go on
+                if began:
+                    robot.steps += 1  # a cycle that failed is a step, as a world serving bodies counts it
                 self._failed(robot, err)
                 continue
             robot.failures = 0
