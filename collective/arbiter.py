@@ -99,10 +99,19 @@ class Cycle(Generic[B]):
 
     def decide(self, board: B) -> Decision:
         """Rate every behavior and pick the winner, without acting."""
-        ratings = {b.name: float(b.attention(board)) for b in self.behaviors}
-        for name, rating in ratings.items():
-            if not isfinite(rating):  # nan never wins nor loses: a bug, said, not a silent idle
-                raise ValueError(f"behavior {name!r} rated its attention {rating}: a rating is a finite number")
+        ratings: dict[str, float] = {}
+        for b in self.behaviors:
+            said = b.attention(board)
+            try:
+                rating = float(said)
+            except (TypeError, ValueError):
+                rating = float("nan")
+            # nan never wins nor loses, and a share below nothing is no share: a bug, said,
+            # not a silent idle
+            if not (isfinite(rating) and rating >= 0):
+                raise ValueError(f"behavior {b.name!r} rated its attention {said!r}: a rating is a finite number, "
+                                 "0 or more")
+            ratings[b.name] = rating
         return Decision(ratings, self.arbiter.choose(ratings))
 
     def run(self, board: B) -> Decision:

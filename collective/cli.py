@@ -507,7 +507,10 @@ def _run_sim(args: argparse.Namespace) -> int:
     options.load()  # an option the task does not take is an error before anything starts
     transport = args.transport or ("local" if args.body == "brainstem" else "zenoh")
     if transport == "local" and (args.kill or args.stop or args.restart):
-        print("collective: error: faults need --transport zenoh (processes to kill)", file=sys.stderr)
+        why = "--body brainstem runs on the local transport for now" if args.body == "brainstem" \
+            else "give --transport zenoh"
+        print(f"collective: error: faults act on robot processes, which only the Zenoh transport has: {why}",
+              file=sys.stderr)
         return 2
     if transport == "local" and args.logs is not None:
         print("collective: error: --logs keeps the robot processes' logs: it needs --transport zenoh",

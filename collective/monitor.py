@@ -21,6 +21,7 @@ from typing import Any, TextIO
 from collective.observer import TeamObserver
 from collective.render import save_png, terminal_size, to_text
 from collective.stopping import Stop
+from collective.task import UNDECLARED
 from collective.text import count
 from collective.transport.config import ZenohSettings
 
@@ -177,13 +178,26 @@ def render_map(path: Path, png: Path | None, at: float | None, out: TextIO = sys
 
 
 # -- watch ---------------------------------------------------------------------------------
+def _rejected_hint(observer: TeamObserver) -> str:
+    """The latest rejection, and, when the task's schema covers no path of it, that the
+    team may run another task (entries are checked by the task watched with)."""
+    reasons = observer.intake.reasons
+    if not reasons:
+        return ""
+    latest = reasons[-1]
+    hint = f"; a team running another task than {observer.task.name}? give --task" if UNDECLARED in latest else ""
+    return f" (the latest: {latest}{hint})"
+
+
 def view_text(observer: TeamObserver, fit: tuple[int, int] | None = None) -> str:
     """One frame of the live view: the map (within ``fit``, columns and lines, if given),
     then a line per robot."""
     if fit is not None:
         fit = (fit[0], fit[1] - 4 - len(observer.robots))  # room for the lines below the map
     lines = [to_text(observer.picture(), fit), ""]
-    lines.append(f"token: {observer.holder or '-'}    samples: {observer.samples}    rejected: {observer.rejected}")
+    status = f"token: {observer.holder or '-'}    samples: {observer.samples}    rejected: {observer.rejected}" \
+             f"{_rejected_hint(observer)}"
+    lines.append(status if fit is None else status[:fit[0]])  # one line, or the frame scrolls
     lines.append(f"{'robot':6} {'alive':5} {'pose':14} {'state':10} {'winner':12} attention")
     for name in sorted(observer.robots):
         v = observer.robots[name]

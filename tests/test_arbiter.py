@@ -73,9 +73,9 @@ def test_behavior_names_must_be_unique():
         Cycle([Stage("x")], [Rated("x", 1.0)], [])
 
 
-@pytest.mark.parametrize("rating", [float("nan"), float("inf")])
-def test_a_rating_that_is_no_finite_number_is_an_error_naming_the_behavior(rating):
+@pytest.mark.parametrize("rating", [float("nan"), float("inf"), -1.0, "high", None])
+def test_a_rating_that_is_no_finite_number_of_0_or_more_is_an_error_naming_the_behavior(rating):
     board = Board()
-    with pytest.raises(ValueError, match=r"behavior 'b' rated its attention (nan|inf)"):
+    with pytest.raises(ValueError, match=r"behavior 'b' rated its attention (nan|inf|-1.0|'high'|None): a rating is"):
         Cycle([], [Rated("a", 0.5), Rated("b", rating)], []).run(board)
     assert "act a" not in board.log  # nobody acted on a broken decision

@@ -100,6 +100,8 @@ def test_flags_that_cannot_work_together_or_a_picture_not_named_png_are_refused_
         (("bench", "sim", "--large", "nowhere"), "nowhere: no such world file"),  # before any mission
         (("bench", "ring", "--world", "nowhere"), "nowhere: no such world file"),
         (("bench", "ring", "--robots", "1"), "argument --robots: must be at least 2, got 1"),
+        (("sim", "--transport", "local", "--kill", "r2@5"), "only the Zenoh transport has: give --transport zenoh"),
+        (("sim", "--body", "brainstem", "--kill", "r2@5"), "--body brainstem runs on the local transport for now"),
     ]
     for args, said in cases:
         run = collective(*args)

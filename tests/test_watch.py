@@ -92,3 +92,16 @@ def test_watch_into_a_file_writes_the_state_once_as_plain_text():
     assert watch.returncode == 0, err
     assert "\x1b" not in out  # no terminal codes in a file
     assert out.count("token: ") == 1 and sum(line.count("#") >= 5 for line in out.splitlines()) >= 5, out
+
+
+def test_the_view_says_the_latest_rejection_and_suggests_the_task_when_no_path_of_its_schema_covers_it():
+    from collective.blackboard import Entry
+    from collective.monitor import view_text
+    from collective.observer import TeamObserver
+
+    observer = TeamObserver("lab", ["r1"])  # watched with the mapping task
+    observer.merge([Entry("spin/count", 3, "r1", 1, 1.0)])  # a team of another task's entry
+    status = next(line for line in view_text(observer).splitlines() if line.startswith("token:"))
+    assert "rejected: 1 (the latest: r1/spin/count" in status
+    assert "a team running another task than mapping? give --task" in status
+    assert len(next(line for line in view_text(observer, (40, 30)).splitlines() if line.startswith("token:"))) <= 40
