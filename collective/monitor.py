@@ -226,9 +226,11 @@ def watch(team: str, settings: ZenohSettings, rate: float, seconds: float | None
 
     deadline = None if seconds is None else time.monotonic() + seconds
     with joined(settings, team, sink, stop.event, sys.stderr, deadline) as up:
-        if not up:
-            return 0
         live = out.isatty()
+        if not up:
+            if not live:
+                out.write(view_text(observer) + "\n")  # the view once, empty: nothing answered
+            return 0
         if live:
             out.write("\x1b[2J")
         while not stop.is_set() and (deadline is None or time.monotonic() < deadline):

@@ -94,6 +94,13 @@ def test_watch_into_a_file_writes_the_state_once_as_plain_text():
     assert out.count("token: ") == 1 and sum(line.count("#") >= 5 for line in out.splitlines()) >= 5, out
 
 
+def test_watch_into_a_pipe_with_nothing_answering_still_writes_the_view_once():
+    run = subprocess.run([sys.executable, "-m", "collective", "watch", "--connect", free_endpoint(), "--seconds", "1"],
+                         capture_output=True, text=True, timeout=60, start_new_session=True)
+    assert run.returncode == 0 and "nothing answers there yet" in run.stderr, run.stderr
+    assert run.stdout.count("token: - ") == 1 and "samples: 0" in run.stdout, run.stdout
+
+
 def test_the_view_says_the_latest_rejection_and_suggests_the_task_when_no_path_of_its_schema_covers_it():
     from collective.blackboard import Entry
     from collective.monitor import view_text
