@@ -23,7 +23,7 @@ from collective.arbiter import ARBITERS
 from collective.sim import BUNDLED, robot_names
 from collective.sim.models import NOISE
 from collective.stopping import Stop
-from collective.transport.config import ConfigError
+from collective.transport.config import ConfigError, endpoint_port
 from collective.tasks import DEFAULT_TASK, TaskError, briefed, load_task
 from collective.text import count
 
@@ -634,8 +634,7 @@ def _listen_once(args: argparse.Namespace) -> str:
 def _told_port(endpoint: str) -> str:
     """``endpoint`` unless its port is 0: the system would pick one, and neither the robots
     nor a monitor could be told it."""
-    port = endpoint.split("#", 1)[0].rsplit(":", 1)[-1]
-    if port.isdigit() and int(port) == 0:
+    if endpoint_port(endpoint) == 0:
         raise ConfigError(f"--listen {endpoint}: port 0 would be a port no robot can be told; give a free port")
     return endpoint
 

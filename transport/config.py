@@ -26,13 +26,21 @@ class ConfigError(ValueError):
 _PORTED = ("tcp", "udp", "tls", "quic", "ws")
 
 
-def _port_ok(endpoint: str, least: int) -> bool:
-    """Whether ``endpoint``'s port (if its protocol has one) is a number ``least`` to 65535."""
+def endpoint_port(endpoint: str) -> int | None:
+    """The port of an endpoint whose protocol has one (``tcp/127.0.0.1:7447``: 7447);
+    ``None`` for another protocol; -1 when it should have one and has none a port is
+    written as (no host, or not ASCII digits)."""
     protocol, _, address = endpoint.partition("/")
     if protocol not in _PORTED:
-        return True
+        return None
     host, colon, port = re.split(r"[?#]", address, maxsplit=1)[0].rpartition(":")
-    return bool(colon and host and port.isascii() and port.isdigit() and least <= int(port) <= 65535)
+    return int(port) if colon and host and port.isascii() and port.isdigit() else -1
+
+
+def _port_ok(endpoint: str, least: int) -> bool:
+    """Whether ``endpoint``'s port (if its protocol has one) is a number ``least`` to 65535."""
+    port = endpoint_port(endpoint)
+    return port is None or least <= port <= 65535
 
 
 @dataclass
