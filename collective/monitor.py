@@ -227,13 +227,9 @@ def watch(team: str, settings: ZenohSettings, rate: float, seconds: float | None
     deadline = None if seconds is None else time.monotonic() + seconds
     with joined(settings, team, sink, stop.event, sys.stderr, deadline) as up:
         live = out.isatty()
-        if not up:
-            if not live:
-                out.write(view_text(observer) + "\n")  # the view once, empty: nothing answered
-            return 0
-        if live:
+        if live and up:
             out.write("\x1b[2J")
-        while not stop.is_set() and (deadline is None or time.monotonic() < deadline):
+        while up and not stop.is_set() and (deadline is None or time.monotonic() < deadline):
             if live:
                 with lock:
                     screen = terminal_size(out)
@@ -243,9 +239,11 @@ def watch(team: str, settings: ZenohSettings, rate: float, seconds: float | None
                 out.write("\x1b[H" + frame.replace("\n", "\x1b[K\n") + "\x1b[K\n\x1b[J")
                 out.flush()
             stop.wait(1.0 / rate)
-        if not live:
+        if not live:  # the view once, as it was at the end (empty if nothing answered)
             with lock:
                 out.write(view_text(observer) + "\n")
+        if not up:
+            return 0
     if png is not None:
         with lock:
             picture = observer.picture(f"team {team}, live: {count(len(observer.robots), 'robot')}")
