@@ -488,11 +488,9 @@ def in_corridor(board: MappingBoard) -> bool:
     corridor. A teammate's body echoes as a wall does, and counts as one: robots start in
     pairs side by side, and where a pair's place is narrow, both of it follow walls (not
     counting teammates measured worse: docs/scaling.md)."""
-    for across, along in ((("left", "right"), ("front", "back")), (("front", "back"), ("left", "right"))):
-        width, length = _span(board, *across), _span(board, *along)
-        if width is not None and width <= CORRIDOR_WIDTH and (length is None or length >= CORRIDOR_LENGTH):
-            return True
-    return False
+    sideways, lengthways = _span(board, "left", "right"), _span(board, "front", "back")
+    return any(width is not None and width <= CORRIDOR_WIDTH and (length is None or length >= CORRIDOR_LENGTH)
+               for width, length in ((sideways, lengthways), (lengthways, sideways)))
 
 
 def _working_teammate_beside(board: MappingBoard) -> bool:
