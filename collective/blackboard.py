@@ -31,6 +31,8 @@ VersionVector = dict[str, int]
 Listener = Callable[["Entry"], None]
 #: Says why a received entry's value is unacceptable, or ``None`` if it is fine.
 Validator = Callable[["Entry"], "str | None"]
+#: Why a value may not be stored under a path, or ``None`` (a board path's own check).
+ValueCheck = Callable[[Any], "str | None"]
 
 
 class EntryError(ValueError):
@@ -194,10 +196,13 @@ class Blackboard:
     """One robot's blackboard: its own entries and its copies of the team's."""
 
     def __init__(self, owner: str, clock: Callable[[], float] = time.time,
-                 validator: Validator | None = None, declared: Callable[[str], str | None] | None = None) -> None:
+                 validator: Validator | None = None, declared: Callable[[str], str | None] | None = None,
+                 value_check: Callable[[str], ValueCheck | None] | None = None) -> None:
         """``validator`` judges teammates' entries before they are stored; ``declared`` says
-        why a path may not be written here (``None``: it may), asked the first time this
-        board writes the path (a path no teammate would take is refused where it is put)."""
+        why a path may not be written here (``None``: it may), and ``value_check`` gives
+        the check of its values (``None``: any), both asked the first time this board
+        writes the path: what no teammate would take is refused where it is put, not
+        kept here while every teammate drops it."""
         if not ID_PATTERN.fullmatch(owner):
             raise EntryError(f"robot id {owner!r} must match {ID_PATTERN.pattern}")
         self.owner = owner
@@ -214,7 +219,9 @@ class Blackboard:
         # highest seq alone cannot tell when an update in the middle went missing.
         self._digests: dict[str, int] = {}
         self._listeners: list[tuple[Listener, tuple[str, ...] | None, bool]] = []
-        self._valid_paths: set[str] = set()
+        self._value_check = value_check
+        # Per path written before, the check of its values (None: any value).
+        self._checks: dict[str, ValueCheck | None] = {}
         # Owners whose section dict is a publication's, shared with other boards: copied
         # before this board first writes to it (see adopt).
         self._borrowed: set[str] = set()
@@ -222,13 +229,17 @@ class Blackboard:
     # -- the thesis's routines ----------------------------------------------------------
     def put(self, path: str, value: Any, writer: str = "") -> Entry:
         """Place a value under ``path``, replacing what was there (thesis 3.4)."""
-        if path not in self._valid_paths:
+        try:
+            check = self._checks[path]
+        except KeyError:
             check_path(path)
             why = self._declared(path) if self._declared is not None else None
             if why is not None:
-                raise EntryError(f"{path}: {why}")
-            self._valid_paths.add(path)
+                raise EntryError(f"{path}: {why}") from None
+            check = self._checks[path] = self._value_check(path) if self._value_check is not None else None
         check_value(path, value)
+        if check is not None and (why := check(value)) is not None:
+            raise EntryError(f"{path}: {why} (every teammate would refuse it)")
         return self._write(path, value, writer, deleted=False)
 
     def update(self, path: str, value: Any, writer: str = "") -> Entry | None:

@@ -53,8 +53,12 @@ def _task_arguments(p: argparse.ArgumentParser, task: Task | None) -> None:
     if task is None:
         return
     group = p.add_argument_group(f"options of the {task.name} task")
+    flags: set[str] = set()
     for o in task.options:
         flag, dest = f"--{o.name.replace('_', '-')}", f"task_{o.name}"
+        if flag in flags:
+            raise TaskError(f"task {task.name!r} declares option {flag} twice")
+        flags.add(flag)
         try:
             if isinstance(o.default, bool):
                 group.add_argument(flag, dest=dest, action=argparse.BooleanOptionalAction, default=None,
@@ -416,8 +420,11 @@ def main(argv: list[str] | None = None) -> int:
         if hasattr(args, "task"):
             from collective.tasks import known_tasks
 
-            takes = ", ".join(f"--{o.name}" for o in task.options) or "no options"
-            hint = f"; the {task.name} task takes {takes}; known tasks: {', '.join(known_tasks())}"
+            if task.options and not any(hasattr(args, f"task_{o.name}") for o in task.options):
+                hint = f"; {where} takes no task options (the robots were given theirs)"
+            else:
+                takes = ", ".join(f"--{o.name}" for o in task.options) or "no options"
+                hint = f"; the {task.name} task takes {takes}; known tasks: {', '.join(known_tasks())}"
         if {"-v", "--verbose"} & set(extra):
             verbose = f"; -v goes before the subcommand (collective -v {args.command})"
             hint = verbose if set(extra) <= {"-v", "--verbose"} else hint + verbose

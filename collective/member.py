@@ -19,6 +19,7 @@ from typing import Any, Callable, Iterable, Sequence, TypeVar, Union
 from collective.blackboard import Entry
 from collective.ring import Announce, Effect, Fetch, Log, Message, PublishOwn, Ring, RingError, SendToken, Token, \
     message_from_wire
+from collective.task import UNDECLARED
 from collective.taskboard import REJECTIONS_KEPT
 from collective.transport.codec import CodecError, decode, decode_entry, encode, encode_entry
 from collective.transport.keys import KeySpaceError, TeamKeys, intersects, kind_of
@@ -187,6 +188,7 @@ class Member:
         self.stats = MemberStats()
         self._said_in: tuple[int, int] = (0, 0)  # (second, rejections said in it)
         self._unsaid = 0
+        self._hinted = False  # said once why a whole team's entries may all be refused
 
     @property
     def holding(self) -> bool:
@@ -237,7 +239,11 @@ class Member:
         while fresh:
             why = fresh.popleft()
             if said < SAY_PER_SECOND:
-                out.append(Say(f"rejected {why}", "rejected"))
+                hint = ""
+                if UNDECLARED in why and not self._hinted:
+                    self._hinted = True
+                    hint = " (a teammate running another task? a team's robots all run the same one)"
+                out.append(Say(f"rejected {why}{hint}", "rejected"))
                 said += 1
             else:
                 self._unsaid += 1

@@ -84,6 +84,13 @@ class Option:
     minimum: float | None = None
     check: Callable[[Any], str | None] | None = None
 
+    def __post_init__(self) -> None:
+        # Said where the task declares it: the command line and a robot's TOML could only
+        # hand such an option a string.
+        if type(self.default) not in _KINDS:
+            raise TypeError(f"option {self.name}: its default {self.default!r} is a {type(self.default).__name__}; "
+                            f"an option's default is a bool, an int, a float or a str")
+
     def convert(self, value: object) -> OptionValue:
         """``value`` (a CLI string, or a TOML value) as this option's type; raises :class:`OptionError`."""
         kind = type(self.default)

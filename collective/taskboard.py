@@ -16,7 +16,7 @@ from collections import deque
 from types import MappingProxyType
 from typing import Any, Mapping
 
-from collective.blackboard import Blackboard, Entry
+from collective.blackboard import Blackboard, Entry, ValueCheck
 from collective.heading import Heading
 from collective.task import TRACK_CHUNK, UNDECLARED, Cell, Pose, RobotSetup, Schema, core_schema
 from collective.teamcopy import TeamCopy, team_copy, track_cells
@@ -46,7 +46,7 @@ class TaskBoard:
         self.members = list(setup.members)
         self.clock = setup.clock or time.time
         self.schema = core_schema(bound) + schema
-        self.blackboard = Blackboard(setup.robot, self.clock, self.check, self._undeclared)
+        self.blackboard = Blackboard(setup.robot, self.clock, self.check, self._undeclared, self._value_check)
         #: What this robot knows of its team's poses and walks (shared by the process's
         #: boards when it hosts the team, which then feeds it: this board does not).
         self.team = team if team is not None else team_copy(setup.shared, TeamCopy)
@@ -81,6 +81,12 @@ class TaskBoard:
         if self.schema.owner(path) is None:
             return f"{UNDECLARED} (declare it in the task's schema)"
         return None
+
+    def _value_check(self, path: str) -> ValueCheck | None:
+        """The check of the values this robot writes under ``path``: its declaration's, as
+        every teammate's board checks them."""
+        declared = self.schema.owner(path)
+        return None if declared is None else declared.check
 
     # -- hooks for a task's board --------------------------------------------------------------
     def check(self, e: Entry) -> str | None:

@@ -42,21 +42,30 @@ def _unknown(name: str, why: str) -> TaskError:
 def load_task(name: str) -> Task:
     """The task called ``name``; raises :class:`TaskError` (listing the known ones) if none is."""
     if ":" in name:
-        module, _, attr = name.partition(":")
-        try:
-            loaded = _imported(name, lambda: importlib.import_module(module))
-        except ImportError as err:
-            raise _unknown(name, f"task {name!r}: cannot import {module!r} ({err})") from None
-        if not hasattr(loaded, attr):
-            raise _unknown(name, f"task {name!r}: {module!r} has no {attr!r}")
-        found: Any = getattr(loaded, attr)
+        target, what = name, f"task {name!r}"
     else:
         from importlib.metadata import entry_points
 
         eps = [ep for ep in entry_points(group=GROUP) if ep.name == name]
         if not eps:
             raise _unknown(name, f"no task {name!r}")
-        found = _imported(name, eps[0].load)
+        ep = eps[0]
+        target = f"{ep.module}:{ep.attr}" if ep.attr else ep.module
+        what = f"task {name!r} (entry point {target!r})"
+    module, _, attr = target.partition(":")
+    if not module:
+        raise _unknown(name, f"{what}: no module named before the ':'")
+    try:
+        loaded = _imported(what, lambda: importlib.import_module(module))
+    except ImportError as err:
+        if _is_missing(module, err):
+            raise _unknown(name, f"{what}: cannot import {module!r} ({err})") from None
+        raise _failed(what, err) from None  # the module is there; something it imports is not
+    found: Any = loaded
+    for part in attr.split(".") if attr else ():
+        if not hasattr(found, part):
+            raise _unknown(name, f"{what}: {module!r} has no {attr!r}")
+        found = getattr(found, part)
     # A class must have a task's methods before it is made (making just any class could
     # fail, or do anything); what it is given when made (its name, say) is asked after.
     _require(name, found, _METHODS)
@@ -73,7 +82,7 @@ def load_task(name: str) -> Task:
 _METHODS = ("build", "done", "team_done", "figures", "progress", "draw")
 
 
-def _imported(name: str, load: Callable[[], Any]) -> Any:
+def _imported(what: str, load: Callable[[], Any]) -> Any:
     """``load()``; a failure of the task module's own code (not a missing module) is one
     line that says where it failed."""
     try:
@@ -81,16 +90,28 @@ def _imported(name: str, load: Callable[[], Any]) -> Any:
     except ImportError:
         raise
     except SyntaxError as err:  # the module's text itself: it says where (its message has no place)
-        raise TaskError(f"task {name!r}: its module failed as it was imported: {type(err).__name__}: {err.msg} "
+        raise TaskError(f"{what}: its module failed as it was imported: {type(err).__name__}: {err.msg} "
                         f"({err.filename}:{err.lineno})") from None
     except Exception as err:
-        # Where in the task's own code: the first frame past this module's and importlib's.
-        frames = traceback.extract_tb(err.__traceback__)
-        machinery = Path(importlib.__file__).parent
-        where = next((f for f in frames if f.filename != __file__ and not f.filename.startswith("<")
-                      and machinery not in Path(f.filename).parents), frames[-1])
-        raise TaskError(f"task {name!r}: its module failed as it was imported: {type(err).__name__}: {err} "
-                        f"({where.filename}:{where.lineno})") from None
+        raise _failed(what, err) from None
+
+
+def _is_missing(module: str, err: ImportError) -> bool:
+    """Whether ``err`` says ``module`` itself (or a package it is in) is not there, rather
+    than something the module imports."""
+    missing = getattr(err, "name", None)
+    return missing is None or module == missing or module.startswith(missing + ".")
+
+
+def _failed(what: str, err: BaseException) -> TaskError:
+    """A failure of the task module's own code, with the place in it: the first frame past
+    this module's and importlib's."""
+    frames = traceback.extract_tb(err.__traceback__)
+    machinery = Path(importlib.__file__).parent
+    where = next((f for f in frames if f.filename != __file__ and not f.filename.startswith("<")
+                  and machinery not in Path(f.filename).parents), frames[-1] if frames else None)
+    place = f" ({where.filename}:{where.lineno})" if where is not None else ""
+    return TaskError(f"{what}: its module failed as it was imported: {type(err).__name__}: {err}{place}")
 
 
 def _require(name: str, found: object, attributes: tuple[str, ...]) -> None:

@@ -130,6 +130,14 @@ def test_a_member_asks_for_what_the_token_says_it_lacks_and_merges_the_replies()
     assert r1.board.blackboard.read("status", owner="r2") == "missed"
 
 
+def test_entries_no_path_of_the_task_covers_are_said_with_a_hint_once():
+    m = _member("r1", ["r1", "r2"])
+    other = [(f"collective/t/r2/bb/plan/{k}", encode({"v": k, "o": "r2", "s": k + 1, "t": 1.0})) for k in range(2)]
+    said = [o.message for o in m.fetched(other, 1000.0) if isinstance(o, Say)]
+    assert len(said) == 2 and all("r2/plan/" in line and "no path of this task's schema" in line for line in said)
+    assert "a teammate running another task?" in said[0] and "another task" not in said[1], said
+
+
 def test_fetched_replies_are_checked_like_samples():
     m = _member("r1", ["r1", "r2"])
     bad = [("collective/t/r2/bb/pose", msgpack.packb({"v": "nowhere", "o": "r2", "s": 3, "t": 1.0})),

@@ -69,6 +69,30 @@ def test_the_bundled_task_is_found_by_its_entry_point_and_unknown_ones_are_one_l
     assert run.returncode == 2 and "merge" in run.stderr
 
 
+def test_an_entry_point_or_name_that_leads_nowhere_is_a_one_line_error_that_says_which(tmp_path, monkeypatch):
+    info = tmp_path / "broken_tasks-0.dist-info"  # a distribution registering tasks, as pip leaves one
+    info.mkdir()
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: broken-tasks\nVersion: 0\n")
+    (info / "entry_points.txt").write_text("[collective.tasks]\nbadmod = nomod_xyz:TASK\nbadattr = plain_mod:NOPE\n")
+    (tmp_path / "plain_mod.py").write_text("x = 1\n")
+    (tmp_path / "needy_mod.py").write_text("import lidar_driver_xyz\nTASK = 1\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setenv("PYTHONPATH", str(tmp_path))
+    with pytest.raises(TaskError, match=r"task 'badmod' \(entry point 'nomod_xyz:TASK'\): cannot import 'nomod_xyz'"):
+        load_task("badmod")
+    with pytest.raises(TaskError, match=r"task 'badattr' \(entry point 'plain_mod:NOPE'\): 'plain_mod' has no 'NOPE'"):
+        load_task("badattr")
+    # a module that is there but lacks what it imports: where, not "known tasks" as for a typo
+    with pytest.raises(TaskError) as said:
+        load_task("needy_mod:TASK")
+    assert "its module failed as it was imported: ModuleNotFoundError: No module named 'lidar_driver_xyz' (" \
+        f"{tmp_path / 'needy_mod.py'}:1)" in str(said.value) and "known tasks" not in str(said.value), said.value
+    with pytest.raises(TaskError, match="no module named before the ':'"):
+        load_task(":TASK")
+    run = collective("sim", "--task", "badmod", "--transport", "local")
+    assert run.returncode == 2 and run.stderr.count("\n") == 1 and "cannot import 'nomod_xyz'" in run.stderr, run.stderr
+
+
 def test_a_task_module_whose_own_code_fails_on_import_says_where(tmp_path, monkeypatch):
     (tmp_path / "typo_task.py").write_text("import collective\n\nTASK = collective.no_such_thing\n")
     monkeypatch.syspath_prepend(str(tmp_path))
@@ -94,6 +118,10 @@ def test_an_option_a_task_does_not_declare_is_refused_naming_its_options():
     with pytest.raises(OptionError, match="option expect: 'many' is not a whole number"):
         resolve_options(search.options, {"expect": "many"}, search.name)
     assert resolve_options(search.options, {"expect": "3"}, search.name)["expect"] == 3
+    run = collective("sim", "--transport", "local", "--mergee", "latest")
+    assert run.returncode == 2 and "the mapping task takes --merge" in run.stderr, run.stderr
+    run = collective("watch", "--merge", "latest")  # a task's options are its robots', not a watcher's
+    assert run.returncode == 2 and "collective watch takes no task options" in run.stderr, run.stderr
 
 
 def test_an_option_s_own_check_refuses_a_value_naming_why():
@@ -106,6 +134,19 @@ def test_an_option_s_own_check_refuses_a_value_naming_why():
     assert option.convert("3,4;5,6") == "3,4;5,6"
     with pytest.raises(OptionError, match="option waypoints: '1,1;x': not x,y;x,y;...$"):
         option.convert("1,1;x")
+
+
+def test_an_option_of_a_kind_no_command_line_can_give_or_declared_twice_is_refused(task_module):
+    from collective.task import Option
+
+    with pytest.raises(TypeError, match=r"option speed: its default \[1, 2\] is a list; an option's default is a bool"):
+        Option("speed", [1, 2])
+    task_module("twice_task", "import rendezvous_task as rt\nfrom collective.task import Option\n\n\n"
+                              "class Twice(rt.Rendezvous):\n    options = (Option('mode', 'a'), Option('mode', 'b'))\n\n\n"
+                              "TASK = Twice()\n")
+    run = collective("sim", "--task", "twice_task:TASK", "--transport", "local")
+    assert run.returncode == 2 and run.stderr.count("\n") == 1 and "declares option --mode twice" in run.stderr, \
+        run.stderr
 
 
 #: Rendezvous whose build() fails: its option's value cannot be used.
@@ -312,12 +353,40 @@ TASK = Strict()
 """
 
 
-@pytest.mark.parametrize("transport", ["local", "zenoh"])
-def test_a_schema_that_refuses_its_own_robots_entries_is_said_at_the_end(transport, task_module):
-    task_module("strict_task", STRICT_TASK)
-    r, report = hall_run("strict_task:TASK", transport, 2, "--max-steps", "60")
-    assert report["rejected"]["count"] > 0 and report["rejected"]["latest"].endswith("arrived: not today"), report
+PICKY_TASK = """
+import rendezvous_task as rt
+
+
+class Picky(rt.RendezvousBoard):
+    def check(self, e):  # a board that takes from teammates less than its schema lets it write
+        return "not from a teammate" if e.path == "arrived" else super().check(e)
+
+
+rt.RendezvousBoard = Picky  # what the task's build() makes
+TASK = rt.Rendezvous()
+"""
+
+
+def test_entries_teammates_refuse_are_counted_and_said_at_the_end(task_module):
+    # Over Zenoh a robot says what it refused on its log key (watch shows it); the world's
+    # report counts what the world process itself refuses, with the schema.
+    task_module("picky_task", PICKY_TASK)
+    r, report = hall_run("picky_task:TASK", "local", 2, "--max-steps", "60")
+    assert report["rejected"]["count"] > 0 and report["rejected"]["latest"].endswith("not from a teammate"), report
     assert "entries or samples were rejected" in r.stderr and "the task's schema refuses" in r.stderr, r.stderr[-2000:]
+
+
+@pytest.mark.parametrize("transport", ["local", "zenoh"])
+def test_a_put_its_own_schema_refuses_fails_the_cycle_where_it_is_written(transport, task_module):
+    # Kept, the value would sit on the writer's board while every teammate drops it.
+    task_module("strict_task", STRICT_TASK)
+    r = collective("sim", "--task", "strict_task:TASK", "--transport", transport, "--world", "hall", "--robots", "2",
+                   "--noise", "none", "--json", "--max-steps", "60")
+    assert r.returncode == 1, r.stderr[-2000:]
+    report = json.loads(r.stdout.splitlines()[-1])
+    assert report["done"] == "no_survivors", report
+    assert "EntryError: arrived: not today (every teammate would refuse it)" in r.stderr, r.stderr[-2000:]
+    assert "rejected" not in report, report  # nothing refused ever reached a teammate
 
 
 def test_a_robot_process_that_ends_at_start_says_why_and_the_run_fails(task_module):
@@ -502,6 +571,37 @@ def test_a_stop_signal_interrupts_a_local_cycle_that_never_returns(task_module):
                               "--noise", "none"], STUCK_AFTER + 1.5, signal.SIGINT)
     assert code == 130, err[-2000:]
     assert "r2's cycle has run for" in err and "interrupting it" in err, err[-2000:]
+
+
+def test_a_robot_that_has_begun_no_cycle_for_long_is_taken_out_and_the_team_ends(task_module, monkeypatch):
+    import collective.sim.zenoh_team as zt
+
+    task_module("hang_task", HANG_TASK)
+    monkeypatch.setattr(zt, "START_WARN", 1.0)
+    monkeypatch.setattr(zt, "STALL_OUT", 3.0)
+    # r1 gives up waiting after 50 cycles; r2 never finishes its second: without the world
+    # taking it out, the run would wait for it until RUN_TIMEOUT.
+    team = ZenohTeam(SimOptions(load_world("office"), 2, 1, "none", max_steps=10 ** 6, task="hang_task:TASK",
+                                task_options={"patience": 50}), free_endpoint())
+    t0 = time.monotonic()
+    done = team.run()
+    report = team.report(done, time.monotonic() - t0)
+    assert done == "gave-up" and report["survivors"] == ["r1"], report
+    assert report["exited"]["r2"].startswith("stalled: began no cycle for ") and "killed" in report["exited"]["r2"]
+    assert report["robot_steps"][1] <= 2 and report["faults"] == [], report
+
+
+def test_the_steps_a_zenoh_run_reports_are_those_it_ended_at_not_after_the_final_collection(task_module):
+    # r2 hangs in its cycle holding its board, so asking its queryable at the end takes the
+    # query's whole timeout while r1 cycles on.
+    task_module("hang_task", HANG_TASK)
+    team = ZenohTeam(SimOptions(load_world("office"), 2, 1, "none", max_steps=300, task="hang_task:TASK"),
+                     free_endpoint())
+    t0 = time.monotonic()
+    done = team.run()
+    report = team.report(done, time.monotonic() - t0)
+    assert done == "max_steps" and 300 <= report["steps"] <= 400 and report["robot_steps"][0] == report["steps"], \
+        report
 
 
 def test_the_world_says_which_robot_has_stopped_cycling_without_being_done(task_module, monkeypatch, caplog):

@@ -56,6 +56,11 @@ RUN_TIMEOUT = 600.0
 #: says so (its liveliness stays, so its teammates do not skip it: a behavior or a body
 #: call that never returns).
 START_WARN = 15.0
+#: How long a robot that is not done may go without beginning a cycle before the world
+#: takes it out of the mission (SIGKILL, said in the report's ``exited``): its teammates
+#: would otherwise wait for it until RUN_TIMEOUT (a cycle takes milliseconds on a
+#: simulated body, about a second on an emulated BrainStem).
+STALL_OUT = 60.0
 #: How long robot processes get to stop on SIGTERM before they are killed (they take well
 #: under a second; the world must exit within 2 s of its own SIGTERM).
 SHUTDOWN_GRACE = 1.2
@@ -231,6 +236,9 @@ class ZenohTeam:
         #: When each robot last began a cycle (monotonic), and those said to be stalled.
         self._cycled_at: dict[str, float] = {}
         self._stalled: set[str] = set()
+        #: Each robot's cycles when the run was over (the final collection takes a while,
+        #: and the robots cycle on meanwhile: the report counts the run, not the wait).
+        self._ended_at: dict[str, int] | None = None
 
     # -- processes ----------------------------------------------------------------------
     def _check_builds(self) -> None:
@@ -454,7 +462,9 @@ class ZenohTeam:
                     self._check_builds()  # while the robots start: a failure shuts them down
                     self.started.set()
                     while True:
+                        self._ended_at = None
                         done = self._wait(world, progress, hold)
+                        self._ended_at = dict(world.cycles)
                         if self._stop.is_set():
                             return "interrupted"
                         self.final = self._collect_unless_stopped()
@@ -502,15 +512,29 @@ class ZenohTeam:
         return "max_steps"
 
     def _say_stalled(self, running: list[str], done: dict[str, str]) -> None:
-        """Say once of each robot still working that has begun no cycle for START_WARN."""
+        """Say once of each robot still working that has begun no cycle for START_WARN, and
+        take out of the mission one that has begun none for STALL_OUT."""
         now = time.monotonic()
         for name in running:
             since = self._cycled_at.get(name)
-            if since is not None and name not in done and name not in self._stalled and now - since > START_WARN:
+            if since is None or name in done:
+                continue
+            if now - since > STALL_OUT:
+                why = f"stalled: began no cycle for {now - since:.0f} s, killed"
+                log.error("%s has begun no cycle for %.0f s: taking it out of the mission (%s)", name, now - since,
+                          self._logs_hint(self.workdir))
+                proc = self.procs[name]
+                proc.kill()
+                proc.wait(timeout=10)
+                with self._lock:
+                    self._cycles_at_fault[name] = self.world.cycles[name]
+                self.exited[name] = why
+                self.dead.add(name)
+            elif name not in self._stalled and now - since > START_WARN:
                 self._stalled.add(name)
                 log.warning("%s has begun no cycle for %.0f s and is not done: a behavior or body call that "
-                            "never returns? Its teammates still count it alive. (%s)", name, now - since,
-                            self._logs_hint(self.workdir))
+                            "never returns? Its teammates still count it alive; it is taken out after %.0f s. "
+                            "(%s)", name, now - since, STALL_OUT, self._logs_hint(self.workdir))
 
     def _exited(self, name: str, code: int) -> None:
         """A robot process ended on its own: say why (its log's last line, read now: the log
@@ -611,7 +635,7 @@ class ZenohTeam:
 
     def team_steps(self) -> int:
         """The team's makespan so far: the cycles of the robot that has made the most."""
-        return max(self.world.cycles.values(), default=0)
+        return max((self._ended_at or self.world.cycles).values(), default=0)
 
     def progress_line(self) -> str:
         """The task's progress line for the team as the world sees it now."""
@@ -655,7 +679,7 @@ class ZenohTeam:
     def _whole_cycles(self, robot: str) -> int:
         """The cycles ``robot`` did: for one killed or stopped, those it had begun when the
         fault came (at its step N, N - 1), not the sensing the world answered after."""
-        cycles = self.world.cycles[robot]
+        cycles = (self._ended_at or self.world.cycles)[robot]
         return min(cycles, self._cycles_at_fault.get(robot, cycles)) if robot in self.dead | self.stopped else cycles
 
     def _why_not(self, fault: Fault) -> str:
