@@ -9,6 +9,7 @@ measure (``bench``). ``collective COMMAND --help`` tells more.
 from __future__ import annotations
 
 import argparse
+import errno
 import json
 import logging
 import math
@@ -137,6 +138,11 @@ def _at_least_one(text: str) -> int:
     return _at_least(1, text)
 
 
+def _seed(text: str) -> int:
+    """A random seed: 0 or more (Python's generators ignore the sign, so -1 would give seed 1's run)."""
+    return _at_least(0, text)
+
+
 def _a_ring(text: str) -> int:
     """A team size a ring can be timed for: two robots or more (one has no hop)."""
     return _at_least(2, text)
@@ -177,7 +183,7 @@ def _parser(task: Task | None) -> argparse.ArgumentParser:
                      help=f"a bundled world ({', '.join(BUNDLED)}), a .world/.map file (any MovingAI map) or a "
                           "generated map, KIND:SIDE:SIZE:SEED (rooms:64:7:1; see the README) (default: office)")
     sim.add_argument("--robots", type=_at_least_one, default=2, help="team size (default: 2)")
-    sim.add_argument("--seed", type=int, default=1, help="random seed: same seed, same run (default: 1)")
+    sim.add_argument("--seed", type=_seed, default=1, help="random seed: same seed, same run (default: 1)")
     sim.add_argument("--noise", choices=sorted(NOISE), default="realistic",
                      help="sensor and motion noise (default: realistic)")
     sim.add_argument("--max-steps", type=_at_least_one, default=20000,
@@ -231,7 +237,7 @@ def _parser(task: Task | None) -> argparse.ArgumentParser:
                                        "(body kind \"sim\") over Zenoh, until interrupted.")
     world.add_argument("--world", default="office", help="bundled world name or file (default: office)")
     world.add_argument("--robots", type=_at_least_one, default=2, help="how many bodies to serve, r1..rN (default: 2)")
-    world.add_argument("--seed", type=int, default=1, help="random seed of placement and noise (default: 1)")
+    world.add_argument("--seed", type=_seed, default=1, help="random seed of placement and noise (default: 1)")
     world.add_argument("--noise", choices=sorted(NOISE), default="realistic",
                        help="sensor and motion noise (default: realistic)")
     world.add_argument("--team", default="sim", type=team_name, help="the team whose bodies these are (default: sim)")
@@ -341,7 +347,7 @@ def _parser(task: Task | None) -> argparse.ArgumentParser:
     bteam.add_argument("--robots", type=_at_least_one, action="append", help="team sizes (repeatable; default 1 2 4 8 16)")
     bteam.add_argument("--noise", choices=["none", "realistic"], default="none",
                        help="sensor and motion noise (default: none, where sim defaults to realistic)")
-    bteam.add_argument("--seed", type=int, action="append",
+    bteam.add_argument("--seed", type=_seed, action="append",
                        help="seed of the runs (repeatable: every world and size per seed, and the means over them; "
                             "default 1)")
     bteam.add_argument("--png", metavar="OUT", help="also plot the ratio against team size to this PNG")
@@ -448,6 +454,14 @@ def main(argv: list[str] | None = None) -> int:
         # nobody to read it. Point stdout at nothing, so the exit's flush cannot fail again.
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 128 + signal.SIGPIPE
+    except OSError as err:
+        if err.errno not in _FULL:
+            raise
+        # The output (or a file) could not be written: a full disk, say. Said once; the
+        # exit's flush of what is still buffered must not fail again.
+        print(f"collective: error: could not write {err.filename or 'the output'}: {err.strerror}", file=sys.stderr)
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 1
     except Exception as err:
         said = _said(err)
         if said is None:
@@ -457,6 +471,8 @@ def main(argv: list[str] | None = None) -> int:
         return code
 
 
+#: What a write to a disk or device that takes no more says (a full disk, a quota, /dev/full).
+_FULL = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EIO)
 #: Errors that are the user's to fix: (module, class, prefix, exit code). A TransportError
 #: is, say, a listen endpoint that is taken.
 _USER_ERRORS = (
@@ -489,6 +505,8 @@ def _sim(args: argparse.Namespace) -> int:
         return _run_sim(args)
     except KeyboardInterrupt:
         # Only a signal before the team started raises (then the stop is not graceful yet).
+        print(f"interrupted before the team started (while {args.world!r} was made and the robots placed)",
+              file=sys.stderr)
         if args.json:
             _never_started(args, args.world)
         raise

@@ -8,6 +8,7 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
 from PIL import Image
 
 from collective.sim.zenoh_team import free_endpoint
@@ -100,6 +101,7 @@ def test_flags_that_cannot_work_together_or_a_picture_not_named_png_are_refused_
         (("bench", "sim", "--large", "nowhere"), "nowhere: no such world file"),  # before any mission
         (("bench", "ring", "--world", "nowhere"), "nowhere: no such world file"),
         (("bench", "ring", "--robots", "1"), "argument --robots: must be at least 2, got 1"),
+        (("sim", "--seed", "-1"), "argument --seed: must be at least 0, got -1"),  # the sign would be ignored
         (("sim", "--transport", "local", "--kill", "r2@5"), "only the Zenoh transport has: give --transport zenoh"),
         (("sim", "--body", "brainstem", "--kill", "r2@5"), "--body brainstem runs on the local transport for now"),
     ]
@@ -159,6 +161,16 @@ def test_a_reader_that_goes_away_ends_the_command_quietly():
             proc.wait()
     assert proc.returncode == 128 + signal.SIGPIPE, err
     assert "Traceback" not in err and "BrokenPipeError" not in err
+
+
+@pytest.mark.skipif(not os.path.exists("/dev/full"), reason="needs /dev/full")
+def test_an_output_the_disk_will_not_take_is_a_one_line_error():
+    with open("/dev/full", "w") as full:  # every write: no space left on device
+        run = subprocess.run([*command(), "sim", "--transport", "local", "--world", "tabletop", "--noise", "none",
+                              "--json"], stdout=full, stderr=subprocess.PIPE, text=True, timeout=120,
+                             start_new_session=True)
+    assert run.returncode == 1 and "Traceback" not in run.stderr, run.stderr
+    assert run.stderr.strip().splitlines()[-1] == "collective: error: could not write the output: No space left on device"
 
 
 def test_the_live_map_fits_the_terminal_it_is_drawn_on_with_stdout_in_a_file(tmp_path):

@@ -188,3 +188,4 @@ def test_a_sim_interrupted_while_its_world_is_made_prints_a_report_saying_the_te
     assert report == {"world": "rooms:1500:1:1", "task": "mapping", "robots": 2, "seed": 1, "done": "interrupted",
                       "steps": 0, "robot_steps": [0, 0]}
     assert "Traceback" not in err, err[-500:]
+    assert "interrupted before the team started (while 'rooms:1500:1:1' was made" in err, err[-500:]

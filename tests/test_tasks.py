@@ -233,7 +233,7 @@ def test_rendezvous_over_zenoh_survivors_meet_after_a_robot_is_killed(example_on
     done = team.run()
     r = team.report(done, 0.0)
     assert r["task"] == "rendezvous" and r["faults"] and r["survivors"] == ["r2", "r3"], r
-    assert done == "met", r
+    assert done == "met" and r["arrived"] == 2, r  # not the dead r1, whatever it last said
     poses = {n: tuple(team.final.value(n, "pose")) for n in ("r2", "r3")}
     meets = {tuple(team.final.value(n, "meet")) for n in ("r2", "r3")}
     assert len(meets) == 1, meets

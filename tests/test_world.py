@@ -150,10 +150,11 @@ def test_generated_maps_load_by_their_spec_wherever_a_world_is_asked_for():
     for spec, message in [("rooms:64:x:1", "a generated map is rooms:SIDE:ROOM:SEED: three integers"),
                           ("rooms:64:7", "three integers"), ("rooms:64:0:1", "ROOM must be 1 to 4095, not 0"),
                           ("scatter:32:150:1", "PERCENT must be 0 to 100, not 150"),
-                          ("maze:5:7:1", "a 5-cell map has no room for 7-cell corridors")]:
+                          ("maze:5:7:1", "a 5-cell map has no room for 7-cell corridors"),
+                          ("rooms:32:4:-1", "SEED must be 0 or more, not -1")]:
         with pytest.raises(WorldError, match=message):
             load_world(spec)
-    with pytest.raises(WorldError, match="no such world file"):
+    with pytest.raises(WorldError, match="no such world file .*; generated maps: rooms:SIDE:SIZE:SEED, maze:"):
         load_world("hallways:64:7:1")
 
 

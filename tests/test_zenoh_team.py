@@ -156,6 +156,12 @@ def test_a_restarted_robot_recovers_its_state_and_rejoins_the_ring():
     assert before and before <= after
 
 
+def test_the_rotations_reported_are_the_whole_run_s_not_those_since_a_restart():
+    team, r = mission("office", 3, faults=(Fault("restart", "r3", 10),))
+    taken = dict(team.ring.taken)  # r3 had no turn while its process started again
+    assert taken["r3"] < r["ring"]["rotations"] <= max(taken["r1"], taken["r2"]), (r["ring"], taken)
+
+
 def test_two_of_four_killed_and_the_other_two_finish():
     team, r = mission("office", 4, faults=(Fault("kill", "r2", 15), Fault("kill", "r3", 20, "holding")))
     assert sorted(r["survivors"]) == ["r1", "r4"] and r["done"] in ("met", "explored"), r

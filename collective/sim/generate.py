@@ -177,6 +177,8 @@ def from_spec(spec: str) -> World | None:
     except ValueError:
         raise WorldError(spec, None, f"a generated map is {form}: three integers after the kind") from None
     check_size(spec, side, side)
+    if seed < 0:  # Python's generators ignore the sign: -1 would make seed 1's map
+        raise WorldError(spec, None, f"in {form}, SEED must be 0 or more, not {seed}")
     least = 0 if kind == "scatter" else 1
     if not least <= size <= most:
         raise WorldError(spec, None, f"in {form}, {what.upper()} must be {least} to {most}, not {size}")

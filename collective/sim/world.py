@@ -316,7 +316,13 @@ def load_world(name_or_path: str) -> World:
     try:
         text = path.read_text()
     except FileNotFoundError:
-        raise WorldError(name_or_path, None, f"no such world file (bundled worlds: {', '.join(BUNDLED)})") from None
+        kinds = ""
+        if ":" in name_or_path:  # looks like a generated map's spec, of a kind there is none of
+            from collective.sim.generate import GENERATORS
+
+            kinds = f"; generated maps: {', '.join(f'{k}:SIDE:SIZE:SEED' for k in GENERATORS)}"
+        raise WorldError(name_or_path, None, f"no such world file (bundled worlds: {', '.join(BUNDLED)}{kinds})") \
+            from None
     except (OSError, UnicodeDecodeError) as err:
         raise WorldError(name_or_path, None, f"cannot read world file: {err}") from None
     if path.suffix == ".map":

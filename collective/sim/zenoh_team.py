@@ -490,7 +490,10 @@ class ZenohTeam:
             if self._stop.wait(0.02):
                 return "interrupted"
             with self._lock:
-                self.rotations = min((self.ring.taken.get(n, 0) for n in self._running()), default=0)
+                # Each rotation gives every robot in the ring one turn: a robot that was
+                # in it all along has had as many turns as there were rotations, and one
+                # restarted (or late) fewer.
+                self.rotations = max((self.ring.taken.get(n, 0) for n in self._running()), default=0)
             if progress:
                 progress(self)
             running = self._running()

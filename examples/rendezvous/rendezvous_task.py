@@ -205,14 +205,22 @@ class Rendezvous(BaseTask):
 
     def figures(self, view: TeamView) -> dict[str, object]:
         meets = {tuple(view.value(r, "meet") or ()) for r in view.members if view.value(r, "done")}
-        return {"agreed": len(meets) == 1, "arrived": sum(bool(view.value(r, "arrived")) for r in view.members)}
+        return {"agreed": len(meets) == 1, "arrived": len(_arrived(view))}
 
     def progress(self, view: TeamView) -> str:
-        return f"arrived {sum(bool(view.value(r, 'arrived')) for r in view.members)}/{len(view.members)}"
+        return f"arrived {len(_arrived(view))}/{len(view.members)}"
 
     def draw(self, view: TeamView) -> Drawing:
         meets = [tuple(v) for r in view.members if (v := view.value(r, "meet"))]
         return Drawing(marks={"meeting cell": sorted(set(meets))})  # type: ignore[arg-type]
+
+
+def _arrived(view: TeamView) -> list[str]:
+    """The robots that say they have arrived, but for those a teammate no longer hears
+    (gone from its ``team/alive``): a dead robot's last word stays on its teammates' boards."""
+    gone = {r for m in view.members if (alive := view.value(m, "team/alive")) is not None
+            for r in view.members if r != m and r not in alive}
+    return [r for r in view.members if view.value(r, "arrived") and r not in gone]
 
 
 TASK = Rendezvous()
