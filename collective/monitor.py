@@ -88,11 +88,14 @@ def replay(path: Path, settings: ZenohSettings, speed: float, step: bool, stop: 
             err.write("collective: error: replay: nobody to replay to (no peer or router reached)\n")
             return 2
         start = time.monotonic()
+        first: float | None = None  # the first replayed sample's time: the wait before it is nobody's
         for r in records:
             if stop.is_set():
                 break
             if r.kind not in ("put", "delete"):
                 continue
+            if first is None:
+                first = r.t
             if step:
                 err.write(f"[{r.t:8.3f}] {r.kind} {r.key} ({len(r.payload)} bytes) — Enter for the next ")
                 err.flush()
@@ -103,7 +106,7 @@ def replay(path: Path, settings: ZenohSettings, speed: float, step: bool, stop: 
                     err.write("(end of input)\n")
                     break
             elif speed > 0:
-                delay = start + r.t / speed - time.monotonic()
+                delay = start + (r.t - first) / speed - time.monotonic()
                 if delay > 0 and stop.wait(delay):
                     break
             replay_sample(session, r.kind, r.key, r.payload)
@@ -179,13 +182,15 @@ def render_map(path: Path, png: Path | None, at: float | None, out: TextIO = sys
 
 # -- watch ---------------------------------------------------------------------------------
 def _rejected_hint(observer: TeamObserver) -> str:
-    """The latest rejection, and, when the task's schema covers no path of it, that the
-    team may run another task (entries are checked by the task watched with)."""
+    """The latest rejection, and, when the task's schema refused it (no path covers it, or
+    its checker said no), that the team may run another task (entries are checked by the
+    task watched with)."""
     reasons = observer.intake.reasons
     if not reasons:
         return ""
     latest = reasons[-1]
-    hint = f"; a team running another task than {observer.task.name}? give --task" if UNDECLARED in latest else ""
+    schema = UNDECLARED in latest or latest == observer.schema_refused
+    hint = f"; a team running another task than {observer.task.name}? give --task" if schema else ""
     return f" (the latest: {latest}{hint})"
 
 
@@ -242,7 +247,13 @@ def watch(team: str, settings: ZenohSettings, rate: float, seconds: float | None
         if not live:  # the view once, as it was at the end (empty if nothing answered)
             with lock:
                 out.write(view_text(observer) + "\n")
+        if up and not observer.samples:
+            sys.stderr.write(f"heard no sample of team {team!r}: is that the team's name? (collective sim "
+                             f"--team NAME; its default is sim)\n")
         if not up:
+            if png is not None:
+                sys.stderr.write(f"no picture written to {png}: nothing answered\n")
+                return 1
             return 0
     if png is not None:
         with lock:

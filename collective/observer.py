@@ -72,6 +72,8 @@ class TeamObserver:
         self.holder: str | None = None
         self.epoch = 0
         self.samples = 0
+        #: The latest entry the task's schema refused (a team running another task, say).
+        self.schema_refused = ""
 
     @property
     def rejected(self) -> int:
@@ -113,6 +115,7 @@ class TeamObserver:
         result = self.board.merge(entries)
         for _, why in result.rejected:
             self.intake.reject(why)  # every reason names its entry
+            self.schema_refused = why
         for e in result.accepted:
             self._note(e)
 

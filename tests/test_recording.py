@@ -78,6 +78,28 @@ def test_replay_delivers_every_sample_in_order_with_the_same_payload(recorded):
     assert f"replayed {len(expected)} samples" in run.stderr
 
 
+def test_replay_starts_at_the_first_sample_not_at_the_recording_s_start(tmp_path):
+    # Recorded from t=0, the team's first sample at t=1000 s: replayed at the recorded pace,
+    # the first comes at once, the second 0.1 s after it.
+    times = iter([0.0, 1000.0, 1000.1])
+    path = tmp_path / "late.rec"
+    recorder = Recorder(path, "sim", clock=lambda: next(times))
+    for k in range(2):
+        recorder.write("put", f"collective/sim/r1/bb/status{k}", b"x")
+    recorder.close()
+    endpoint = free_endpoint()
+    got: list = []
+    fresh = zenoh.open(ZenohSettings(listen=[endpoint]).to_config())
+    try:
+        sub = fresh.declare_subscriber("collective/**", lambda s: got.append(str(s.key_expr)))
+        run = collective("replay", str(path), "--connect", endpoint, "--speed", "1", timeout=30)
+        sub.undeclare()
+    finally:
+        fresh.close()
+    assert run.returncode == 0 and "replayed 2 samples" in run.stderr, run.stderr
+    assert got == ["collective/sim/r1/bb/status0", "collective/sim/r1/bb/status1"]
+
+
 def test_an_interrupted_replay_says_how_far_it_got_and_exits_128_plus_the_signal(recorded):
     path, _ = recorded
     endpoint = free_endpoint()

@@ -15,6 +15,7 @@ import pytest
 from collective.sim.team import SimOptions
 from collective.sim.world import load_world
 from collective.sim.zenoh_team import ZenohTeam, free_endpoint
+from collective.tasks import load_task
 from team_harness import held
 
 MOVINGAI = Path(os.environ["COLLECTIVE_MOVINGAI"])  # found by conftest.py
@@ -99,6 +100,21 @@ def test_watch_into_a_pipe_with_nothing_answering_still_writes_the_view_once():
                          capture_output=True, text=True, timeout=60, start_new_session=True)
     assert run.returncode == 0 and "nothing answers there yet" in run.stderr, run.stderr
     assert run.stdout.count("token: - ") == 1 and "samples: 0" in run.stdout, run.stdout
+    png = Path(tempfile.mkdtemp()) / "w.png"
+    run = subprocess.run([sys.executable, "-m", "collective", "watch", "--connect", free_endpoint(), "--seconds", "1",
+                          "--png", str(png)], capture_output=True, text=True, timeout=60, start_new_session=True)
+    assert run.returncode == 1 and f"no picture written to {png}: nothing answered" in run.stderr, run.stderr
+    assert not png.exists()
+
+
+def test_watch_of_a_team_nobody_runs_there_says_it_heard_nothing_of_it():
+    endpoint = free_endpoint()
+    team = ZenohTeam(SimOptions(load_world("office"), 2, 1, "none"), endpoint)
+    with held(team, lambda: min(team.ring.taken.get(n, 0) for n in team.names) >= 1):
+        run = subprocess.run([sys.executable, "-m", "collective", "watch", "--connect", endpoint, "--team", "nobody",
+                              "--seconds", "2"], capture_output=True, text=True, timeout=60, start_new_session=True)
+    assert run.returncode == 0 and "samples: 0" in run.stdout, run.stdout
+    assert "heard no sample of team 'nobody': is that the team's name?" in run.stderr, run.stderr
 
 
 def test_the_view_says_the_latest_rejection_and_suggests_the_task_when_no_path_of_its_schema_covers_it():
@@ -111,4 +127,9 @@ def test_the_view_says_the_latest_rejection_and_suggests_the_task_when_no_path_o
     status = next(line for line in view_text(observer).splitlines() if line.startswith("token:"))
     assert "rejected: 1 (the latest: r1/spin/count" in status
     assert "a team running another task than mapping? give --task" in status
+    # a path both tasks declare, with a value only the other's checker takes
+    searching = TeamObserver("lab", ["r1"], task=load_task("search"))
+    searching.merge([Entry("claim", [3, 4, 7], "r1", 1, 1.0)])  # a mapping robot's claim: [x, y, steps]
+    status = next(line for line in view_text(searching).splitlines() if line.startswith("token:"))
+    assert "r1/claim: [3, 4, 7]" in status and "another task than search? give --task" in status, status
     assert len(next(line for line in view_text(observer, (40, 30)).splitlines() if line.startswith("token:"))) <= 40
