@@ -138,8 +138,9 @@ def _at_least_one(text: str) -> int:
     return _at_least(1, text)
 
 
-def _seed(text: str) -> int:
-    """A random seed: 0 or more (Python's generators ignore the sign, so -1 would give seed 1's run)."""
+def _count(text: str) -> int:
+    """A whole number, 0 or more: a count, or a random seed (Python's generators ignore a
+    seed's sign, so -1 would give seed 1's run)."""
     return _at_least(0, text)
 
 
@@ -183,7 +184,7 @@ def _parser(task: Task | None) -> argparse.ArgumentParser:
                      help=f"a bundled world ({', '.join(BUNDLED)}), a .world/.map file (any MovingAI map) or a "
                           "generated map, KIND:SIDE:SIZE:SEED (rooms:64:7:1; see the README) (default: office)")
     sim.add_argument("--robots", type=_at_least_one, default=2, help="team size (default: 2)")
-    sim.add_argument("--seed", type=_seed, default=1, help="random seed: same seed, same run (default: 1)")
+    sim.add_argument("--seed", type=_count, default=1, help="random seed: same seed, same run (default: 1)")
     sim.add_argument("--noise", choices=sorted(NOISE), default="realistic",
                      help="sensor and motion noise (default: realistic)")
     sim.add_argument("--max-steps", type=_at_least_one, default=20000,
@@ -207,7 +208,7 @@ def _parser(task: Task | None) -> argparse.ArgumentParser:
     for action, what in FAULT_FLAGS.items():
         sim.add_argument(f"--{action}", action="append", default=[], metavar="R@STEP",
                          help=f"{what} robot R's process at its step STEP (repeatable)")
-    sim.add_argument("--targets", type=int, default=0, metavar="K",
+    sim.add_argument("--targets", type=_count, default=0, metavar="K",
                      help="place K light targets on reachable cells chosen by the seed, besides the world's own")
     solo = sim.add_mutually_exclusive_group()
     solo.add_argument("--solo-steps", type=_at_least_one, metavar="N",
@@ -237,7 +238,7 @@ def _parser(task: Task | None) -> argparse.ArgumentParser:
                                        "(body kind \"sim\") over Zenoh, until interrupted.")
     world.add_argument("--world", default="office", help="bundled world name or file (default: office)")
     world.add_argument("--robots", type=_at_least_one, default=2, help="how many bodies to serve, r1..rN (default: 2)")
-    world.add_argument("--seed", type=_seed, default=1, help="random seed of placement and noise (default: 1)")
+    world.add_argument("--seed", type=_count, default=1, help="random seed of placement and noise (default: 1)")
     world.add_argument("--noise", choices=sorted(NOISE), default="realistic",
                        help="sensor and motion noise (default: realistic)")
     world.add_argument("--team", default="sim", type=team_name, help="the team whose bodies these are (default: sim)")
@@ -245,7 +246,7 @@ def _parser(task: Task | None) -> argparse.ArgumentParser:
                        help=f"where robots and monitors reach the world (default: {DEFAULT_LISTEN})")
     world.add_argument("--zenoh-config", metavar="PATH",
                        help="join with this zenoh JSON5 instead (e.g. `collective certs`' world/zenoh.json5)")
-    world.add_argument("--targets", type=int, default=0, metavar="K",
+    world.add_argument("--targets", type=_count, default=0, metavar="K",
                        help="place K light targets on reachable cells chosen by the seed, besides the world's own")
     _task_arguments(world, task)
 
@@ -320,7 +321,7 @@ def _parser(task: Task | None) -> argparse.ArgumentParser:
     bsim.add_argument("--map-robots", type=_at_least_one, default=2, help="team size on the small and large maps (default 2)")
     bsim.add_argument("--rounds", type=_at_least_one, default=3, help="missions per case; the median counts (default 3)")
     bsim.add_argument("--seconds", type=_positive, default=1.0, help="how long to run missions for the control cycle")
-    bsim.add_argument("--targets", type=int, default=0, metavar="K", help="place K light targets (as sim does)")
+    bsim.add_argument("--targets", type=_count, default=0, metavar="K", help="place K light targets (as sim does)")
     _task_arguments(bsim, task)
     bspeed = bench_sub.add_parser("speedup", help="any task: how much sooner bigger teams finish, over seeds "
                                                   "(steps, not time)")
@@ -329,7 +330,7 @@ def _parser(task: Task | None) -> argparse.ArgumentParser:
     bspeed.add_argument("--seeds", type=_at_least_one, default=5, help="seeds 1..N (default 5)")
     bspeed.add_argument("--noise", choices=sorted(NOISE), default="realistic",
                         help="sensor and motion noise (default: realistic)")
-    bspeed.add_argument("--targets", type=int, default=0, metavar="K",
+    bspeed.add_argument("--targets", type=_count, default=0, metavar="K",
                         help="place K light targets per seed where a world has none")
     _task_arguments(bspeed, task)
     bring = bench_sub.add_parser("ring", help="token ring latency, rotation, recovery, bytes per hop, RSS")
@@ -347,7 +348,7 @@ def _parser(task: Task | None) -> argparse.ArgumentParser:
     bteam.add_argument("--robots", type=_at_least_one, action="append", help="team sizes (repeatable; default 1 2 4 8 16)")
     bteam.add_argument("--noise", choices=["none", "realistic"], default="none",
                        help="sensor and motion noise (default: none, where sim defaults to realistic)")
-    bteam.add_argument("--seed", type=_seed, action="append",
+    bteam.add_argument("--seed", type=_count, action="append",
                        help="seed of the runs (repeatable: every world and size per seed, and the means over them; "
                             "default 1)")
     bteam.add_argument("--png", metavar="OUT", help="also plot the ratio against team size to this PNG")
