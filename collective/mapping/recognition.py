@@ -30,7 +30,7 @@ import numpy as np
 from collective.grid import EMPTY, FULL
 from collective.heading import Heading, step
 from collective.mapping.board import MappingBoard
-from collective.mapping.coordination import CLAIM_NEAR, Claims, bound_beyond, choose
+from collective.mapping.coordination import CLAIM_FAR, CLAIM_NEAR, Claims, bound_beyond, choose
 from collective.mapping.frontier import Planner, frontier_cells, frontier_mask, is_stand
 from collective.task import Pose
 
@@ -43,10 +43,16 @@ FORGET = 30
 #: teams up to 14% slower), since a robot that sees a wall cell from afar must come
 #: back for the floor beside it.
 SIGHT = 1
-#: Cycles between looks at the map while standing by when the claims have not changed
-#: (when they have, the robot looks again at once if some stand could now pay, by the
+#: Cycles between looks at the map while standing by when no claim was given up (when
+#: one was, the robot looks again at once if some stand near it could now pay, by the
 #: bound the frontier search uses: a pocket a teammate gave up is nearest to somebody
-#: standing by, and a big team's claims change nearly every cycle).
+#: standing by, and a big team's claims change nearly every cycle). A claim only lowers
+#: what the stands near it are worth, so one made, or one given up far from every stand
+#: that could pay, leaves standing by as it was: with ``collective bench team --noise
+#: none`` on the set of docs/scaling.md, looking only then cut the looks of robots
+#: standing by that ended standing by again by a fifth (152 to 121 on two worlds and two
+#: seeds), and the set's missions took the same steps or within 1% (16 robots: 1.255 of
+#: one robot's steps x N against 1.256).
 STANDBY_LOOK = 24
 #: Cycles a robot waits for a teammate in its way before it steps aside.
 PATIENCE = 3
@@ -374,20 +380,26 @@ class ObjectRecognition:
         return any(abs(c.cell[0] - tx) + abs(c.cell[1] - ty) <= CLAIM_NEAR and c.beats(steps, board.robot)
                    for c in self._claims(board))
 
-    def _may_pay(self, board: MappingBoard) -> bool:
-        """Whether some stand of the map could be worth going for, the claims as they are
-        now (a search only when one could: claims change nearly every cycle in a big team)."""
+    def _may_pay(self, board: MappingBoard, freed: list[Cell]) -> bool:
+        """Whether some stand of the map near the ``freed`` cells (claims given up since the
+        robot last looked) could be worth going for, the claims as they are now (a search
+        only when one could: claims change nearly every cycle in a big team)."""
         xs, ys = self._planner(board).stands(board.map.view)
+        near = np.zeros(len(xs), dtype=bool)
+        for fx, fy in freed:
+            near |= np.abs(xs - fx) + np.abs(ys - fy) < CLAIM_FAR
+        xs, ys = xs[near], ys[near]
         # Rivals lower a bound by whole cycles and never to nothing: they cannot tell.
         bound, _ = bound_beyond(xs, ys, board.cell, 0, self._claims(board))
         return bool((bound > -np.inf).any())
 
     def _stand_by(self, board: MappingBoard) -> str:
-        """Hold still while every reachable stand is a teammate's; look again when the
-        claims change, and make room for a teammate that asks."""
+        """Hold still while every reachable stand is a teammate's; look again when a claim
+        is given up, and make room for a teammate that asks."""
         claims = {(c.robot, c.cell) for c in self._claims(board)}
         self.waits += 1
-        if self.waits % STANDBY_LOOK == 0 or (claims != self._seen_claims and self._may_pay(board)):
+        withdrawn = self._seen_claims - claims
+        if self.waits % STANDBY_LOOK == 0 or (withdrawn and self._may_pay(board, [c for _, c in withdrawn])):
             self._replan(board)
             if not self.standby:
                 # Nothing reachable at all: a second search in _explore would find the same.
