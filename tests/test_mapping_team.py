@@ -221,31 +221,52 @@ def _standing_by():
     return team, robot, recs[robot.name]
 
 
-def test_a_robot_standing_by_looks_again_on_the_cycle_after_the_claims_change(monkeypatch):
+def test_a_robot_standing_by_looks_again_on_the_cycle_after_a_claim_is_given_up(monkeypatch):
     team, robot, rec = _standing_by()
     mate = next(r for r in team.robots if r is not robot and not r.done)
     searches = []  # every search finds nothing to do: the robot stays standing by
     monkeypatch.setattr(recognition, "choose", lambda *a, **k: searches.append(1) or Choice(None, [], standby=True))
+    asked = []  # the cells of the claims given up, each time the robot asks whether a stand near them pays
 
-    def claims_change(steps: int) -> None:
-        """The teammate goes for another stand: its claim names a cell nobody claimed."""
-        moved = [mate.board.cell[0] + steps, mate.board.cell[1], steps]
-        mate.board.blackboard.put("claim", moved, "recognition")
+    def claim(steps: int | None) -> None:
+        """The teammate goes for another stand (a cell nobody claimed), or gives its claim up."""
+        value = None if steps is None else [mate.board.cell[0] + steps, mate.board.cell[1], steps]
+        mate.board.blackboard.put("claim", value, "recognition")
         mate.board.publish()
         team._share(mate)
         rec.waits = 2  # not a cycle the robot would look again on anyway
 
-    # A change that could make some stand pay: the robot searches on this very cycle.
-    monkeypatch.setattr(rec, "_may_pay", lambda board: True)
-    claims_change(1)
+    claim(None)
     rec.attention(robot.board)
-    assert len(searches) == 1
-    # One that cannot: no search, and the change is noted (not looked at again and again).
-    monkeypatch.setattr(rec, "_may_pay", lambda board: False)
-    claims_change(2)
+    # A claim made can only lower what stands are worth: nothing to look at again.
+    monkeypatch.setattr(rec, "_may_pay", lambda board, freed: asked.append(freed) or True)
+    claim(1)
+    rec.attention(robot.board)
+    assert not searches and not asked
+    # It moves to another stand, giving the first up: one that could pay now is searched for.
+    claim(2)
+    rec.attention(robot.board)
+    assert len(searches) == 1 and asked == [[(mate.board.cell[0] + 1, mate.board.cell[1])]]
+    # A claim given up that frees nothing that could pay: no search, and the change is
+    # noted (not looked at again and again).
+    monkeypatch.setattr(rec, "_may_pay", lambda board, freed: False)
+    claim(3)
     rec.attention(robot.board)
     rec.attention(robot.board)
-    assert len(searches) == 1 and (mate.name, (mate.board.cell[0] + 2, mate.board.cell[1])) in rec._seen_claims
+    assert len(searches) == 1 and (mate.name, (mate.board.cell[0] + 3, mate.board.cell[1])) in rec._seen_claims
+
+
+def test_whether_a_claim_given_up_may_pay_looks_only_at_the_stands_near_it():
+    _, robot, rec = _standing_by()
+    board = robot.board
+    xs, ys = rec._planner(board).stands(board.map.view)
+    bound, _ = recognition.bound_beyond(xs, ys, board.cell, 0, rec._claims(board))
+    payable = [(int(x), int(y)) for x, y, b in zip(xs, ys, bound) if b > -np.inf]
+    assert not rec._may_pay(board, [])  # nothing given up: no stand is worth more than it was
+    assert rec._may_pay(board, [(int(x), int(y)) for x, y in zip(xs, ys)]) == bool(payable)
+    far = (min(xs) - recognition.CLAIM_FAR - 1, min(ys) - recognition.CLAIM_FAR - 1)
+    assert not rec._may_pay(board, [far])  # given up where no stand is near
+    assert payable and rec._may_pay(board, [payable[0]])  # given up just there
 
 
 def test_a_robot_standing_by_that_finds_nothing_reachable_searches_once(monkeypatch):
@@ -254,8 +275,8 @@ def test_a_robot_standing_by_that_finds_nothing_reachable_searches_once(monkeypa
     _, robot, rec = _standing_by()
     searches = []
     monkeypatch.setattr(recognition, "choose", lambda *a, **k: searches.append(1) or Choice(None, [], standby=False))
-    monkeypatch.setattr(rec, "_may_pay", lambda board: True)
-    rec._seen_claims = set()  # the claims changed: it looks again
+    monkeypatch.setattr(rec, "_may_pay", lambda board, freed: True)
+    rec._seen_claims = rec._seen_claims | {("r9", (0, 0))}  # a claim was given up: it looks again
     rec.waits = 0  # not a cycle whose wait makes a search of its own (PATIENCE)
     rec.attention(robot.board)
     assert len(searches) == 1 and not rec.standby and rec.target is None
@@ -268,7 +289,7 @@ def test_a_robot_moved_off_its_drift_holds_still(monkeypatch):
     board = robot.board
     x, y = board.cell
     far = next(c for c in ((x + 2, y), (x - 2, y), (x, y + 2), (x, y - 2)) if board.map.view.get(*c) == EMPTY)
-    monkeypatch.setattr(rec, "_may_pay", lambda board: False)  # no look: the old way stays
+    monkeypatch.setattr(rec, "_may_pay", lambda board, freed: False)  # no look: the old way stays
     rec.path = [far]
     rec.attention(board)
     assert rec.standby and rec._action == "wait" and rec.path == []
@@ -282,8 +303,8 @@ def test_a_robot_standing_by_drifts_along_the_way_its_look_left_then_holds_still
                  if board.side_state(side) == "free" and board.teammate_at(c := step(board.cell, board.heading.relative(side))) is None
                  and board.map.view.get(*c) == EMPTY)
     monkeypatch.setattr(recognition, "choose", lambda *a, **k: Choice(None, [ahead], standby=True))
-    monkeypatch.setattr(rec, "_may_pay", lambda board: True)  # it looks again at once
-    rec._seen_claims = set()
+    monkeypatch.setattr(rec, "_may_pay", lambda board, freed: True)  # it looks again at once
+    rec._seen_claims = rec._seen_claims | {("r9", (0, 0))}  # a claim given up
     rec.attention(board)
     assert rec.standby and rec._action in ("forward", "left", "right")
     rec.path = []  # the way driven: hold still
