@@ -424,7 +424,7 @@ def main(argv: list[str] | None = None) -> int:
     if extra:
         where = f"collective {args.command}"
         hint = ""
-        if hasattr(args, "task"):
+        if task is not None and hasattr(args, "task"):  # `run` loads its task from the robot's TOML, later
             from collective.tasks import known_tasks
 
             if task.options and not any(hasattr(args, f"task_{o.name}") for o in task.options):
@@ -473,7 +473,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 #: What a write to a disk or device that takes no more says (a full disk, a quota, /dev/full).
-_FULL = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EIO)
+_FULL = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG)
 #: Errors that are the user's to fix: (module, class, prefix, exit code). A TransportError
 #: is, say, a listen endpoint that is taken.
 _USER_ERRORS = (

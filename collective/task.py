@@ -87,13 +87,14 @@ class Option:
     def __post_init__(self) -> None:
         # Said where the task declares it: the command line and a robot's TOML could only
         # hand such an option a string.
-        if type(self.default) not in _KINDS:
+        if not isinstance(self.default, (bool, int, float, str)):  # subclasses too (a StrEnum, say)
             raise TypeError(f"option {self.name}: its default {self.default!r} is a {type(self.default).__name__}; "
                             f"an option's default is a bool, an int, a float or a str")
 
     def convert(self, value: object) -> OptionValue:
         """``value`` (a CLI string, or a TOML value) as this option's type; raises :class:`OptionError`."""
-        kind = type(self.default)
+        d = self.default  # of one of the four kinds, or a subclass of one (an IntEnum converts as an int)
+        kind = bool if isinstance(d, bool) else int if isinstance(d, int) else float if isinstance(d, float) else str
         try:
             if kind is bool:
                 if isinstance(value, str):

@@ -55,6 +55,8 @@ def load_task(name: str) -> Task:
     module, _, attr = target.partition(":")
     if not module:
         raise _unknown(name, f"{what}: no module named before the ':'")
+    if ":" in target and not attr:
+        raise _unknown(name, f"{what}: no attribute named after the ':'")
     try:
         loaded = _imported(what, lambda: importlib.import_module(module))
     except ImportError as err:
@@ -99,8 +101,8 @@ def _imported(what: str, load: Callable[[], Any]) -> Any:
 def _is_missing(module: str, err: ImportError) -> bool:
     """Whether ``err`` says ``module`` itself (or a package it is in) is not there, rather
     than something the module imports."""
-    missing = getattr(err, "name", None)
-    return missing is None or module == missing or module.startswith(missing + ".")
+    missing = err.name if isinstance(err, ModuleNotFoundError) else None
+    return missing is not None and (module == missing or module.startswith(missing + "."))
 
 
 def _failed(what: str, err: BaseException) -> TaskError:

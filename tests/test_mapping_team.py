@@ -236,7 +236,7 @@ def test_a_robot_standing_by_looks_again_on_the_cycle_after_a_claim_is_given_up(
         team._share(mate)
         rec.waits = 2  # not a cycle the robot would look again on anyway
 
-    claim(None)
+    claim(None)  # the teammate starts with no claim, and the robot has seen that
     rec.attention(robot.board)
     # A claim made can only lower what stands are worth: nothing to look at again.
     monkeypatch.setattr(rec, "_may_pay", lambda board, freed: asked.append(freed) or True)

@@ -93,6 +93,10 @@ def test_replay_starts_at_the_first_sample_not_at_the_recording_s_start(tmp_path
     try:
         sub = fresh.declare_subscriber("collective/**", lambda s: got.append(str(s.key_expr)))
         run = collective("replay", str(path), "--connect", endpoint, "--speed", "1", timeout=30)
+        for _ in range(100):  # bounded: 10 s for the last sample in flight
+            if len(got) >= 2:
+                break
+            time.sleep(0.1)
         sub.undeclare()
     finally:
         fresh.close()

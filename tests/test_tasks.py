@@ -89,6 +89,15 @@ def test_an_entry_point_or_name_that_leads_nowhere_is_a_one_line_error_that_says
         f"{tmp_path / 'needy_mod.py'}:1)" in str(said.value) and "known tasks" not in str(said.value), said.value
     with pytest.raises(TaskError, match="no module named before the ':'"):
         load_task(":TASK")
+    with pytest.raises(TaskError, match="no attribute named after the ':'"):
+        load_task("plain_mod:")
+    # an import the module makes fails on its own: where, whatever kind of ImportError
+    (tmp_path / "picky_mod.py").write_text("raise ImportError('needs the lidar extra')\n")
+    (tmp_path / "half_mod.py").write_text("from plain_mod import nope\nTASK = 1\n")
+    for module, why in (("picky_mod", "ImportError: needs the lidar extra"), ("half_mod", "cannot import name 'nope'")):
+        with pytest.raises(TaskError) as said:
+            load_task(f"{module}:TASK")
+        assert "its module failed as it was imported" in str(said.value) and why in str(said.value), said.value
     run = collective("sim", "--task", "badmod", "--transport", "local")
     assert run.returncode == 2 and run.stderr.count("\n") == 1 and "cannot import 'nomod_xyz'" in run.stderr, run.stderr
 
@@ -141,6 +150,12 @@ def test_an_option_of_a_kind_no_command_line_can_give_or_declared_twice_is_refus
 
     with pytest.raises(TypeError, match=r"option speed: its default \[1, 2\] is a list; an option's default is a bool"):
         Option("speed", [1, 2])
+    import enum
+
+    class Level(enum.IntEnum):
+        LOW = 1
+
+    assert Option("level", Level.LOW).convert("3") == 3  # a kind's subclass is that kind
     task_module("twice_task", "import rendezvous_task as rt\nfrom collective.task import Option\n\n\n"
                               "class Twice(rt.Rendezvous):\n    options = (Option('mode', 'a'), Option('mode', 'b'))\n\n\n"
                               "TASK = Twice()\n")
@@ -367,6 +382,19 @@ TASK = rt.Rendezvous()
 """
 
 
+def test_a_board_whose_publish_writes_what_its_schema_refuses_faults_its_robot_not_the_run(task_module):
+    # The failure is the board's publish, which the team also asks for when the robot leaves.
+    task_module("loud_task", "import rendezvous_task as rt\n\n\nclass Loud(rt.RendezvousBoard):\n"
+                             "    def publish(self):\n        self.blackboard.put('arrived', 'yes', 'board')\n"
+                             "        return 1\n\n\nrt.RendezvousBoard = Loud\nTASK = rt.Rendezvous()\n")
+    r = collective("sim", "--task", "loud_task:TASK", "--transport", "local", "--world", "hall", "--robots", "2",
+                   "--noise", "none", "--json", "--max-steps", "60")
+    assert r.returncode == 1, r.stderr[-2000:]
+    report = json.loads(r.stdout.splitlines()[-1])  # the run ended with its report, not a traceback
+    assert report["done"] == "no_survivors" and set(report["faulted"]) == {"r1", "r2"}, report
+    assert "its board's last publish failed too: EntryError: arrived:" in r.stderr, r.stderr[-2000:]
+
+
 def test_entries_teammates_refuse_are_counted_and_said_at_the_end(task_module):
     # Over Zenoh a robot says what it refused on its log key (watch shows it); the world's
     # report counts what the world process itself refuses, with the schema.
@@ -589,6 +617,49 @@ def test_a_robot_that_has_begun_no_cycle_for_long_is_taken_out_and_the_team_ends
     assert done == "gave-up" and report["survivors"] == ["r1"], report
     assert report["exited"]["r2"].startswith("stalled: began no cycle for ") and "killed" in report["exited"]["r2"]
     assert report["robot_steps"][1] <= 2 and report["faults"] == [], report
+
+
+#: The mapping task with every cycle 50 ms long: a run's steps take a known while.
+SLOW_TASK = """
+import time
+
+from collective.mapping.task import MappingTask
+
+
+class Slow(MappingTask):
+    def build(self, setup, body, arbiter):
+        robot = super().build(setup, body, arbiter)
+        run = robot.cycle.run
+
+        def slow(board):
+            time.sleep(0.05)
+            run(board)
+
+        robot.cycle.run = slow
+        return robot
+
+
+TASK = Slow()
+"""
+
+
+def test_a_robot_stopped_for_longer_than_the_stall_limit_and_restarted_is_not_taken_out(task_module, monkeypatch):
+    import collective.sim.zenoh_team as zt
+
+    task_module("slow_task", SLOW_TASK)
+    monkeypatch.setattr(zt, "START_WARN", 1.0)
+    monkeypatch.setattr(zt, "STALL_OUT", 2.0)
+    # r2 is stopped at its step 3 and restarted at r1's step 60 (3 s of 50 ms cycles later,
+    # r1 and r3 turning the ring meanwhile): its last cycle before the stop is no measure
+    # of the new process.
+    names = ["r1", "r2", "r3"]
+    team = ZenohTeam(SimOptions(load_world("office"), 3, 1, "none", max_steps=10 ** 6, task="slow_task:TASK"),
+                     free_endpoint(), [Fault.parse("stop", "r2@3", names), Fault.parse("restart", "r2@60:holds=r1", names)])
+    t0 = time.monotonic()
+    done = team.run()
+    report = team.report(done, time.monotonic() - t0)
+    assert sorted(f["fault"] for f in report["faults"]) == ["restart", "stop"], report
+    assert "exited" not in report and report["survivors"] == names and report["robot_steps"][1] > 3, report
 
 
 def test_the_steps_a_zenoh_run_reports_are_those_it_ended_at_not_after_the_final_collection(task_module):

@@ -48,7 +48,8 @@ SIGHT = 1
 #: bound the frontier search uses: a pocket a teammate gave up is nearest to somebody
 #: standing by, and a big team's claims change nearly every cycle). A claim only lowers
 #: what the stands near it are worth, so one made, or one given up far from every stand
-#: that could pay, leaves standing by as it was: with ``collective bench team --noise
+#: that could pay, leaves standing by as it was on the map as it was (stands a teammate's
+#: sonars open wait for the next of these looks): with ``collective bench team --noise
 #: none`` on the set of docs/scaling.md, looking only then cut the looks of robots
 #: standing by that ended standing by again by a fifth (152 to 121 on two worlds and two
 #: seeds), and the set's missions took the same steps or within 1% (16 robots: 1.255 of

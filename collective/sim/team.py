@@ -250,7 +250,10 @@ class LocalTeam:
         robot.fault = failure(err)
         log.warning("%s: task faulted, leaving the team: %s", robot.name, robot.fault)
         robot.board.blackboard.put("fault", robot.fault, "runtime")
-        robot.board.publish()
+        try:
+            robot.board.publish()  # what it had derived, for the teammates' boards
+        except Exception as again:  # the failure may well be the publishing itself
+            log.warning("%s: its board's last publish failed too: %s", robot.name, failure(again))
         self._share(robot)
         alive = self.running()
         for other in self.robots:

@@ -353,6 +353,10 @@ class ZenohTeam:
                                    "when": fault.when, "t_s": round(time.monotonic() - self._t0, 3)})
             # The cycles it had begun: the world still answers the sensing a fault lands on.
             self._cycles_at_fault[fault.robot] = self.world.cycles[fault.robot] if begun is None else begun
+            # Restarted, it will have begun no cycle yet: not stalled for the time it was
+            # stopped (dropped before it counts as running again).
+            self._cycled_at.pop(fault.robot, None)
+            self._stalled.discard(fault.robot)
         if fault.action == "stop":
             proc.send_signal(signal.SIGSTOP)
             self.stopped.add(fault.robot)
@@ -520,19 +524,26 @@ class ZenohTeam:
         now = time.monotonic()
         for name in running:
             since = self._cycled_at.get(name)
-            if since is None or name in done:
+            if since is None:
+                continue
+            if name in done:  # a robot that is done begins no cycles, and is not stalled (it may resume)
+                self._cycled_at[name] = now
                 continue
             if now - since > STALL_OUT:
-                why = f"stalled: began no cycle for {now - since:.0f} s, killed"
+                with self._lock:  # as a kill chosen for a fault: nothing else lands on it now
+                    if name in self._doomed:
+                        continue
+                    self._doomed.add(name)
+                    self._cycles_at_fault[name] = self.world.cycles[name]
                 log.error("%s has begun no cycle for %.0f s: taking it out of the mission (%s)", name, now - since,
                           self._logs_hint(self.workdir))
                 proc = self.procs[name]
                 proc.kill()
                 proc.wait(timeout=10)
-                with self._lock:
-                    self._cycles_at_fault[name] = self.world.cycles[name]
-                self.exited[name] = why
+                self.exited[name] = f"stalled: began no cycle for {now - since:.0f} s, killed"
                 self.dead.add(name)
+                # What the others hold now, to check at the end that nothing it said is lost.
+                threading.Thread(target=self._audit, daemon=True).start()
             elif name not in self._stalled and now - since > START_WARN:
                 self._stalled.add(name)
                 log.warning("%s has begun no cycle for %.0f s and is not done: a behavior or body call that "
@@ -687,6 +698,8 @@ class ZenohTeam:
 
     def _why_not(self, fault: Fault) -> str:
         """Why a fault asked for never happened."""
+        if fault.robot in self.exited:
+            return f"{fault.robot} had left the mission first ({self.exited[fault.robot]})"
         last = next((e for e in reversed(self.fault_log) if e["robot"] == fault.robot), None)
         if last is not None and last["fault"] != "restart":
             return f"{fault.robot} was {'killed' if last['fault'] == 'kill' else 'stopped'} at its step {last['step']} first"
@@ -713,9 +726,9 @@ class ZenohTeam:
             result["rejected"] = {"count": self.rejected, "latest": latest[-1] if latest else ""}
         if self._pending:
             result["faults_not_done"] = [f"{f} ({self._why_not(f)})" for f in self._pending]
-        if self.fault_log:
+        if self.fault_log or self.exited:
             result["lost_entries"] = len(self.lost())
-        if self.fault_log or faulted:
+        if self.fault_log or faulted or self.exited:
             live = self._live_view()
             figures = self.display.figures(live) if live is not None else {}
             if "coverage" in figures:
