@@ -24,6 +24,7 @@ class Stop:
         self.graceful = False
         self._callbacks: list[Callable[[], None]] = []
         self._handling = False
+        self._signalled = False
 
     @classmethod
     def install(cls) -> Stop:
@@ -36,14 +37,19 @@ class Stop:
     def _handle(self, signum: int, frame: object) -> None:
         self.signum = signum
         # A second signal can land inside this handler (Ctrl-C twice; a group kill of a
-        # process under `timeout`, which forwards it), while ``Event.set`` holds its lock:
+        # process under `timeout`, which forwards it), while a callback holds a lock:
         # taking it again would block the main thread for good. The first one is stopping.
         if self._handling:
             return
         self._handling = True
         try:
-            first = not self.event.is_set()
-            self.event.set()
+            first = not self._signalled
+            self._signalled = True
+            if first:
+                # Event.set takes the event's lock, and the main thread this handler runs
+                # on may hold it at this very moment (inside Event.wait, between two of its
+                # bytecodes): set it from a thread of its own, which waits for the lock.
+                threading.Thread(target=self.event.set, name="stop", daemon=True).start()
             if not self.graceful:
                 if first:
                     raise KeyboardInterrupt
@@ -62,12 +68,12 @@ class Stop:
         """Call ``callback`` when a signal comes, from the signal handler: keep it quick and
         thread-safe (set flags, interrupt a body, hand work to a loop)."""
         self._callbacks.append(callback)
-        if self.event.is_set():
+        if self.is_set():
             callback()
 
     def is_set(self) -> bool:
         """Whether a signal has come."""
-        return self.event.is_set()
+        return self._signalled or self.event.is_set()
 
     def wait(self, timeout: float | None = None) -> bool:
         """Wait up to ``timeout`` seconds (``None``: for ever) for a signal; whether one came."""

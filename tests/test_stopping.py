@@ -143,6 +143,26 @@ print("stopping" if stop.wait(5) else "not told")
 """
 
 
+#: A signal that lands while the main thread holds the stop event's own lock, as it does
+#: for a few bytecodes inside every Event.wait (a world waiting out its run, say).
+HELD_LOCK = """
+import os, signal
+from collective.stopping import Stop
+
+stop = Stop.install()
+stop.graceful = True
+with stop.event._cond:
+    os.kill(os.getpid(), signal.SIGTERM)  # its handler runs here, on this thread
+print("stopping" if stop.wait(5) else "not told")
+"""
+
+
+def test_a_signal_landing_while_the_main_thread_holds_the_stop_event_s_lock_does_not_hang_it():
+    run = subprocess.run([sys.executable, "-c", HELD_LOCK], capture_output=True, text=True, timeout=30,
+                         start_new_session=True)
+    assert run.returncode == 0 and run.stdout.strip() == "stopping", (run.returncode, run.stdout, run.stderr)
+
+
 def test_a_second_signal_inside_the_first_ones_handler_does_not_hang_the_process():
     run = subprocess.run([sys.executable, "-c", SECOND_SIGNAL], capture_output=True, text=True, timeout=60,
                          start_new_session=True)
