@@ -48,7 +48,7 @@ from pathlib import Path
 from typing import Iterable, Sequence
 
 from collective.blackboard import ID_PATTERN
-from collective.transport.config import ConfigError
+from collective.transport.config import ConfigError, check_endpoint
 from collective.transport.keys import TeamKeys
 
 #: Team services that get a certificate besides the robots.
@@ -122,7 +122,10 @@ def _check_endpoints(endpoints: Iterable[str], what: str) -> list[str]:
         if not isinstance(e, str) or not e.startswith("tls/") or len(e) <= 4:
             raise CertError(f"{what} endpoint {e!r} must be a TLS endpoint, e.g. tls/192.168.1.10:{DEFAULT_PORT}: "
                             "these configs refuse every other protocol")
-        out.append(e)
+        try:
+            out.append(check_endpoint(e, what))
+        except ConfigError as err:  # zenoh would take the file and fail on it later, where it runs
+            raise CertError(str(err)) from None
     return out
 
 
@@ -333,6 +336,9 @@ def make_team_certs(team: str, robots: str | Sequence[str], out_dir: str | Path,
         raise CertError(f"unknown services {unknown}; known: {', '.join(SERVICES)}")
     if not isinstance(days, int) or days < 1:
         raise CertError("days must be a whole number of at least 1")
+    if deploy_dir is not None and not Path(deploy_dir).is_absolute():
+        # A service starts in /, and zenoh reads a relative path from where it was started.
+        raise CertError(f"--deploy-dir {deploy_dir!r} must be an absolute path, e.g. /etc/collective/tls")
     if listen is None:
         listen = [f"tls/0.0.0.0:{DEFAULT_PORT}"] if mode == "peer" else []
     # Build every config once before writing anything: bad endpoints fail early.

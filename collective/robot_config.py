@@ -132,6 +132,12 @@ def _from_table(t: dict[str, Any]) -> RobotConfig:
     members = team.get("members")
     if "name" not in team or not isinstance(members, list):
         raise ConfigError("[team] needs name and members = [...]")
+    order = team.get("order", members)
+    if not isinstance(order, list) or sorted(map(str, order)) != sorted(map(str, members)):
+        raise ConfigError(f"[team].order must list the members {members}, each once, in ring order: got {order!r}")
+    for key in ("x", "y"):  # a cell: a body believes its start, and half a cell is no cell
+        if isinstance(start.get(key), float):
+            raise ConfigError(f"[start].{key} must be a whole number of cells, got {start[key]!r}")
     heading = str(start.get("heading", "north")).upper()
     if heading not in Heading.__members__:
         raise ConfigError(f"[start].heading {start.get('heading')!r} is not north, east, south or west")
@@ -148,7 +154,7 @@ def _from_table(t: dict[str, Any]) -> RobotConfig:
                               f"reading (1): got sonar_margin_inches = {spec.sonar_margin_inches:g}, "
                               f"sonar_margin_fraction = {spec.sonar_margin_fraction:g}")
     return RobotConfig(
-        robot=t["robot"], team=team["name"], members=list(team.get("order", members)),
+        robot=t["robot"], team=team["name"], members=list(order),
         start=(int(_number(start, "[start]", "x", 0, -1e9)), int(_number(start, "[start]", "y", 0, -1e9)),
                Heading[heading]),
         zenoh=ZenohSettings.from_dict(t.get("zenoh", {})),

@@ -37,10 +37,18 @@ def endpoint_port(endpoint: str) -> int | None:
     return int(port) if colon and host and port.isascii() and port.isdigit() else -1
 
 
-def _port_ok(endpoint: str, least: int) -> bool:
-    """Whether ``endpoint``'s port (if its protocol has one) is a number ``least`` to 65535."""
+def check_endpoint(endpoint: object, kind: str) -> str:
+    """``endpoint`` if it is ``<protocol>/<address>`` with, for a protocol that has one, a
+    port (1 to 65535 to connect to, 0 to 65535 to listen on: 0 picks a free one); else
+    :class:`ConfigError` (``kind``: listen or connect)."""
+    if not isinstance(endpoint, str) or not ENDPOINT.fullmatch(endpoint):
+        raise ConfigError(f"{kind} endpoint {endpoint!r} is not <protocol>/<address>, e.g. tcp/127.0.0.1:7447")
+    least = 1 if kind == "connect" else 0
     port = endpoint_port(endpoint)
-    return port is None or least <= port <= 65535
+    if port is not None and not least <= port <= 65535:
+        raise ConfigError(f"{kind} endpoint {endpoint!r} needs a port, <protocol>/<host>:<port> with a port "
+                          f"{least} to 65535, e.g. tcp/127.0.0.1:7447")
+    return endpoint
 
 
 @dataclass
@@ -69,11 +77,7 @@ class ZenohSettings:
             if not isinstance(endpoints, list):
                 raise ConfigError(f"zenoh {kind} must be a list of endpoints, got {endpoints!r}")
             for e in endpoints:
-                if not isinstance(e, str) or not ENDPOINT.fullmatch(e):
-                    raise ConfigError(f"{kind} endpoint {e!r} is not <protocol>/<address>, e.g. tcp/127.0.0.1:7447")
-                if not _port_ok(e, least=1 if kind == "connect" else 0):
-                    raise ConfigError(f"{kind} endpoint {e!r} needs a port, <protocol>/<host>:<port> with a port "
-                                      f"{1 if kind == 'connect' else 0} to 65535, e.g. tcp/127.0.0.1:7447")
+                check_endpoint(e, kind)
 
     @classmethod
     def from_dict(cls, table: dict) -> ZenohSettings:

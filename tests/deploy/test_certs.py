@@ -56,6 +56,9 @@ def test_the_acl_lets_each_robot_write_only_its_own_keys():
     ("t", "r1", {"listen": ["tcp/0.0.0.0:7447"]}, "must be a TLS endpoint"),
     ("t", "r1", {"mode": "client"}, "needs somewhere to connect"),
     ("t", "r1", {"days": 0}, "days must be"),
+    ("t", "r1", {"listen": ["tls/127.0.0.1:99999"]}, "needs a port, .* 0 to 65535"),
+    ("t", "r1", {"connect": ["tls/:0"]}, "needs a port, .* 1 to 65535"),
+    ("t", "r1", {"deploy_dir": "etc/tls"}, "must be an absolute path"),
 ])
 def test_bad_input_is_a_clear_error(tmp_path, team, robots, kwargs, says):
     with pytest.raises(CertError, match=says):

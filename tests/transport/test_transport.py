@@ -120,6 +120,8 @@ def test_robot_configs_round_trip_and_errors_name_the_file(tmp_path):
                            ("[body]\ncell_inches = 12\nsonar_margin_inches = 12\n", r"\[body\] sonar margin must be under a cell \(12 in\).*inches = 12, .*fraction = 0.01$"),
                            ("[body]\nsonar_margin_fraction = 1\n", r"\[body\] sonar margin .* under a whole reading \(1\).*inches = 3, .*fraction = 1$"),
                            ("[start]\nheading = \"up\"\n", "not north, east"),
+                           ("order = [\"r2\"]\n", r"\[team\].order must list the members \['r1'\], each once"),
+                           ("[start]\ny = 1.5\n", r"\[start\].y must be a whole number of cells, got 1.5"),
                            ("[ring]\nhop = 1\n", r"unknown \[ring\] settings: hop"),
                            ("[ring]\nidle_hold_max_ms = 250\n",
                             r"\[ring\].idle_hold_max_ms \(250\) must be under hop_timeout_ms \(250\): a token held"),
