@@ -45,7 +45,7 @@ from collective.text import count, failure
 from collective.transport.bridge import INBOX_LIMIT, Inbox
 from collective.transport.codec import encode_entry
 from collective.transport.keys import TeamKeys, kind_of
-from collective.transport.link import Sample, TeamLink
+from collective.transport.link import Sample, TeamLink, TransportError, held_elsewhere
 
 log = logging.getLogger(__name__)
 #: How long a starting robot waits to hear from its teammates before it goes on with
@@ -61,6 +61,9 @@ _WAKE = Sample("", b"", "wake")
 #: robot and in its teammates on the same machine. A body that times its own motions (a
 #: BrainStem's drive pulses) keeps the control thread's priority.
 CONTROL_NICE = BACKGROUND_NICE
+#: How many leases a starting robot waits for a token of its own id to lapse (one a killed
+#: process left) before it takes the token for a second process of that id, and refuses.
+TWIN_PATIENCE = 3
 #: A robot with a simulated body gets ready for its turn over the last 1/READY_SHARE of
 #: the ring's rotation (``live robots // READY_SHARE`` hops ahead; not at all with fewer
 #: live): it takes teammates' entries in on the network loop, and starts no new
@@ -574,7 +577,13 @@ def run_robot(config: RobotConfig, stopping: Any) -> int:
         return await node.run(stop)
 
     reserve_rx_workers(len(config.members) - 1)
-    with open_session(config.zenoh) as session, open_body(config, session, stopping) as body:
-        if stopping.is_set():
-            return 0
-        return asyncio.run(main(body, body_spec(config, body), session))
+    with open_session(config.zenoh) as session:
+        if held_elsewhere(session, TeamKeys(config.team).alive(config.robot), TWIN_PATIENCE * config.zenoh.lease_ms / 1000):
+            # Two processes of one id would take each other's entries for forgeries and
+            # republish above them without end, and drive one body.
+            raise TransportError(f"robot {config.robot!r} of team {config.team!r} is running already (its liveliness "
+                                 f"token is held by another process): stop that one first")
+        with open_body(config, session, stopping) as body:
+            if stopping.is_set():
+                return 0
+            return asyncio.run(main(body, body_spec(config, body), session))

@@ -441,6 +441,25 @@ def test_the_arbiter_and_task_options_reach_every_robot_process(tmp_path):
         assert "arbiter proportional" in (tmp_path / f"{name}.log").read_text()  # what the process ran
 
 
+def test_a_second_process_of_a_running_robot_s_id_refuses_to_start(tmp_path):
+    import zenoh
+
+    from collective.transport.config import ZenohSettings
+
+    endpoint = free_endpoint()
+    # Another process's r1, as the network shows it: its liveliness token is up.
+    with zenoh.open(ZenohSettings(listen=[endpoint]).to_config()) as running:
+        token = running.liveliness().declare_token("collective/sim/r1/alive")
+        config = tmp_path / "r1.toml"
+        config.write_text((ROOT / "deploy" / "robots" / "sim-r1.toml").read_text().replace("tcp/127.0.0.1:7447", endpoint))
+        run = subprocess.run([sys.executable, "-m", "collective", "run", "--config", str(config)], capture_output=True,
+                             text=True, timeout=60, start_new_session=True)
+        token.undeclare()
+    assert run.returncode == 2, run.stderr[-2000:]
+    assert "robot 'r1' of team 'sim' is running already (its liveliness token is held by another process)" \
+        in run.stderr, run.stderr[-2000:]
+
+
 def test_a_robot_started_by_hand_takes_its_body_from_the_world(tmp_path):
     """`collective world --world hall` says 8 ft sonars; the robot TOML says nothing (or 20 ft)."""
     endpoint = free_endpoint()

@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
+import time
 from dataclasses import dataclass
 from typing import Callable, Iterable, Iterator
 
@@ -107,6 +108,19 @@ class Sample:
     #: router stamps what it receives (in Zenoh, before any Python runs), so a busy
     #: process still learns when a message really arrived.
     stamp: float | None = None
+
+
+def held_elsewhere(session: zenoh.Session, token: str, patience: float) -> bool:
+    """Whether another session holds the liveliness ``token`` (asked before this process
+    declares it), still after ``patience`` seconds: a killed process's token lapses with
+    its lease, so a quick restart must not take it for a twin."""
+    deadline = time.monotonic() + patience
+    while True:
+        if not any(reply.ok is not None for reply in session.liveliness().get(token, timeout=1.0)):
+            return False
+        if time.monotonic() >= deadline:
+            return True
+        time.sleep(0.25)
 
 
 class TeamLink:
