@@ -275,8 +275,10 @@ def zenoh_config(identity: IdentityFiles | dict[str, Path], team: str, robots: S
         raise CertError(f"zenoh mode {mode!r} is not peer, client or router")
     if mode == "client" and not connect:
         raise CertError("a client needs somewhere to connect (e.g. --connect tls/<router>:7447)")
-    if lease_ms <= 0 or keep_alive < 1:
-        raise CertError("lease must be positive and keep_alive at least 1")
+    if lease_ms <= 0:
+        raise CertError(f"--lease-ms must be above 0, got {lease_ms}")
+    if keep_alive < 1:
+        raise CertError(f"keep_alive must be at least 1, got {keep_alive}")
     files = identity if isinstance(identity, dict) else {"ca": identity.ca, "cert": identity.cert, "key": identity.key}
     ca, cert, key = (str(files[k]) for k in ("ca", "cert", "key"))
     config = {

@@ -79,7 +79,8 @@ class Intake:
             self.reject(str(err))
             return None
         if self.members is not None and robot not in self.members:
-            self.reject(f"{key}: {robot!r} is not a member of team {self.keys.team!r}")
+            self.reject(f"{key}: {robot!r} is not a member of team {self.keys.team!r} {list(self.members)} (do all "
+                        f"the robots' TOMLs list the same members?)")
             return None
         if what == "alive":
             return HeardAlive(robot, kind != "gone")

@@ -104,6 +104,8 @@ def test_flags_that_cannot_work_together_or_a_picture_not_named_png_are_refused_
         (("sim", "--seed", "-1"), "argument --seed: must be at least 0, got -1"),  # the sign would be ignored
         (("sim", "--targets", "-1"), "argument --targets: must be at least 0, got -1"),
         (("run", "--config", "x.toml", "--bogus"), "unrecognized arguments: --bogus"),  # its task is in the TOML
+        # 192.0.2.0/24 is for documentation: no machine has it, and a bind fails at once
+        (("sim", "--listen", "tcp/192.0.2.1:7447"), "that address is not one of this machine's"),
         (("sim", "--transport", "local", "--kill", "r2@5"), "only the Zenoh transport has: give --transport zenoh"),
         (("sim", "--body", "brainstem", "--kill", "r2@5"), "--body brainstem runs on the local transport for now"),
     ]

@@ -138,6 +138,15 @@ def test_entries_no_path_of_the_task_covers_are_said_with_a_hint_once():
     assert "a teammate running another task?" in said[0] and "another task" not in said[1], said
 
 
+def test_a_robot_outside_the_members_a_robot_was_given_is_refused_with_a_hint():
+    m = _member("r1", ["r1", "r2"])
+    said = [o.message for o in m.fetched([("collective/t/r3/bb/pose", encode({"v": [1, 1, 0], "o": "r3", "s": 1,
+                                                                                "t": 1.0}))], 1000.0)
+            if isinstance(o, Say)]
+    assert m.intake.rejected == 1 and len(said) == 1, said
+    assert "'r3' is not a member of team 't' ['r1', 'r2'] (do all the robots' TOMLs list the same members?)" in said[0]
+
+
 def test_fetched_replies_are_checked_like_samples():
     m = _member("r1", ["r1", "r2"])
     bad = [("collective/t/r2/bb/pose", msgpack.packb({"v": "nowhere", "o": "r2", "s": 3, "t": 1.0})),

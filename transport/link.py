@@ -8,8 +8,11 @@ rejection can be counted and reported. Sends are plain puts.
 from __future__ import annotations
 
 import contextlib
+import errno
 import logging
 import os
+import re
+import socket
 import time
 from dataclasses import dataclass
 from typing import Callable, Iterable, Iterator
@@ -73,8 +76,23 @@ def start_error(err: zenoh.ZError) -> TransportError:
     """Zenoh's failure to open a session, said in one line a person can act on."""
     said = zenoh_message(str(err))
     if "create a new" in said and "listener" in said:
-        said += " (is that port taken, by another sim, world or router? --listen picks another)"
+        bound = re.search(r"bound to [a-z]+/(\[[^\]]+\]|[^\s:/]+):(\d+)", said)
+        if bound is not None and _not_ours(bound.group(1).strip("[]"), int(bound.group(2))):
+            said += " (that address is not one of this machine's: 0.0.0.0 listens on all of them)"
+        else:
+            said += " (is that port taken, by another sim, world or router? --listen picks another)"
     return TransportError(f"zenoh could not start (check --listen/--connect and the config): {said}")
+
+
+def _not_ours(host: str, port: int) -> bool:
+    """Whether ``host`` is an address this machine cannot listen on (zenoh's message does
+    not say why a listener failed: binding a socket there does)."""
+    try:
+        with socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_STREAM) as probe:
+            probe.bind((host, port))
+    except OSError as err:
+        return err.errno == errno.EADDRNOTAVAIL
+    return False
 
 
 def sample_kind(sample: zenoh.Sample, liveliness: bool = False) -> str:

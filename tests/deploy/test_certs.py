@@ -59,6 +59,7 @@ def test_the_acl_lets_each_robot_write_only_its_own_keys():
     ("t", "r1", {"listen": ["tls/127.0.0.1:99999"]}, "needs a port, .* 0 to 65535"),
     ("t", "r1", {"connect": ["tls/:0"]}, "needs a port, .* 1 to 65535"),
     ("t", "r1", {"deploy_dir": "etc/tls"}, "must be an absolute path"),
+    ("t", "r1", {"lease_ms": 0}, "--lease-ms must be above 0, got 0"),
 ])
 def test_bad_input_is_a_clear_error(tmp_path, team, robots, kwargs, says):
     with pytest.raises(CertError, match=says):
