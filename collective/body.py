@@ -23,6 +23,11 @@ class BodyError(RuntimeError):
     the robot's control loop has one thing to count, log and recover from."""
 
 
+class BodyInterrupted(BodyError):
+    """A body call cut short by the body's ``interrupt()``: the robot is stopping, and this
+    is no failure to count."""
+
+
 @dataclass(frozen=True, slots=True)
 class BodySpec:
     """What a body is, as behaviors need to know it: cell size, sonar reach and margin,

@@ -34,7 +34,7 @@ from dataclasses import dataclass
 from typing import Any, Callable
 
 from collective.blackboard import Entry
-from collective.body import FAULT_AFTER, Body, BodyError, BodySpec, MoveResult
+from collective.body import FAULT_AFTER, Body, BodyError, BodyInterrupted, BodySpec, MoveResult
 from collective.heading import Heading
 from collective.member import Ask, Intake, Member, Output, Put, Say, ring_first
 from collective.priority import BACKGROUND_NICE, lower_priority
@@ -396,8 +396,8 @@ class RobotNode:
                     loop.call_soon_threadsafe(self._rejoin, link)
                 failures = 0
             except Exception as err:  # a body failure, or a bug in the task: never a silent end
-                if self._stop.is_set():
-                    return  # interrupted on the way out: not a fault
+                if self._stop.is_set() or isinstance(err, BodyInterrupted):
+                    return  # interrupted on the way out (the signal stops the body first): not a fault
                 kind = "body" if isinstance(err, BodyError) else "task"
                 if kind == "task" and failures == 0:  # the traceback once, not every retry
                     log.exception("%s: the task's cycle failed", self.config.robot)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collective.body import BodyError
+from collective.body import BodyError, BodyInterrupted
 
 
 class BrainStemError(BodyError):
@@ -45,5 +45,5 @@ class MotionError(BrainStemError):
     """A motion made no progress the sensors could see, within its bounded number of pulses."""
 
 
-class BodyStopped(BrainStemError):
+class BodyStopped(BrainStemError, BodyInterrupted):
     """The body was interrupted (the robot is stopping): nothing more is sent or waited for."""

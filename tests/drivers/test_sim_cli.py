@@ -142,3 +142,35 @@ def test_the_same_seed_maps_the_same_office_move_for_move() -> None:
     # On virtual time the wall clock plays no part: scheduling, load and thread timing
     # change how long a run takes, never what the robots sense or where they end up.
     assert _office_run(7) == _office_run(7)
+
+
+def test_a_brainstem_robot_stopped_by_a_signal_counts_no_body_failure(tmp_path: Path) -> None:
+    """The signal interrupts the body first (a motion is cut short), then the robot stops:
+    the cut-short call is no failure of the body's."""
+    import os
+    import time
+
+    from collective.sim.zenoh_team import free_endpoint
+
+    toml = (ROOT / "deploy" / "robots" / "r1.toml").read_text().replace('members = ["r1", "r2"]', 'members = ["r1"]')
+    config = tmp_path / "r1.toml"
+    config.write_text(toml + f'\n[zenoh]\nlisten = ["{free_endpoint()}"]\nmulticast_scouting = false\n')
+    log = tmp_path / "r1.log"
+    with open(log, "w") as out:
+        proc = subprocess.Popen([sys.executable, "-m", "collective", "-v", "run", "--config", str(config), "--port",
+                                 "brainstem://tabletop?robot=1&scale=10"], stdout=out, stderr=subprocess.STDOUT,
+                                start_new_session=True)
+    try:
+        for _ in range(300):  # bounded: 30 s for it to start and drive
+            if "r1: task mapping" in log.read_text():
+                break
+            time.sleep(0.1)
+        time.sleep(1.5)  # cycles under way: most of a cycle is a body call
+        os.killpg(proc.pid, signal.SIGINT)
+        assert proc.wait(timeout=30) == 0
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    text = log.read_text()
+    assert "r1: task mapping" in text and "r1: stopped" in text and "body failure" not in text, text[-3000:]
