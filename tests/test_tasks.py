@@ -627,13 +627,14 @@ def test_a_robot_that_has_begun_no_cycle_for_long_is_taken_out_and_the_team_ends
     monkeypatch.setattr(zt, "START_WARN", 1.0)
     monkeypatch.setattr(zt, "STALL_OUT", 3.0)
     # r1 gives up waiting after 50 cycles; r2 never finishes its second: without the world
-    # taking it out, the run would wait for it until RUN_TIMEOUT.
+    # taking it out, the run would wait for it until RUN_TIMEOUT (r1, done, asks again).
     team = ZenohTeam(SimOptions(load_world("office"), 2, 1, "none", max_steps=10 ** 6, task="hang_task:TASK",
                                 task_options={"patience": 50}), free_endpoint())
     t0 = time.monotonic()
     done = team.run()
     report = team.report(done, time.monotonic() - t0)
-    assert done == "gave-up" and report["survivors"] == ["r1"], report
+    # r1 gives up, or, once alone, meets at its own cell: either way the team ends
+    assert done in ("gave-up", "met") and report["survivors"] == ["r1"], report
     assert report["exited"]["r2"].startswith("stalled: began no cycle for ") and "killed" in report["exited"]["r2"]
     assert report["robot_steps"][1] <= 2 and report["faults"] == [], report
 
