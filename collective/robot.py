@@ -373,6 +373,8 @@ class RobotNode:
                     self._unready.wait(READY_WAIT)  # the turn needs the interpreter (READY_SHARE)
                     if self._stop.is_set():
                         return
+                if self.faulted:
+                    self._where_the_body_is()
                 begin = getattr(self.body, "begin_cycle", None)
                 if begin is not None:
                     begin()  # this cycle's readings, fetched before taking the lock
@@ -414,6 +416,22 @@ class RobotNode:
                 continue
             if holding:  # something new to publish: the token may be passed on now
                 self._inbox.push(_WAKE)
+
+    def _where_the_body_is(self) -> None:
+        """After a fault, before the first cycle that may work again: a simulated body says
+        where its world has it, and a world started again has put it back at its start.
+        The board takes the body's pose (its map is the team's, in the same frame), so
+        the robot does not map from where it no longer is. A body that cannot say raises
+        as any failing body call does; one without a pose (a BrainStem's) is trusted."""
+        true_pose = getattr(self.body, "pose", None)
+        if not callable(true_pose):
+            return
+        x, y, heading = true_pose()
+        with self.lock:
+            if (x, y, heading) != tuple(self.board.pose):
+                log.warning("%s: the world has the body at %s, the board at %s (a world started again?): taking "
+                            "the body's", self.config.robot, (x, y, heading.name.lower()), tuple(self.board.pose))
+                self.board.set_pose(x, y, heading, "runtime")
 
     def _fault(self, link: TeamLink, kind: str, why: str) -> None:
         """The body is gone (or the task keeps failing): say so on the board and the log,

@@ -460,6 +460,50 @@ def test_a_second_process_of_a_running_robot_s_id_refuses_to_start(tmp_path):
         in run.stderr, run.stderr[-2000:]
 
 
+def test_a_robot_whose_world_is_started_again_takes_its_body_s_pose_from_the_new_one(tmp_path):
+    endpoint = free_endpoint()
+
+    def world() -> subprocess.Popen:
+        return subprocess.Popen([sys.executable, "-m", "collective", "world", "--world", "rooms:128:7:1", "--robots",
+                                 "1", "--noise", "none", "--listen", endpoint], stdout=subprocess.DEVNULL,
+                                stderr=subprocess.DEVNULL, start_new_session=True)
+
+    def said(text: str, seconds: float) -> str:
+        for _ in range(int(seconds * 10)):  # bounded
+            log = (tmp_path / "r1.log").read_text()
+            if text in log:
+                return log
+            time.sleep(0.1)
+        return (tmp_path / "r1.log").read_text()
+
+    procs = [world()]
+    try:
+        toml = (ROOT / "deploy" / "robots" / "sim-r1.toml").read_text()
+        config = tmp_path / "r1.toml"
+        config.write_text(toml.replace('members = ["r1", "r2"]', 'members = ["r1"]').replace("tcp/127.0.0.1:7447", endpoint))
+        with open(tmp_path / "r1.log", "w") as log:
+            procs.append(subprocess.Popen([sys.executable, "-m", "collective", "run", "--config", str(config)],
+                                          stdout=log, stderr=subprocess.STDOUT, start_new_session=True))
+        assert "r1: task mapping" in said("r1: task mapping", 30)
+        time.sleep(0.5)  # it has driven off its start cell, and is far from done (some 5,000 steps)
+        os.killpg(procs[0].pid, signal.SIGKILL)
+        procs[0].wait()
+        assert "leaving the ring" in said("leaving the ring", 30)
+        procs[0] = world()  # the same world again: every body back at its start
+        text = said("the world has the body at", 60)
+        assert "the world has the body at" in text and "(a world started again?): taking the body's" in text, text
+        assert "rejoining the ring" in said("rejoining the ring", 30)
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                os.killpg(p.pid, signal.SIGTERM)
+                try:
+                    p.wait(timeout=10)
+                except subprocess.TimeoutExpired:
+                    os.killpg(p.pid, signal.SIGKILL)
+                    p.wait()
+
+
 def test_a_robot_started_by_hand_takes_its_body_from_the_world(tmp_path):
     """`collective world --world hall` says 8 ft sonars; the robot TOML says nothing (or 20 ft)."""
     endpoint = free_endpoint()
