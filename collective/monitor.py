@@ -21,7 +21,6 @@ from typing import Any, TextIO
 from collective.observer import TeamObserver
 from collective.render import save_png, terminal_size, to_text
 from collective.stopping import Stop
-from collective.task import UNDECLARED
 from collective.text import count
 from collective.transport.config import ZenohSettings
 
@@ -189,8 +188,9 @@ def _rejected_hint(observer: TeamObserver) -> str:
     if not reasons:
         return ""
     latest = reasons[-1]
-    schema = UNDECLARED in latest or latest == observer.schema_refused
-    hint = f"; a team running another task than {observer.task.name}? give --task" if schema else ""
+    # Every refusal of the schema, an undeclared path's too, comes through the observer's board.
+    hint = f"; a team running another task than {observer.task.name}? give --task" \
+        if latest == observer.schema_refused else ""
     return f" (the latest: {latest}{hint})"
 
 
