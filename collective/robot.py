@@ -318,9 +318,9 @@ class RobotNode:
     def _where_am_i(self, own: list[Entry]) -> tuple[int, int, Heading]:
         """Where to start: a simulated body knows its true pose; a real robot restarting
         trusts its last published pose, and starting afresh, its config."""
-        true_pose = getattr(self.body, "pose", None)
-        if callable(true_pose):
-            return true_pose()
+        true_pose = self._true_pose()
+        if true_pose is not None:
+            return true_pose
         last = max((e for e in own if e.path == "pose" and not e.deleted), key=lambda e: e.seq, default=None)
         if last is not None and isinstance(last.value, list) and len(last.value) == 3:
             x, y, h = last.value
@@ -423,15 +423,21 @@ class RobotNode:
         The board takes the body's pose (its map is the team's, in the same frame), so
         the robot does not map from where it no longer is. A body that cannot say raises
         as any failing body call does; one without a pose (a BrainStem's) is trusted."""
-        true_pose = getattr(self.body, "pose", None)
-        if not callable(true_pose):
+        true_pose = self._true_pose()
+        if true_pose is None:
             return
-        x, y, heading = true_pose()
+        x, y, heading = true_pose
         with self.lock:
-            if (x, y, heading) != tuple(self.board.pose):
+            if true_pose != self.board.pose:
                 log.warning("%s: the world has the body at %s, the board at %s (a world started again?): taking "
-                            "the body's", self.config.robot, (x, y, heading.name.lower()), tuple(self.board.pose))
+                            "the body's", self.config.robot, (x, y, heading.name.lower()), self.board.pose)
                 self.board.set_pose(x, y, heading, "runtime")
+
+    def _true_pose(self) -> tuple[int, int, Heading] | None:
+        """Where the body is, for a simulated one (its world knows); ``None`` for a body that
+        cannot say (a BrainStem's)."""
+        pose = getattr(self.body, "pose", None)
+        return pose() if callable(pose) else None
 
     def _fault(self, link: TeamLink, kind: str, why: str) -> None:
         """The body is gone (or the task keeps failing): say so on the board and the log,
