@@ -242,12 +242,13 @@ class LocalTeam:
         robot processes)."""
         if robot.failures == 0:
             log.error("%s: the task's cycle failed", robot.name, exc_info=err)
+        why = failure(err)
         robot.failures += 1
-        robot.failed_cycles, robot.last_failure = robot.failed_cycles + 1, failure(err)
-        log.warning("%s: task failure %d in a row: %s", robot.name, robot.failures, failure(err))
+        robot.failed_cycles, robot.last_failure = robot.failed_cycles + 1, why
+        log.warning("%s: task failure %d in a row: %s", robot.name, robot.failures, why)
         if robot.failures < FAULT_AFTER:
             return
-        robot.fault = failure(err)
+        robot.fault = why
         log.warning("%s: task faulted, leaving the team: %s", robot.name, robot.fault)
         robot.board.blackboard.put("fault", robot.fault, "runtime")
         try:
