@@ -649,7 +649,11 @@ class ZenohTeam:
 
     def team_steps(self) -> int:
         """The team's makespan so far: the cycles of the robot that has made the most."""
-        return max((self._ended_at or self.world.cycles).values(), default=0)
+        return max(self._counted().values(), default=0)
+
+    def _counted(self) -> dict[str, int]:
+        """Each robot's cycles as the run ended (see _ended_at), or so far while it runs."""
+        return self._ended_at or self.world.cycles
 
     def progress_line(self) -> str:
         """The task's progress line for the team as the world sees it now."""
@@ -693,7 +697,7 @@ class ZenohTeam:
     def _whole_cycles(self, robot: str) -> int:
         """The cycles ``robot`` did: for one killed or stopped, those it had begun when the
         fault came (at its step N, N - 1), not the sensing the world answered after."""
-        cycles = (self._ended_at or self.world.cycles)[robot]
+        cycles = self._counted()[robot]
         return min(cycles, self._cycles_at_fault.get(robot, cycles)) if robot in self.dead | self.stopped else cycles
 
     def _why_not(self, fault: Fault) -> str:
