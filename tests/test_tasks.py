@@ -242,6 +242,23 @@ def test_a_task_from_outside_the_package_runs_locally_by_module_and_attr(example
     assert all(abs(r.board.cell[0] - mx) + abs(r.board.cell[1] - my) <= 2 for r in team.robots)
 
 
+def test_a_rendezvous_robot_is_not_met_while_a_teammate_it_hears_alive_has_not_reached_its_board(example_on_path):
+    # Over Zenoh a teammate's first entries can come after its liveliness (or never, if it
+    # hangs first): the robot alone at its own cell had called the rendezvous met.
+    import rendezvous_task as rt
+    from collective.heading import Heading
+    from collective.task import RobotSetup
+
+    board = rt.RendezvousBoard(RobotSetup("r1", ["r1", "r2"], (3, 3, Heading.NORTH), options={"patience": 10}))
+    bb = board.blackboard
+    bb.put("meet", [3, 3], "agree")
+    bb.put("arrived", True, "wait")
+    bb.put("winner", "wait", "arbiter")
+    for alive, met in ((["r1", "r2"], None), (["r1"], "met")):
+        bb.update("team/alive", alive, "membership")
+        assert rt.TASK.done(board) == met, alive
+
+
 def test_rendezvous_over_zenoh_survivors_meet_after_a_robot_is_killed(example_on_path):
     team = ZenohTeam(SimOptions(load_world("hall"), 3, 1, "none", max_steps=800, task="rendezvous_task:TASK"),
                      free_endpoint(), [Fault("kill", "r1", 5, "holds=r3")])  # r3 on its way

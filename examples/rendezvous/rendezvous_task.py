@@ -50,6 +50,13 @@ class RendezvousBoard(TaskBoard):
         """This robot and the teammates it sees alive, by name."""
         return sorted({self.robot, *self.teammates()})
 
+    def alive_mates(self) -> set[str]:
+        """The teammates this robot's process hears alive, whether or not their board has
+        reached it yet (``team/alive``; absent, everyone): a live one not heard from yet
+        has not said it arrived."""
+        alive = self.blackboard.read("team/alive")
+        return set(self.members if alive is None else alive) - {self.robot}
+
     def meeting_cell(self) -> Cell:
         anchor = self.live()[0]
         x, y, _ = self.pose if anchor == self.robot else self.teammates()[anchor]
@@ -197,11 +204,12 @@ class Rendezvous(BaseTask):
 
     @staticmethod
     def _all_arrived(board: RendezvousBoard) -> bool:
-        """Everyone alive, this robot included, agrees on the cell and is there."""
+        """Everyone alive, this robot included, agrees on the cell and is there (one whose
+        pose this robot has not heard yet is not there)."""
         meet = list(board.meeting_cell())
         bb = board.blackboard
         return bb.read("meet") == meet and board.distance() <= board.reach() and \
-            all(bb.read("meet", owner=r) == meet and bb.read("arrived", owner=r) for r in board.teammates())
+            all(bb.read("meet", owner=r) == meet and bb.read("arrived", owner=r) for r in board.alive_mates())
 
     def figures(self, view: TeamView) -> dict[str, object]:
         meets = {tuple(view.value(r, "meet") or ()) for r in view.members if view.value(r, "done")}
