@@ -342,6 +342,44 @@ def test_in_a_team_of_sixteen_every_fourth_robot_and_those_in_corridors_start_on
     assert all(r.board.blackboard.read("mode") == "perimeter" for r in team.robots)
 
 
+def test_a_robot_that_began_its_pass_in_a_corridor_ends_it_in_a_room(monkeypatch):
+    """A door, or two robots side by side by the outer wall, reads as a corridor; in a
+    room the robot it sent along the walls heads for the unknown instead, once its
+    sonars have put it in a room for ROOM_CYCLES cycles running. Every fourth robot
+    keeps its pass."""
+    fourth = {"r1", "r5", "r9", "r13"}
+
+    def modes_after(steps: int) -> dict[str, list[str]]:
+        team = LocalTeam.build(SimOptions(bench_world("rooms:64:7:3"), 16, 1, "none", max_steps=100))
+        seen: dict[str, list[str]] = {r.name: [] for r in team.robots}
+        for _ in range(steps):
+            team.step()
+            for r in team.robots:
+                seen[r.name].append(r.board.blackboard.read("mode"))
+        return seen
+
+    ended, cycles = modes_after(20), recognition.ROOM_CYCLES
+    monkeypatch.setattr(recognition, "ROOM_CYCLES", 10 ** 6)
+    kept = modes_after(20)
+    left = {r for r, modes in ended.items() if modes[0] == "perimeter" and "explore" in modes and r not in fourth
+            and kept[r] == ["perimeter"] * 20}
+    assert left, ended  # without the end, these robots were still following walls
+    assert all(ended[r].index("explore") >= cycles - 1 for r in left)
+    assert all(ended[r][:8] == kept[r][:8] == ["perimeter"] * 8 for r in fourth)
+
+
+@pytest.mark.parametrize("readings, room", [
+    ({"left": 40, "right": 56, "front": 40, "back": 56}, True),     # 6 cells across both ways
+    ({"left": 40, "right": 40, "front": 40, "back": 56}, False),    # 5 across one way
+    ({"left": 40, "right": 56, "front": None, "back": 56}, False),  # no wall in range ahead
+])
+def test_a_room_has_walls_at_least_six_cells_apart_both_ways(readings, room):
+    board = MappingBoard(MappingConfig("r1", ["r1"], (0, 0, Heading.NORTH), bound=100))
+    for side, inches in readings.items():
+        board.blackboard.put(f"sonar/{side}", inches, "sensing")
+    assert recognition.in_room(board) is room
+
+
 @pytest.mark.parametrize("readings, corridor", [
     ({"left": 24, "right": 24, "front": None, "back": 56}, True),   # 3 cells across, open ahead
     ({"left": 24, "right": 24, "front": 40, "back": 24}, True),     # 3 across, 4 along

@@ -80,6 +80,19 @@ PERIMETER_EVERY = 4
 #: most of it on ``room-32-32-4.map``, whose three-cell rooms and doors read as corridors.
 CORRIDOR_WIDTH = 3
 CORRIDOR_LENGTH = 4
+#: A robot whose pass began only because it started in a corridor (a robot of a big
+#: team with no place on the perimeter) ends it in a room: once its sonars have heard
+#: walls at least ROOM_WIDTH cells apart both ways for ROOM_CYCLES cycles running. A
+#: door, or a pair of robots side by side by the outer wall, reads as a corridor too,
+#: and the wall-follower it made would keep to the edge of the map while its middle
+#: waits; a maze's bends and crossings read as rooms for a few cycles only. With
+#: ``collective bench team --noise none`` on the set of docs/scaling.md (seeds 1-10),
+#: sixteen robots took 1.238 of one robot's steps x N against 1.255 without the end
+#: (the three rooms maps 1,005, 1,027 and 1,004 steps, against 1,059, 1,016 and 1,072),
+#: and ``maze:64:3:1`` the same steps (1,302; seeds 11-40, 4,203). Fewer cycles running
+#: cost the maze: 1,467 with 6, 1,430 with 4.
+ROOM_WIDTH = 6
+ROOM_CYCLES = 8
 OTHER = {"left": "right", "right": "left"}
 
 
@@ -147,16 +160,21 @@ class ObjectRecognition:
         #: A frontier cell far from the robot, found by the last whole-map look.
         self._far_frontier: Cell | None = None
         self.planner: Planner | None = None
+        #: This pass began only because the robot started in a corridor (ROOM_CYCLES),
+        #: and the cycles running its sonars have put it in a room since.
+        self._corridor_pass = False
+        self._in_room = 0
 
     # -- the behavior protocol ------------------------------------------------------------
     def attention(self, board: MappingBoard) -> float:
         self.cycles += 1
         if not self.mode:
-            if perimeter_place(board.config.team, board.robot) is None and not in_corridor(board):
+            unplaced = perimeter_place(board.config.team, board.robot) is None
+            if unplaced and not in_corridor(board):
                 board.blackboard.put("status", "mapping", self.name)
                 self._set_mode(board, "explore")
             else:
-                self._begin_perimeter(board, first=True)
+                self._begin_perimeter(board, first=True, corridor=unplaced)
         if board.cell != self._last_cell:
             self._last_cell, self.turns_in_place, self._through = board.cell, 0, False
             self._moves += 1
@@ -184,7 +202,8 @@ class ObjectRecognition:
             self.mode = mode
             board.blackboard.put("mode", mode, self.name)
 
-    def _begin_perimeter(self, board: MappingBoard, hand: str | None = None, first: bool = False) -> None:
+    def _begin_perimeter(self, board: MappingBoard, hand: str | None = None, first: bool = False,
+                         corridor: bool = False) -> None:
         right, left = board.side_state("right"), board.side_state("left")
         if hand is not None:
             self.hand = hand
@@ -198,12 +217,18 @@ class ObjectRecognition:
             self.hand = ("left", "right")[(perimeter_place(board.config.team, board.robot) or 0) % 2]
         self.start = board.cell
         self._pass_states = {}
+        self._corridor_pass, self._in_room = corridor, 0
         board.blackboard.put("hand", self.hand, self.name)
         self._set_mode(board, "perimeter")
         if first:
             board.blackboard.put("status", "mapping", self.name)
 
     def _decide(self, board: MappingBoard) -> str:
+        if self.mode == "perimeter" and self._corridor_pass:
+            self._in_room = self._in_room + 1 if in_room(board) else 0
+            if self._in_room >= ROOM_CYCLES:
+                self._corridor_pass = False
+                self._set_mode(board, "explore")
         if self.mode == "perimeter":
             action = self._follow_wall(board)
             if action is not None:
@@ -504,6 +529,13 @@ def in_corridor(board: MappingBoard) -> bool:
     sideways, lengthways = _span(board, "left", "right"), _span(board, "front", "back")
     return any(width is not None and width <= CORRIDOR_WIDTH and (length is None or length >= CORRIDOR_LENGTH)
                for width, length in ((sideways, lengthways), (lengthways, sideways)))
+
+
+def in_room(board: MappingBoard) -> bool:
+    """Whether this cycle's sonars hear walls at least :data:`ROOM_WIDTH` cells apart
+    (the robot's own included) both ways."""
+    return all(width is not None and width >= ROOM_WIDTH
+               for width in (_span(board, "left", "right"), _span(board, "front", "back")))
 
 
 def _working_teammate_beside(board: MappingBoard) -> bool:
