@@ -730,15 +730,24 @@ def test_a_robot_stopped_for_longer_than_the_stall_limit_and_restarted_is_not_ta
     task_module("slow_task", SLOW_TASK)
     monkeypatch.setattr(zt, "START_WARN", 1.0)
     monkeypatch.setattr(zt, "STALL_OUT", 2.0)
-    # r2 is stopped at its step 3 and restarted at r1's step 60 (3 s of 50 ms cycles later,
-    # r1 and r3 turning the ring meanwhile): its last cycle before the stop is no measure
-    # of the new process.
+    # r2 is stopped at its step 3, and restarted once it has been stopped for longer than
+    # the stall limit (r1 and r3 turning the ring meanwhile): its last cycle before the
+    # stop is no measure of the new process.
     names = ["r1", "r2", "r3"]
     team = ZenohTeam(SimOptions(load_world("office"), 3, 1, "none", max_steps=10 ** 6, task="slow_task:TASK"),
-                     free_endpoint(), [Fault.parse("stop", "r2@3", names), Fault.parse("restart", "r2@60:holds=r1", names)])
-    t0 = time.monotonic()
-    done = team.run()
-    report = team.report(done, time.monotonic() - t0)
+                     free_endpoint(), [Fault.parse("stop", "r2@3", names)])
+    ended: list[str] = []
+    runner = threading.Thread(target=lambda: ended.append(team.run()))
+    runner.start()
+    deadline = time.monotonic() + 120
+    while "r2" not in team.stopped and runner.is_alive() and time.monotonic() < deadline:  # bounded
+        time.sleep(0.05)
+    assert "r2" in team.stopped, team.fault_log
+    time.sleep(zt.STALL_OUT + 1.0)
+    team.inject_now("restart", "r2")
+    runner.join(timeout=300)
+    assert not runner.is_alive() and ended, "the mission did not end"
+    report = team.report(ended[0], 0.0)
     assert sorted(f["fault"] for f in report["faults"]) == ["restart", "stop"], report
     assert "exited" not in report and report["survivors"] == names and report["robot_steps"][1] > 3, report
 
