@@ -248,6 +248,7 @@ def test_a_motion_answered_too_late_is_made_once_and_settled_before_the_next_rea
     from collective.mapping.actuation import ActuatorManagement
     from collective.mapping.board import MappingBoard, MappingConfig
     from collective.mapping.sensing import SensorManagement
+    from collective.body import BodyInterrupted
     from collective.transport.bodies import MOTION_TRIES, BodyRefused, BodyServer, BodyTimeout, RemoteBody
     from collective.transport.config import ZenohSettings
     from collective.transport.keys import TeamKeys
@@ -317,6 +318,9 @@ def test_a_motion_answered_too_late_is_made_once_and_settled_before_the_next_rea
         with pytest.raises(BodyRefused):
             body.forward("sideways")  # answered, with a refusal: not made, so nothing to settle
         assert body.settle() is None and physics.headings[0] is Heading.SOUTH
+        body.interrupt()  # the robot is stopping: what is cut short is no body failure to count
+        with pytest.raises(BodyInterrupted, match="the robot is stopping"):
+            body.turn(1)
         server.close()
 
 

@@ -16,7 +16,7 @@ from typing import Any, Callable
 
 import zenoh
 
-from collective.body import BodyError, BodySpec, MoveResult
+from collective.body import BodyError, BodyInterrupted, BodySpec, MoveResult
 from collective.heading import SIDES, Heading
 from collective.text import failure
 from collective.transport.codec import ENCODING, CodecError, decode, encode
@@ -109,7 +109,7 @@ class RemoteBody:
 
     def _ask(self, op: str, **args: Any) -> Any:
         if self._interrupted:
-            raise BodyTimeout(f"{op}: the robot is stopping")
+            raise BodyInterrupted(f"{op}: the robot is stopping")
         for reply in self.session.get(self.keys.body(self.robot, op), payload=encode(args),
                                       encoding=ENCODING, timeout=self.timeout):
             if reply.ok is not None:
