@@ -373,7 +373,7 @@ class RobotNode:
                     self._unready.wait(READY_WAIT)  # the turn needs the interpreter (READY_SHARE)
                     if self._stop.is_set():
                         return
-                if self.faulted:
+                if failures or self.faulted:
                     self._where_the_body_is()
                 begin = getattr(self.body, "begin_cycle", None)
                 if begin is not None:
@@ -418,11 +418,12 @@ class RobotNode:
                 self._inbox.push(_WAKE)
 
     def _where_the_body_is(self) -> None:
-        """After a fault, before the first cycle that may work again: a simulated body says
-        where its world has it, and a world started again has put it back at its start.
-        The board takes the body's pose (its map is the team's, in the same frame), so
-        the robot does not map from where it no longer is. A body that cannot say raises
-        as any failing body call does; one without a pose (a BrainStem's) is trusted."""
+        """After a failed cycle, before the next: a simulated body says where its world has
+        it, and a world started again has put it back at its start. The board takes the
+        body's pose (its map is the team's, in the same frame), so the robot does not map
+        from where it no longer is, and a motion left unanswered is settled by it. A body
+        that cannot say raises as any failing body call does; one without a pose (a
+        BrainStem's) is trusted."""
         true_pose = self._true_pose()
         if true_pose is None:
             return

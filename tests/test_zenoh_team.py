@@ -258,7 +258,7 @@ def test_a_motion_answered_too_late_is_made_once_and_settled_before_the_next_rea
     service = WorldService(world, world.starts[:1], ["r1"], NOISE["none"], 1)
     physics = service.physics
     timeout = 0.2
-    slow_until = {"forward": 0.0, "compass": 0.0}  # replies wait until then (the request is served at once)
+    slow_until = {"forward": 0.0, "compass": 0.0, "turn": 0.0}  # replies wait until then (served at once)
 
     def handle(robot: str, op: str, args: dict) -> object:
         result = service.handle(robot, op, args)
@@ -318,6 +318,15 @@ def test_a_motion_answered_too_late_is_made_once_and_settled_before_the_next_rea
         with pytest.raises(BodyRefused):
             body.forward("sideways")  # answered, with a refusal: not made, so nothing to settle
         assert body.settle() is None and physics.headings[0] is Heading.SOUTH
+        # The world's word on the pose settles a turn unanswered until then: a robot takes
+        # that pose (after a failed cycle), and the turn is not asked for again, so a world
+        # started since does not make it from there.
+        slow_until["turn"] = time.monotonic() + MOTION_TRIES * timeout + 0.5
+        with pytest.raises(BodyTimeout):
+            body.turn(1)
+        time.sleep(max(0.0, slow_until["turn"] - time.monotonic()) + 0.1)
+        assert body.pose()[2] is Heading.WEST is physics.headings[0]
+        assert body.settle() is None and physics.headings[0] is Heading.WEST
         body.interrupt()  # the robot is stopping: what is cut short is no body failure to count
         with pytest.raises(BodyInterrupted, match="the robot is stopping"):
             body.turn(1)

@@ -190,8 +190,12 @@ class RemoteBody:
         self._ask("stop")
 
     def pose(self) -> tuple[int, int, Heading]:
-        """Where the simulator has this robot (a restarted robot process starts from it)."""
+        """Where the simulator has this robot (a restarted robot process starts from it).
+        The answer settles a motion no try of which was answered: the pose says how it
+        went, and a world started since, which never heard of it, must not make it now
+        from the pose it gives."""
         x, y, h = self._ask("pose")
+        self._unsettled = None
         return int(x), int(y), Heading(int(h))
 
     def wait_for_world(self, patience: float | None = None, stopping: Any = None) -> BodySpec | None:
