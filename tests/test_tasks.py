@@ -700,6 +700,52 @@ def test_a_robot_that_has_begun_no_cycle_for_long_is_taken_out_and_the_team_ends
     assert report["robot_steps"][1] <= 2 and report["faults"] == [], report
 
 
+#: Rendezvous whose r2 process hangs while it builds its task, before its first cycle
+#: (the world builds every robot's task too, to check it: that build returns).
+HANG_AT_START_TASK = """
+import os
+import time
+
+from collective.robot_config import PARENT_ENV
+from rendezvous_task import Rendezvous
+
+
+class HangAtStart(Rendezvous):
+    name = "hang-at-start"
+
+    def build(self, setup, body, arbiter):
+        if setup.robot == "r2" and os.environ.get(PARENT_ENV):
+            time.sleep(10 ** 6)
+        return super().build(setup, body, arbiter)
+
+
+TASK = HangAtStart()
+"""
+
+
+def test_a_robot_process_that_hangs_before_its_first_cycle_is_taken_out_too(task_module, monkeypatch):
+    import collective.sim.zenoh_team as zt
+
+    task_module("hang_start_task", HANG_AT_START_TASK)
+    monkeypatch.setattr(zt, "START_GRACE", 0.5)
+    monkeypatch.setattr(zt, "START_WARN", 1.0)
+    monkeypatch.setattr(zt, "STALL_OUT", 2.0)
+    # r2's liveliness is up, so r1 waits for it (and gives up after 50 cycles); without the
+    # stall clock starting with the process, the run would wait for r2 until RUN_TIMEOUT.
+    team = ZenohTeam(SimOptions(load_world("office"), 2, 1, "none", max_steps=10 ** 6, task="hang_start_task:TASK",
+                                task_options={"patience": 50}), free_endpoint())
+    stop, ended = threading.Event(), []
+    runner = threading.Thread(target=lambda: ended.append(team.run(stop=stop)))
+    runner.start()
+    runner.join(90)  # bounded: the world takes r2 out within seconds
+    stop.set()
+    runner.join(60)
+    assert ended and ended[0] in ("gave-up", "met"), ended
+    report = team.report(ended[0], 0.0)
+    assert report["exited"]["r2"].startswith("stalled: began no cycle for ") and report["robot_steps"][1] == 0, report
+    assert report["survivors"] == ["r1"], report
+
+
 #: The mapping task with every cycle 50 ms long: a run's steps take a known while.
 SLOW_TASK = """
 import time

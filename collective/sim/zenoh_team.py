@@ -61,6 +61,10 @@ START_WARN = 15.0
 #: would otherwise wait for it until RUN_TIMEOUT (a cycle takes milliseconds on a
 #: simulated body, about a second on an emulated BrainStem).
 STALL_OUT = 60.0
+#: What a robot process just started gets on top of those before its first cycle is
+#: late: it imports, waits for its teammates, recovers its board. One that hangs there
+#: (building its task, say) is taken out too, as one that hangs between cycles.
+START_GRACE = 30.0
 #: How long robot processes get to stop on SIGTERM before they are killed (they take well
 #: under a second; the world must exit within 2 s of its own SIGTERM).
 SHUTDOWN_GRACE = 1.2
@@ -213,6 +217,9 @@ class ZenohTeam:
         # the lock as faults are chosen (two threads may choose; injecting takes a while).
         self._doomed: set[str] = set()
         self._hung: set[str] = set()
+        #: Robots a fault is being done to now (chosen, not yet done): no stall kill lands
+        #: on them meanwhile (a restart's new process would be counted dead).
+        self._injecting: set[str] = set()
         self.rotations = 0
         self.ring = RingWatch()
         # What the key space shows, as it happens.
@@ -235,6 +242,8 @@ class ZenohTeam:
         self._sensed_at = {name: 0 for name in self.names}
         #: When each robot last began a cycle (monotonic), and those said to be stalled.
         self._cycled_at: dict[str, float] = {}
+        #: START_GRACE for a robot process that has begun no cycle yet.
+        self._grace: dict[str, float] = {}
         self._stalled: set[str] = set()
         #: Each robot's cycles when the run was over (the final collection takes a while,
         #: and the robots cycle on meanwhile: the report counts the run, not the wait).
@@ -274,6 +283,8 @@ class ZenohTeam:
 
     def _spawn(self, name: str) -> None:
         # A fresh interpreter per robot (never fork a process holding a Zenoh session).
+        # The stall clock starts with the process (START_GRACE).
+        self._cycled_at[name], self._grace[name] = time.monotonic(), START_GRACE
         config = self._config(name)
         with open(self.workdir / f"{name}.log", "ab") as logfile:  # the child keeps its own copy
             self.procs[name] = subprocess.Popen(
@@ -286,6 +297,7 @@ class ZenohTeam:
         """Called by the world before it answers ``robot``'s ``step``-th sensing: the
         robot's previous cycle, motions and all, is over."""
         self._cycled_at[robot] = time.monotonic()
+        self._grace.pop(robot, None)
         self._stalled.discard(robot)
         now = self.team_steps()
         self._stand(robot, step - 1, now)
@@ -319,6 +331,7 @@ class ZenohTeam:
                     # The cycles it has begun, read now: injecting takes a while, and a
                     # sensing asked again meanwhile would count as one more.
                     due.append((fault, at, self.world.cycles[fault.robot]))
+                    self._injecting.add(fault.robot)
                     if fault.action == "kill":
                         self._doomed.add(fault.robot)
                     elif fault.action == "stop":
@@ -347,28 +360,41 @@ class ZenohTeam:
 
     def _inject(self, fault: Fault, step: int, begun: int | None = None) -> None:
         """Do ``fault`` (at ``step``); ``begun``: the robot's cycles begun when it was chosen."""
-        proc = self.procs[fault.robot]
         with self._lock:
+            self._injecting.add(fault.robot)
             self.fault_log.append({"robot": fault.robot, "fault": fault.action, "step": step,
                                    "when": fault.when, "t_s": round(time.monotonic() - self._t0, 3)})
             # The cycles it had begun: the world still answers the sensing a fault lands on.
             self._cycles_at_fault[fault.robot] = self.world.cycles[fault.robot] if begun is None else begun
-            # Restarted, it will have begun no cycle yet: not stalled for the time it was
-            # stopped (dropped before it counts as running again).
+            # Stopped or restarted: the time it is stopped is no stall (a restart's new
+            # process starts the clock again).
             self._cycled_at.pop(fault.robot, None)
             self._stalled.discard(fault.robot)
-        if fault.action == "stop":
-            proc.send_signal(signal.SIGSTOP)
-            self.stopped.add(fault.robot)
-            return
-        proc.kill()  # a stopped process too: SIGKILL needs no SIGCONT
+        try:
+            if fault.action == "stop":
+                self.procs[fault.robot].send_signal(signal.SIGSTOP)
+                self.stopped.add(fault.robot)
+                return
+            self._kill(fault.robot)
+            if fault.action == "kill":
+                self.dead.add(fault.robot)
+            else:
+                self._spawn(fault.robot)  # restart: it recovers its state from the team
+            self._audit_soon()
+        finally:
+            with self._lock:
+                self._injecting.discard(fault.robot)
+
+    def _kill(self, name: str) -> None:
+        """End ``name``'s process and wait for it (a stopped one too: SIGKILL needs no SIGCONT)."""
+        proc = self.procs[name]
+        proc.kill()
         proc.wait(timeout=10)
-        self.stopped.discard(fault.robot)
-        if fault.action == "kill":
-            self.dead.add(fault.robot)
-        else:
-            self._spawn(fault.robot)  # restart: it recovers its state from the team
-        # What the survivors hold just after the fault, to check at the end nothing is lost.
+        self.stopped.discard(name)
+
+    def _audit_soon(self) -> None:
+        """What the survivors hold just after a robot is taken out or restarted, asked on a
+        thread of its own: checked at the end, so that nothing they held is lost."""
         threading.Thread(target=self._audit, daemon=True).start()
 
     def _audit(self) -> None:
@@ -529,22 +555,20 @@ class ZenohTeam:
             if name in done:  # a robot that is done begins no cycles, and is not stalled (it may resume)
                 self._cycled_at[name] = now
                 continue
-            if now - since > STALL_OUT:
+            late = now - since - self._grace.get(name, 0.0)
+            if late > STALL_OUT:
                 with self._lock:  # as a kill chosen for a fault: nothing else lands on it now
-                    if name in self._doomed:
+                    if name in self._doomed or name in self._injecting:
                         continue
                     self._doomed.add(name)
                     self._cycles_at_fault[name] = self.world.cycles[name]
                 log.error("%s has begun no cycle for %.0f s: taking it out of the mission (%s)", name, now - since,
                           self._logs_hint(self.workdir))
-                proc = self.procs[name]
-                proc.kill()
-                proc.wait(timeout=10)
+                self._kill(name)
                 self.exited[name] = f"stalled: began no cycle for {now - since:.0f} s, killed"
                 self.dead.add(name)
-                # What the others hold now, to check at the end that nothing it said is lost.
-                threading.Thread(target=self._audit, daemon=True).start()
-            elif name not in self._stalled and now - since > START_WARN:
+                self._audit_soon()
+            elif name not in self._stalled and late > START_WARN:
                 self._stalled.add(name)
                 log.warning("%s has begun no cycle for %.0f s and is not done: a behavior or body call that "
                             "never returns? Its teammates still count it alive; it is taken out after %.0f s. "
