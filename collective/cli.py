@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING, Callable
 from collective.arbiter import ARBITERS
 from collective.sim import BUNDLED, robot_names
 from collective.sim.models import NOISE
-from collective.stopping import Stop
+from collective.stopping import CycleInterrupted, Stop
 from collective.transport.config import ConfigError, endpoint_port
 from collective.tasks import DEFAULT_TASK, TaskError, briefed, load_task
 from collective.text import count
@@ -504,12 +504,14 @@ def _said(err: Exception) -> tuple[str, int] | None:
 def _sim(args: argparse.Namespace) -> int:
     try:
         return _run_sim(args)
-    except KeyboardInterrupt:
-        # Only a signal before the team started raises (then the stop is not graceful yet).
-        print(f"interrupted before the team started (while {args.world!r} was made and the robots placed)",
-              file=sys.stderr)
-        if args.json:
-            _never_started(args, args.world)
+    except KeyboardInterrupt as err:
+        # A signal raises only before the team started (then the stop is not graceful yet),
+        # or cutting a stuck cycle short, which has said so: the run ends without its report.
+        if not isinstance(err, CycleInterrupted):
+            print(f"interrupted before the team started (while {args.world!r} was made and the robots placed)",
+                  file=sys.stderr)
+            if args.json:
+                _never_started(args, args.world)
         raise
 
 

@@ -14,6 +14,11 @@ import threading
 from typing import Callable
 
 
+class CycleInterrupted(KeyboardInterrupt):
+    """A stop signal cut a robot's cycle short where it was: it had run too long to come
+    back and see the stop (a local team's ``interrupt_stuck``). The run had begun."""
+
+
 class Stop:
     """The signals a process was asked to stop by, and what to do when one comes."""
 

@@ -675,10 +675,12 @@ def test_a_stop_signal_interrupts_a_local_cycle_that_never_returns(task_module):
     from collective.sim.team import STUCK_AFTER
 
     task_module("hang_task", HANG_TASK)
-    code, _, err = signalled(["sim", "--task", "hang_task:TASK", "--transport", "local", "--world", "office",
-                              "--noise", "none"], STUCK_AFTER + 1.5, signal.SIGINT)
+    code, out, err = signalled(["sim", "--task", "hang_task:TASK", "--transport", "local", "--world", "office",
+                                "--noise", "none", "--json"], STUCK_AFTER + 1.5, signal.SIGINT)
     assert code == 130, err[-2000:]
     assert "r2's cycle has run for" in err and "interrupting it" in err, err[-2000:]
+    # The run had begun: no word of a team that never started, nor its zero-step report.
+    assert "before the team started" not in err and '"steps": 0' not in out, (out[-500:], err[-2000:])
 
 
 def test_a_robot_that_has_begun_no_cycle_for_long_is_taken_out_and_the_team_ends(task_module, monkeypatch):

@@ -23,6 +23,7 @@ from collective.sim.body import team_bodies
 from collective.sim.models import NOISE
 from collective.sim.report import RESERVED_KEYS, Timeline, build_report, picture
 from collective.sim.world import World
+from collective.stopping import CycleInterrupted
 from collective.teamcopy import Shared
 from collective.task import RobotSetup, Task, TeamView, done_reason
 from collective.tasks import DEFAULT_TASK, TaskError, load_task
@@ -133,7 +134,7 @@ class LocalTeam:
         if cycle is not None and time.monotonic() - cycle[1] >= STUCK_AFTER:
             log.warning("%s's cycle has run for %.0f s: interrupting it (a behavior or body call that never "
                         "returns?)", cycle[0], time.monotonic() - cycle[1])
-            raise KeyboardInterrupt
+            raise CycleInterrupted
 
     @classmethod
     def build(cls, options: SimOptions, clock: Callable[[], float] = time.time,
