@@ -371,9 +371,10 @@ def test_a_robot_that_began_its_pass_in_a_corridor_ends_it_in_a_room(monkeypatch
 @pytest.mark.parametrize("readings, room", [
     ({"left": 40, "right": 56, "front": 40, "back": 56}, True),     # 6 cells across both ways
     ({"left": 40, "right": 40, "front": 40, "back": 56}, False),    # 5 across one way
-    ({"left": 40, "right": 56, "front": None, "back": 56}, False),  # no wall in range ahead
+    ({"left": 40, "right": 56, "front": None, "back": 56}, True),   # no wall in range ahead: a hall
+    ({"left": 24, "right": 24, "front": None, "back": None}, False),  # 3 across: a corridor
 ])
-def test_a_room_has_walls_at_least_six_cells_apart_both_ways(readings, room):
+def test_a_room_has_walls_at_least_six_cells_apart_or_none_in_range_both_ways(readings, room):
     board = MappingBoard(MappingConfig("r1", ["r1"], (0, 0, Heading.NORTH), bound=100))
     for side, inches in readings.items():
         board.blackboard.put(f"sonar/{side}", inches, "sensing")

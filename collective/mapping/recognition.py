@@ -82,13 +82,14 @@ CORRIDOR_WIDTH = 3
 CORRIDOR_LENGTH = 4
 #: A robot whose pass began only because it started in a corridor (a robot of a big
 #: team with no place on the perimeter) ends it in a room: once its sonars have heard
-#: walls at least ROOM_WIDTH cells apart both ways for ROOM_CYCLES cycles running. A
+#: walls at least ROOM_WIDTH cells apart both ways (or none in range: a hall) for
+#: ROOM_CYCLES cycles running. A
 #: door, or a pair of robots side by side by the outer wall, reads as a corridor too,
 #: and the wall-follower it made would keep to the edge of the map while its middle
 #: waits; a maze's bends and crossings read as rooms for a few cycles only. With
 #: ``collective bench team --noise none`` on the set of docs/scaling.md (seeds 1-10),
-#: sixteen robots took 1.238 of one robot's steps x N against 1.255 without the end
-#: (the three rooms maps 1,005, 1,027 and 1,004 steps, against 1,059, 1,016 and 1,072),
+#: sixteen robots took 1.237 of one robot's steps x N against 1.255 without the end
+#: (the three rooms maps 1,005, 1,023 and 1,004 steps, against 1,059, 1,016 and 1,072),
 #: and ``maze:64:3:1`` the same steps (1,302; seeds 11-40, 4,203). Fewer cycles running
 #: cost the maze: 1,467 with 6, 1,430 with 4.
 ROOM_WIDTH = 6
@@ -533,8 +534,8 @@ def in_corridor(board: MappingBoard) -> bool:
 
 def in_room(board: MappingBoard) -> bool:
     """Whether this cycle's sonars hear walls at least :data:`ROOM_WIDTH` cells apart
-    (the robot's own included) both ways."""
-    return all(width is not None and width >= ROOM_WIDTH
+    (the robot's own included), or no wall in range, both ways."""
+    return all(width is None or width >= ROOM_WIDTH
                for width in (_span(board, "left", "right"), _span(board, "front", "back")))
 
 
