@@ -259,6 +259,21 @@ def test_a_rendezvous_robot_is_not_met_while_a_teammate_it_hears_alive_has_not_r
         assert rt.TASK.done(board) == met, alive
 
 
+def test_the_rendezvous_counts_as_arrived_only_robots_a_teammate_still_hears(example_on_path):
+    # r1 died: its last word (arrived) stays, and so does its last team/alive, written while
+    # r2 was stopped; r2 was restarted since and arrived, and r3 hears it.
+    import rendezvous_task as rt
+    from collective.blackboard import Entry
+    from collective.task import TeamView
+
+    said = {"r1": {"arrived": True, "team/alive": ["r1", "r3"]},
+            "r2": {"arrived": True, "team/alive": ["r2", "r3"]},
+            "r3": {"arrived": True, "team/alive": ["r2", "r3"]}}
+    entries = [Entry(path, value, owner, seq, 0.0, "test", False)
+               for owner, paths in said.items() for seq, (path, value) in enumerate(paths.items(), 1)]
+    assert rt._arrived(TeamView.of(["r1", "r2", "r3"], entries)) == ["r2", "r3"]
+
+
 def test_rendezvous_over_zenoh_survivors_meet_after_a_robot_is_killed(example_on_path):
     team = ZenohTeam(SimOptions(load_world("hall"), 3, 1, "none", max_steps=800, task="rendezvous_task:TASK"),
                      free_endpoint(), [Fault("kill", "r1", 5, "holds=r3")])  # r3 on its way

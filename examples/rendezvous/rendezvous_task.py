@@ -224,11 +224,16 @@ class Rendezvous(BaseTask):
 
 
 def _arrived(view: TeamView) -> list[str]:
-    """The robots that say they have arrived, but for those a teammate no longer hears
-    (gone from its ``team/alive``): a dead robot's last word stays on its teammates' boards."""
-    gone = {r for m in view.members if (alive := view.value(m, "team/alive")) is not None
-            for r in view.members if r != m and r not in alive}
-    return [r for r in view.members if view.value(r, "arrived") and r not in gone]
+    """The robots that say they have arrived, but for those no teammate hears any more (in
+    none of the others' ``team/alive``): a dead robot's last word stays on its teammates'
+    boards, and so does its last ``team/alive``, which may lack a robot restarted since."""
+    heard = {m: alive for m in view.members if (alive := view.value(m, "team/alive")) is not None}
+
+    def gone(robot: str) -> bool:
+        others = [alive for m, alive in heard.items() if m != robot]
+        return bool(others) and not any(robot in alive for alive in others)
+
+    return [r for r in view.members if view.value(r, "arrived") and not gone(r)]
 
 
 TASK = Rendezvous()
