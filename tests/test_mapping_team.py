@@ -236,8 +236,12 @@ def test_a_robot_standing_by_looks_again_on_the_cycle_after_a_claim_is_given_up(
         team._share(mate)
         rec.waits = 2  # not a cycle the robot would look again on anyway
 
-    claim(None)  # the teammate starts with no claim, and the robot has seen that
+    # The teammate starts with no claim, and the robot has seen that (its claim given up
+    # then is none that could pay: no search).
+    monkeypatch.setattr(rec, "_may_pay", lambda board, freed: False)
+    claim(None)
     rec.attention(robot.board)
+    assert not searches and rec.standby
     # A claim made can only lower what stands are worth: nothing to look at again.
     monkeypatch.setattr(rec, "_may_pay", lambda board, freed: asked.append(freed) or True)
     claim(1)
@@ -340,6 +344,28 @@ def test_in_a_team_of_sixteen_every_fourth_robot_and_those_in_corridors_start_on
     team = LocalTeam.build(SimOptions(bench_world("rooms:64:7:1"), 8, 1, "none", max_steps=10))
     team.step()
     assert all(r.board.blackboard.read("mode") == "perimeter" for r in team.robots)
+
+
+def test_a_robot_boxed_in_behind_a_working_teammate_is_not_done_before_the_teammate_moves():
+    """r16 starts in a notch of room-32-32-4's top wall whose only way out is the cell r15
+    starts on. Over Zenoh the first cycles run at once: cycling before r15 had moved or
+    published its map, r16 found nothing it could reach unknown and was done after one
+    cycle, for the whole run."""
+    import os
+    from pathlib import Path
+
+    from collective.sim.world import load_world
+    from collective.task import done_reason
+
+    world = load_world(str(Path(os.environ["COLLECTIVE_MOVINGAI"]) / "room-32-32-4.map"))
+    team = LocalTeam.build(SimOptions(world, 16, 1, "none", max_steps=300))
+    r15, r16 = team.robots[14], team.robots[15]
+    assert r16.board.cell == (5, 0) and r15.board.cell == (5, 1)
+    r16.cycle.run(r16.board)  # before r15's first cycle
+    assert done_reason(team.task, r16.board) is None and r16.board.blackboard.read("mode") != "done"
+    for _ in range(10):  # bounded
+        team.step()
+    assert not r16.done and r16.board.cell != (5, 0)
 
 
 def test_a_robot_that_began_its_pass_in_a_corridor_ends_it_in_a_room(monkeypatch):

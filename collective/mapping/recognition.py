@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from collective.grid import EMPTY, FULL
+from collective.grid import EMPTY, FULL, UNKNOWN
 from collective.heading import Heading, step
 from collective.mapping.board import MappingBoard
 from collective.mapping.coordination import CLAIM_FAR, CLAIM_NEAR, Claims, bound_beyond, choose
@@ -470,11 +470,13 @@ class ObjectRecognition:
     def _no_target(self, board: MappingBoard) -> str:
         view, here = board.map.view, board.cell
         if not self._unknown_left(board):
-            return self._finish(board)
+            return "wait" if self._teammate_in_the_dark(board) else self._finish(board)
         if self.waits % PATIENCE == 0:  # a whole-map search: not every cycle of a wait
             through = choose(self._planner(board), view, here, board.heading, board.robot, [],
                              self._finished(board)).path
             if not through:
+                if self._teammate_in_the_dark(board):
+                    return "wait"  # its map, or its moving on, will say what is there
                 return self._finish(board)  # nothing reachable is unknown
             # The only way on is through a working teammate: ask the first one in the way
             # to make room, wait a little, then make room ourselves; the lowest-named
@@ -486,6 +488,19 @@ class ObjectRecognition:
         if self.waits <= PATIENCE * (2 if lowest else 1):
             return "wait"
         return self._step_aside(board, None)
+
+    @staticmethod
+    def _teammate_in_the_dark(board: MappingBoard) -> bool:
+        """Whether a teammate heard alive has not said where it is yet, or a working one
+        stands on a cell this robot's map has unknown. A robot started boxed in behind a
+        teammate (a notch in the wall, its only way out the teammate's cell) whose body
+        its sonar took for a wall would otherwise be done before that teammate's pose, map
+        or moving on reached it: over Zenoh the robots' first cycles run at once."""
+        alive = board.blackboard.read("team/alive")
+        if any(r not in board.poses for r in (board.members if alive is None else alive) if r != board.robot):
+            return True
+        view, stopped = board.map.view, board.stopped_teammates()
+        return any(view.get(x, y) == UNKNOWN for r, (x, y, _) in board.teammates().items() if r not in stopped)
 
     def _step_aside(self, board: MappingBoard, away_from: Cell | None) -> str:
         """Toward a free neighbouring cell that is not ``away_from``: ahead if it can (a
