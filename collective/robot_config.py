@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -12,6 +13,7 @@ import tomli_w
 from collective.arbiter import ARBITERS
 from collective.blackboard import ID_PATTERN
 from collective.body import BodySpec
+from collective.grid import DEFAULT_BOUND
 from collective.heading import Heading
 from collective.ring import HOP_TIMEOUT, IDLE_HOLD, IDLE_HOLD_MAX
 from collective.tasks import DEFAULT_TASK
@@ -108,13 +110,22 @@ def _table(t: dict[str, Any], name: str) -> dict[str, Any]:
     return value
 
 
+#: How far from the origin a start may be: a robot's map holds DEFAULT_BOUND cells each
+#: way, and the robot must fit on it with a cell round it.
+MAP_REACH = DEFAULT_BOUND - 1
+
+
 def _number(table: dict[str, Any], where: str, key: str, default: float, minimum: float = 0.0,
-            strict: bool = True) -> float:
+            strict: bool = True, maximum: float = math.inf) -> float:
     value = table.get(key, default)
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ConfigError(f"{where}.{key} must be a number, got {value!r}")
+    # TOML has nan and inf: a timeout of nan compares false with everything, and a robot
+    # given one spun on its ring without end.
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ConfigError(f"{where}.{key} must be a finite number, got {value!r}")
     if value < minimum or (strict and value == minimum):
         raise ConfigError(f"{where}.{key} must be {'above' if strict else 'at least'} {minimum:g}, got {value!r}")
+    if value > maximum:
+        raise ConfigError(f"{where}.{key} must be at most {maximum:g}, got {value!r}")
     return float(value)
 
 
@@ -155,7 +166,7 @@ def _from_table(t: dict[str, Any]) -> RobotConfig:
                               f"sonar_margin_fraction = {spec.sonar_margin_fraction:g}")
     return RobotConfig(
         robot=t["robot"], team=team["name"], members=list(order),
-        start=(int(_number(start, "[start]", "x", 0, -1e9)), int(_number(start, "[start]", "y", 0, -1e9)),
+        start=(*(int(_number(start, "[start]", key, 0, -MAP_REACH, False, MAP_REACH)) for key in ("x", "y")),
                Heading[heading]),
         zenoh=ZenohSettings.from_dict(t.get("zenoh", {})),
         body=body.get("kind", "sim"), port=body.get("port"), calibration=dict(t.get("calibration", {})),

@@ -115,7 +115,12 @@ def test_robot_configs_round_trip_and_errors_name_the_file(tmp_path):
     base = 'robot = "r1"\n[team]\nname = "sim"\nmembers = ["r1"]\n'
     for extra, message in (("robto = 1\n", r"unknown \[team\] settings: robto"), ("[typo]\n", "unknown settings: typo"),
                            ("[ring]\nhop_timeout_ms = -5\n", r"\[ring\].hop_timeout_ms must be above 0"),
-                           ("[body]\ncell_inches = \"abc\"\n", r"\[body\].cell_inches must be a number"),
+                           ("[body]\ncell_inches = \"abc\"\n", r"\[body\].cell_inches must be a finite number"),
+                           # nan compares false with every bound: a robot given it spun without end
+                           ("[ring]\nhop_timeout_ms = nan\n", r"\[ring\].hop_timeout_ms must be a finite number, got nan"),
+                           ("[ring]\nidle_hold_ms = inf\n", r"\[ring\].idle_hold_ms must be a finite number, got inf"),
+                           ("[start]\nx = 99999999999999999999\n", r"\[start\].x must be at most 4095, got 9{20}"),
+                           ("[start]\ny = -4096\n", r"\[start\].y must be at least -4095, got -4096"),
                            ("[body]\nsonar_margin_inches = -1\n", r"\[body\].sonar_margin_inches must be at least 0"),
                            ("[body]\ncell_inches = 12\nsonar_margin_inches = 12\n", r"\[body\] sonar margin must be under a cell \(12 in\).*inches = 12, .*fraction = 0.01$"),
                            ("[body]\nsonar_margin_fraction = 1\n", r"\[body\] sonar margin .* under a whole reading \(1\).*inches = 3, .*fraction = 1$"),
