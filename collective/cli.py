@@ -676,6 +676,8 @@ def _writable_dir(path: str) -> str:
     """``path`` as a folder to write into (made if missing); a one-line error if it cannot be."""
     if not path:
         raise ConfigError("--logs: give a folder")
+    if Path(path).exists() and not Path(path).is_dir():
+        raise ConfigError(f"--logs {path}: a file, not a folder")
     try:
         Path(path).mkdir(parents=True, exist_ok=True)
     except OSError as err:

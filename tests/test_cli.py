@@ -177,6 +177,16 @@ def test_an_output_the_disk_will_not_take_is_a_one_line_error():
     assert run.stderr.strip().splitlines()[-1] == "collective: error: could not write the output: No space left on device"
 
 
+def test_a_logs_folder_that_is_a_file_and_a_fault_at_step_0_are_one_line_errors(tmp_path):
+    file = tmp_path / "logs"
+    file.write_text("")
+    for args, said in ((["--logs", str(file)], f"--logs {file}: a file, not a folder"),
+                       (["--kill", "r1@0"], "with STEP 1 or more")):
+        run = subprocess.run([*command(), "sim", "--transport", "zenoh", "--world", "tabletop", *args],
+                             capture_output=True, text=True, timeout=120, start_new_session=True)
+        assert run.returncode == 2 and run.stderr.count("\n") == 1 and said in run.stderr, run.stderr
+
+
 def test_the_live_map_fits_the_terminal_it_is_drawn_on_with_stdout_in_a_file(tmp_path):
     import fcntl
     import pty

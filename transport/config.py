@@ -95,7 +95,7 @@ class ZenohSettings:
         if self.config_file:
             path = Path(self.config_file)
             if not path.is_file():
-                raise ConfigError(f"{path}: no such zenoh config file")
+                raise ConfigError(f"{path}: {'a folder, not a' if path.is_dir() else 'no such'} zenoh config file")
             try:
                 return zenoh.Config.from_file(str(path))
             except Exception as err:  # zenoh raises its own ZError for a bad file

@@ -96,7 +96,8 @@ class Fault:
         where, _, when = spec.partition(":")
         robot, sep, step = where.partition("@")
         if not sep or not robot or not (step.isascii() and step.isdigit()) or int(step) < 1:
-            raise FaultError(f"--{action} {spec!r}: expected ROBOT@STEP[:holding|:idle|:passed|:holds=R], e.g. r2@40")
+            raise FaultError(f"--{action} {spec!r}: expected ROBOT@STEP[:holding|:idle|:passed|:holds=R] with STEP 1 "
+                             f"or more, e.g. r2@40")
         if robot not in robots:
             raise FaultError(f"--{action} {spec!r}: no robot {robot!r} in a team of {', '.join(robots)}")
         when = when or "step"

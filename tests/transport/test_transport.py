@@ -62,6 +62,8 @@ def test_zenoh_settings_make_a_config_or_pass_a_file_through(tmp_path):
     assert json.loads(ZenohSettings(config_file=str(file)).to_config().get_json("mode")) == "router"
     with pytest.raises(ConfigError, match="no such zenoh config"):
         ZenohSettings(config_file=str(tmp_path / "missing.json5")).to_config()
+    with pytest.raises(ConfigError, match=f"^{tmp_path}: a folder, not a zenoh config file$"):
+        ZenohSettings(config_file=str(tmp_path)).to_config()
     broken = tmp_path / "broken.json5"
     broken.write_text('{ mode: "peer", listen: { endpoints: [ "tcp/127.0.0.1:7447" ')
     with pytest.raises(ConfigError) as said:
