@@ -30,9 +30,12 @@ COLOURS = {UNKNOWN: (150, 150, 150), EMPTY: (250, 250, 245), FULL: (40, 40, 48)}
 #: Marks: one text character and one colour per label, in the order a task lists them.
 MARK_TEXT = "*o+x%"
 MARK_COLOURS = [(255, 200, 0), (230, 60, 200), (0, 170, 170), (120, 60, 0), (90, 90, 255)]
-#: One colour per robot, cycled beyond eight.
+#: One colour per robot, cycled beyond sixteen (a team of 16 has one each): the
+#: tab10 hues, then darker ones, none near the cells' greys.
 ROBOT_COLOURS = [(214, 39, 40), (31, 119, 180), (44, 160, 44), (255, 127, 14),
-                 (148, 103, 189), (23, 190, 207), (227, 119, 194), (140, 86, 75)]
+                 (148, 103, 189), (23, 190, 207), (227, 119, 194), (140, 86, 75),
+                 (128, 0, 0), (0, 0, 128), (0, 100, 0), (184, 134, 11),
+                 (75, 0, 130), (0, 128, 128), (199, 21, 133), (188, 189, 34)]
 
 
 @dataclass

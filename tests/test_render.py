@@ -32,3 +32,16 @@ def test_a_picture_the_disk_refuses_is_one_line_on_stderr_and_the_run_goes_on(tm
     assert err.getvalue().startswith(f"collective: error: could not write the map to {tmp_path / 'gone' / 'map.png'}")
     assert save_png(picture, tmp_path / "map.png", out, err)
     assert out.getvalue() == f"map written to {tmp_path / 'map.png'}\n"
+
+
+def test_a_team_of_sixteen_has_a_colour_each_far_from_the_cells_greys():
+    from collective.render import COLOURS, ROBOT_COLOURS
+
+    def far(a: tuple[int, ...], b: tuple[int, ...]) -> bool:
+        return sum(abs(x - y) for x, y in zip(a, b)) > 60
+
+    team = ROBOT_COLOURS[:16]
+    assert len(team) == 16 and len(set(team)) == 16
+    # no two robots' tracks, and no track and a cell, look alike
+    assert all(far(a, b) for i, a in enumerate(team) for b in team[i + 1:])
+    assert all(far(a, c) for a in team for c in COLOURS.values())
