@@ -206,8 +206,10 @@ def _parser(task: Task | None) -> argparse.ArgumentParser:
                           "world/zenoh.json5); robot rN with the sibling rN/zenoh.json5 if there is one")
     sim.add_argument("--team", default="sim", type=team_name, help="the team's name (default: sim)")
     for action, what in FAULT_FLAGS.items():
-        sim.add_argument(f"--{action}", action="append", default=[], metavar="R@STEP",
-                         help=f"{what} robot R's process at its step STEP (repeatable)")
+        sim.add_argument(f"--{action}", action="append", default=[], metavar="R@STEP[:WHEN]",
+                         help=f"{what} robot R's process at its step STEP, 1 or more (repeatable; zenoh only); "
+                              f"WHEN waits from that step on for R to hold the token (holding), someone else to "
+                              f"(idle), R to hand it on (passed), or R2 to hold it (holds=R2, STEP counting R2's)")
     sim.add_argument("--targets", type=_count, default=0, metavar="K",
                      help="place K light targets on reachable cells chosen by the seed, besides the world's own")
     solo = sim.add_mutually_exclusive_group()
@@ -341,7 +343,12 @@ def _parser(task: Task | None) -> argparse.ArgumentParser:
                        help="what the robots map for the busy figures (default: rooms:128:7:1, big enough to "
                             "keep 16 robots busy while measured)")
     # -- bench team (collective.teambench): how mapping scales with the team ------------------
-    bteam = bench_sub.add_parser("team", help="steps x N against one robot, t90, travel overlap, straggler")
+    bteam = bench_sub.add_parser("team", help="steps x N against one robot, t90, travel overlap, straggler",
+                                 description="How mapping scales with the team: for each world, seed and team "
+                                             "size (noise none by default, local transport), the team's steps, "
+                                             "steps x N against one robot's on the same world and seed, t90, "
+                                             "travel overlap and straggler, then the means per team size; "
+                                             "counts of steps, so the same on every machine.")
     bteam.add_argument("--world", action="append", metavar="NAME|PATH|SPEC",
                        help="a world, map file or generated map (rooms:64:7:1); repeatable "
                             "(default: the bundled worlds, the MovingAI maps in $COLLECTIVE_MOVINGAI, and generated maps)")
