@@ -58,7 +58,10 @@ def test_sim_reports_steps_x_n_against_one_robot_run_first_or_given():
     report = json.loads(run.stdout.strip().splitlines()[-1])
     solo = int(run.stderr.split("one robot: explored after ")[1].split()[0])
     assert report["transport"] == "zenoh" and report["steps_x_n"] == round(report["steps"] * 2 / solo, 4)
-    assert f"steps_x_n {report['steps_x_n']:.3f}" in run.stderr.strip().splitlines()[-1]
+    summary = run.stderr.strip().splitlines()[-1]
+    assert f"steps_x_n {report['steps_x_n']:.3f}" in summary
+    # a ratio, which can pass 1, is a number; a share is a percentage
+    assert f"overlap {report['overlap']:.3f}," in summary and f"coverage {report['coverage']:.1%}" in summary
     assert {"t90", "travel_overlap", "straggler"} <= set(report)
     given = json.loads(collective("sim", "--transport", "local", "--solo-steps", "400", "--json").stdout
                        .strip().splitlines()[-1])

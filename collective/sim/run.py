@@ -97,8 +97,9 @@ def run_sim(team: SimTeam, world_name: str, seed: int, max_steps: int, as_json: 
     return result, written
 
 
-#: Figures that are ratios, not shares: shown as numbers even between 0 and 1.
-_RATIOS = {"steps_x_n"}
+#: Figures that are ratios, not shares: shown as numbers even between 0 and 1 (the map
+#: ``overlap`` is cells held twice over those held, and can pass 1).
+_RATIOS = {"steps_x_n", "overlap"}
 
 
 def _figure(v: float, share: bool = True) -> str:
