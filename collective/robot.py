@@ -603,7 +603,7 @@ def run_robot(config: RobotConfig, stopping: Any) -> int:
 
     reserve_rx_workers(len(config.members) - 1)
     with open_session(config.zenoh) as session:
-        if held_elsewhere(session, TeamKeys(config.team).alive(config.robot), TWIN_PATIENCE * config.zenoh.lease_ms / 1000):
+        if held_elsewhere(session, TeamKeys(config.team).alive(config.robot), TWIN_PATIENCE * config.zenoh.lease()):
             # Two processes of one id would take each other's entries for forgeries and
             # republish above them without end, and drive one body.
             raise TransportError(f"robot {config.robot!r} of team {config.team!r} is running already (its liveliness "

@@ -88,6 +88,13 @@ class ZenohSettings:
             raise ConfigError(f"unknown [zenoh] settings: {', '.join(sorted(unknown))}")
         return cls(**table)
 
+    def lease(self) -> float:
+        """The session's lease in seconds: a config file's own (``transport/link/tx/lease``;
+        deploy/zenoh/pan-peer.json5 sets 3 s), else ``lease_ms``."""
+        if self.config_file:
+            return json.loads(self.to_config().get_json("transport/link/tx/lease")) / 1000
+        return self.lease_ms / 1000
+
     def to_config(self) -> zenoh.Config:
         """The zenoh.Config these settings describe."""
         import zenoh

@@ -60,6 +60,10 @@ def test_zenoh_settings_make_a_config_or_pass_a_file_through(tmp_path):
     file = tmp_path / "router.json5"
     file.write_text('{ mode: "router", listen: { endpoints: ["tcp/127.0.0.1:0"] } }')
     assert json.loads(ZenohSettings(config_file=str(file)).to_config().get_json("mode")) == "router"
+    # How long a killed twin's token may outlive it: the file's lease, not the TOML's default.
+    assert ZenohSettings(config_file=str(Path(__file__).resolve().parents[2] / "deploy" / "zenoh" /
+                                         "pan-peer.json5")).lease() == 3.0
+    assert ZenohSettings(lease_ms=1500).lease() == 1.5 and ZenohSettings(config_file=str(file)).lease() == 10.0
     with pytest.raises(ConfigError, match="no such zenoh config"):
         ZenohSettings(config_file=str(tmp_path / "missing.json5")).to_config()
     with pytest.raises(ConfigError, match=f"^{tmp_path}: a folder, not a zenoh config file$"):
