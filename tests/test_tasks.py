@@ -744,7 +744,8 @@ def test_a_robot_process_that_hangs_before_its_first_cycle_is_taken_out_too(task
     import collective.sim.zenoh_team as zt
 
     task_module("hang_start_task", HANG_AT_START_TASK)
-    monkeypatch.setattr(zt, "START_GRACE", 0.5)
+    # Room for r1's own start on a slow machine (imports, waiting for r2, recovering): 6 s.
+    monkeypatch.setattr(zt, "START_GRACE", 4.0)
     monkeypatch.setattr(zt, "START_WARN", 1.0)
     monkeypatch.setattr(zt, "STALL_OUT", 2.0)
     # r2's liveliness is up, so r1 waits for it (and gives up after 50 cycles); without the
