@@ -35,7 +35,8 @@ Conventions a task relies on:
   the robot waits, and a robot whose ``done`` turns ``None`` again works again.
 * ``team/alive`` (and so :meth:`~collective.taskboard.TaskBoard.teammates`) holds the
   teammates this robot has heard alive: a robot starting waits briefly for all of them,
-  but a done rule about "everyone" should look at ``board.members`` too.
+  but a done rule about "everyone" should look at ``board.members`` too, and at
+  :meth:`~collective.taskboard.TaskBoard.alive_mates` (who is alive, pose heard or not).
 """
 
 from __future__ import annotations

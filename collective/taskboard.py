@@ -183,6 +183,13 @@ class TaskBoard:
             self._mates = {r: p for r, p in self.poses.items() if r != self.robot and (alive is None or r in alive)}
         return self._mates
 
+    def alive_mates(self) -> set[str]:
+        """The teammates this robot's process hears alive (``team/alive``; absent, every
+        member), whether or not their pose has reached this board yet: a done rule about
+        "everyone" looks at these, since :meth:`teammates` holds only those with a pose."""
+        alive = self.blackboard.read("team/alive")
+        return set(self.members if alive is None else alive) - {self.robot}
+
     def stopped_teammates(self) -> set[str]:
         """Live teammates that will not move again: they are done."""
         return {r for r in self.teammates() if self.blackboard.read("done", owner=r) is not None}

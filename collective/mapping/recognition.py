@@ -83,10 +83,10 @@ CORRIDOR_LENGTH = 4
 #: A robot whose pass began only because it started in a corridor (a robot of a big
 #: team with no place on the perimeter) ends it in a room: once its sonars have heard
 #: walls at least ROOM_WIDTH cells apart both ways (or none in range: a hall) for
-#: ROOM_CYCLES cycles running. A
-#: door, or a pair of robots side by side by the outer wall, reads as a corridor too,
-#: and the wall-follower it made would keep to the edge of the map while its middle
-#: waits; a maze's bends and crossings read as rooms for a few cycles only. With
+#: ROOM_CYCLES cycles running. A door, or a pair of robots side by side by the outer
+#: wall, reads as a corridor too, and the wall-follower it made would keep to the edge
+#: of the map while its middle waits; a maze's bends and crossings read as rooms for a
+#: few cycles only. With
 #: ``collective bench team --noise none`` on the set of docs/scaling.md (seeds 1-10),
 #: sixteen robots took 1.237 of one robot's steps x N against 1.255 without the end
 #: (the three rooms maps 1,005, 1,023 and 1,004 steps, against 1,059, 1,016 and 1,072),
@@ -496,8 +496,7 @@ class ObjectRecognition:
         teammate (a notch in the wall, its only way out the teammate's cell) whose body
         its sonar took for a wall would otherwise be done before that teammate's pose, map
         or moving on reached it: over Zenoh the robots' first cycles run at once."""
-        alive = board.blackboard.read("team/alive")
-        if any(r not in board.poses for r in (board.members if alive is None else alive) if r != board.robot):
+        if any(r not in board.poses for r in board.alive_mates()):
             return True
         view, stopped = board.map.view, board.stopped_teammates()
         return any(view.get(x, y) == UNKNOWN for r, (x, y, _) in board.teammates().items() if r not in stopped)

@@ -50,13 +50,6 @@ class RendezvousBoard(TaskBoard):
         """This robot and the teammates it sees alive, by name."""
         return sorted({self.robot, *self.teammates()})
 
-    def alive_mates(self) -> set[str]:
-        """The teammates this robot's process hears alive, whether or not their board has
-        reached it yet (``team/alive``; absent, everyone): a live one not heard from yet
-        has not said it arrived."""
-        alive = self.blackboard.read("team/alive")
-        return set(self.members if alive is None else alive) - {self.robot}
-
     def meeting_cell(self) -> Cell:
         anchor = self.live()[0]
         x, y, _ = self.pose if anchor == self.robot else self.teammates()[anchor]
